@@ -1,0 +1,5 @@
+import sys
+
+from locar.cli.main import main
+
+sys.exit(main())

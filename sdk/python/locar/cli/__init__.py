@@ -1,0 +1,1 @@
+"""The ``locar`` command line: a thin layer of argument parsing over typed library functions."""

@@ -1,0 +1,72 @@
+"""Entry point of the ``locar`` console script.
+
+Subcommands live in their own modules under ``locar.cli`` and are imported only when run, so
+``locar --help`` never pays for numba, gRPC or OpenCV. Each module defines::
+
+    def add_arguments(parser: argparse.ArgumentParser) -> None: ...
+    def run(args: argparse.Namespace) -> int: ...
+
+and is registered below with a one-line help text.
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import sys
+from importlib import import_module
+
+from locar import __version__
+from locar.errors import LocarError
+
+# name -> (module, one-line help). Keep alphabetical.
+COMMANDS: dict[str, tuple[str, str]] = {
+}
+
+
+def _configure_logging(verbosity: int) -> None:
+    level = logging.WARNING - 10 * verbosity
+    logging.basicConfig(level=max(level, logging.DEBUG), format="%(levelname)s %(name)s: %(message)s")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="locar",
+        description="LocAR: infrastructure-free collaborative AR localization (VIO + peer-to-peer UWB).",
+    )
+    parser.add_argument("--version", action="version", version=f"locar {__version__}")
+    parser.add_argument("-v", "--verbose", action="count", default=0, help="more log output (repeatable)")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    for name, (_, help_text) in COMMANDS.items():
+        # add_help=False: the real parser (with the command's own options) is built on dispatch.
+        sub.add_parser(name, help=help_text, add_help=False)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    parser = build_parser()
+    args, rest = parser.parse_known_args(argv)
+    if args.command is None:
+        parser.print_help()
+        return 0 if not rest else 2
+    module_name, help_text = COMMANDS[args.command]
+    module = import_module(module_name)
+    cmd_parser = argparse.ArgumentParser(prog=f"locar {args.command}", description=help_text)
+    module.add_arguments(cmd_parser)
+    # Everything after the command name belongs to the command.
+    index = argv.index(args.command)
+    cmd_args = cmd_parser.parse_args(argv[index + 1 :])
+    _configure_logging(args.verbose)
+    try:
+        return int(module.run(cmd_args) or 0)
+    except LocarError as err:
+        print(f"locar {args.command}: error: {err}", file=sys.stderr)
+        return 1
+    except KeyboardInterrupt:
+        print("interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

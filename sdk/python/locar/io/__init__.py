@@ -1,0 +1,1 @@
+"""File formats: recordings (CSV directories), protobuf logs, TUM trajectories."""
