@@ -1,0 +1,35 @@
+"""Shared fixtures: a real mosquitto broker on a free loopback port.
+
+``mosquitto_broker``: anonymous broker, fresh per test.
+``make_mosquitto_broker(users=None, admin_users=())``: factory for brokers with a password file
+(username = team id, password = team token) and an ACL confining each team to ``locar/v1/<team>/#``.
+Every broker has ``.url`` (``mqtt://127.0.0.1:PORT``), ``.host``, ``.port``, ``.restart()``, ``.stop()``,
+``.start()``. Tests skip with a clear reason when mosquitto is not installed.
+"""
+
+from __future__ import annotations
+
+import pytest
+
+from locar.transport.mosquitto import MosquittoBroker, find_mosquitto
+
+
+@pytest.fixture
+def make_mosquitto_broker(tmp_path):
+    if find_mosquitto() is None:
+        pytest.skip("mosquitto is not installed (scripts/install-test-deps.sh installs it)")
+    brokers: list[MosquittoBroker] = []
+
+    def make(users: dict[str, str] | None = None, admin_users: tuple[str, ...] = ()) -> MosquittoBroker:
+        broker = MosquittoBroker(users=users, admin_users=admin_users, workdir=tmp_path / f"mosquitto{len(brokers)}")
+        brokers.append(broker)
+        return broker.start()
+
+    yield make
+    for broker in brokers:
+        broker.close()
+
+
+@pytest.fixture
+def mosquitto_broker(make_mosquitto_broker):
+    return make_mosquitto_broker()
