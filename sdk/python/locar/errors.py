@@ -83,6 +83,18 @@ class DuplicateRowError(RecordingError):
     """The same (time, node) or (time, pair) appears twice."""
 
 
+class FramingError(LocarError):
+    """A length-delimited message stream (log file, byte stream) is malformed.
+
+    ``offset`` is the byte offset (from the start of the stream) of the frame that failed.
+    """
+
+    def __init__(self, offset: int, message: str) -> None:
+        super().__init__(f"byte {offset}: {message}")
+        self.offset = offset
+        self.reason = message
+
+
 class DatasetError(LocarError):
     """A public dataset (ROS bag, CSV table) cannot be imported: missing topic, unknown type, truncated."""
 
