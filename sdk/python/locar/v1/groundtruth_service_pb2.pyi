@@ -16,16 +16,22 @@ class CheckInRequest(_message.Message):
     def __init__(self, team_id: _Optional[str] = ..., check_in: _Optional[_Union[_types_pb2.CheckIn, _Mapping]] = ...) -> None: ...
 
 class CheckInResponse(_message.Message):
-    __slots__ = ("status", "detail", "ground_truth", "round_id")
+    __slots__ = ("status", "detail", "ground_truth", "round_id", "reason", "reprojection_error_px", "ambiguous")
     STATUS_FIELD_NUMBER: _ClassVar[int]
     DETAIL_FIELD_NUMBER: _ClassVar[int]
     GROUND_TRUTH_FIELD_NUMBER: _ClassVar[int]
     ROUND_ID_FIELD_NUMBER: _ClassVar[int]
+    REASON_FIELD_NUMBER: _ClassVar[int]
+    REPROJECTION_ERROR_PX_FIELD_NUMBER: _ClassVar[int]
+    AMBIGUOUS_FIELD_NUMBER: _ClassVar[int]
     status: _types_pb2.CheckInStatus
     detail: str
     ground_truth: _types_pb2.GroundTruthPose
     round_id: str
-    def __init__(self, status: _Optional[_Union[_types_pb2.CheckInStatus, str]] = ..., detail: _Optional[str] = ..., ground_truth: _Optional[_Union[_types_pb2.GroundTruthPose, _Mapping]] = ..., round_id: _Optional[str] = ...) -> None: ...
+    reason: str
+    reprojection_error_px: float
+    ambiguous: bool
+    def __init__(self, status: _Optional[_Union[_types_pb2.CheckInStatus, str]] = ..., detail: _Optional[str] = ..., ground_truth: _Optional[_Union[_types_pb2.GroundTruthPose, _Mapping]] = ..., round_id: _Optional[str] = ..., reason: _Optional[str] = ..., reprojection_error_px: _Optional[float] = ..., ambiguous: _Optional[bool] = ...) -> None: ...
 
 class OpenRoundRequest(_message.Message):
     __slots__ = ("team_id", "instruction", "duration_s", "node_ids")

@@ -215,7 +215,7 @@ class CameraIntrinsics(_message.Message):
     def __init__(self, fx_px: _Optional[float] = ..., fy_px: _Optional[float] = ..., cx_px: _Optional[float] = ..., cy_px: _Optional[float] = ..., width_px: _Optional[int] = ..., height_px: _Optional[int] = ..., distortion: _Optional[_Iterable[float]] = ...) -> None: ...
 
 class CheckIn(_message.Message):
-    __slots__ = ("node_id", "time_s", "round_id", "tag_id", "tag_family", "tag_size_m", "corners_px", "camera_from_tag", "intrinsics", "vio_from_camera", "confidence")
+    __slots__ = ("node_id", "time_s", "round_id", "tag_id", "tag_family", "tag_size_m", "corners_px", "camera_from_tag", "intrinsics", "vio_from_camera", "confidence", "image")
     NODE_ID_FIELD_NUMBER: _ClassVar[int]
     TIME_S_FIELD_NUMBER: _ClassVar[int]
     ROUND_ID_FIELD_NUMBER: _ClassVar[int]
@@ -227,6 +227,7 @@ class CheckIn(_message.Message):
     INTRINSICS_FIELD_NUMBER: _ClassVar[int]
     VIO_FROM_CAMERA_FIELD_NUMBER: _ClassVar[int]
     CONFIDENCE_FIELD_NUMBER: _ClassVar[int]
+    IMAGE_FIELD_NUMBER: _ClassVar[int]
     node_id: str
     time_s: float
     round_id: str
@@ -238,7 +239,8 @@ class CheckIn(_message.Message):
     intrinsics: CameraIntrinsics
     vio_from_camera: Pose
     confidence: float
-    def __init__(self, node_id: _Optional[str] = ..., time_s: _Optional[float] = ..., round_id: _Optional[str] = ..., tag_id: _Optional[int] = ..., tag_family: _Optional[str] = ..., tag_size_m: _Optional[float] = ..., corners_px: _Optional[_Iterable[_Union[Vec2, _Mapping]]] = ..., camera_from_tag: _Optional[_Union[Pose, _Mapping]] = ..., intrinsics: _Optional[_Union[CameraIntrinsics, _Mapping]] = ..., vio_from_camera: _Optional[_Union[Pose, _Mapping]] = ..., confidence: _Optional[float] = ...) -> None: ...
+    image: bytes
+    def __init__(self, node_id: _Optional[str] = ..., time_s: _Optional[float] = ..., round_id: _Optional[str] = ..., tag_id: _Optional[int] = ..., tag_family: _Optional[str] = ..., tag_size_m: _Optional[float] = ..., corners_px: _Optional[_Iterable[_Union[Vec2, _Mapping]]] = ..., camera_from_tag: _Optional[_Union[Pose, _Mapping]] = ..., intrinsics: _Optional[_Union[CameraIntrinsics, _Mapping]] = ..., vio_from_camera: _Optional[_Union[Pose, _Mapping]] = ..., confidence: _Optional[float] = ..., image: _Optional[bytes] = ...) -> None: ...
 
 class GroundTruthPose(_message.Message):
     __slots__ = ("node_id", "time_s", "position_m", "orientation")
@@ -253,19 +255,21 @@ class GroundTruthPose(_message.Message):
     def __init__(self, node_id: _Optional[str] = ..., time_s: _Optional[float] = ..., position_m: _Optional[_Union[Vec3, _Mapping]] = ..., orientation: _Optional[_Union[Quaternion, _Mapping]] = ...) -> None: ...
 
 class NodeCheckInStatus(_message.Message):
-    __slots__ = ("node_id", "status", "time_s", "detail")
+    __slots__ = ("node_id", "status", "time_s", "detail", "assigned_tag_id")
     NODE_ID_FIELD_NUMBER: _ClassVar[int]
     STATUS_FIELD_NUMBER: _ClassVar[int]
     TIME_S_FIELD_NUMBER: _ClassVar[int]
     DETAIL_FIELD_NUMBER: _ClassVar[int]
+    ASSIGNED_TAG_ID_FIELD_NUMBER: _ClassVar[int]
     node_id: str
     status: CheckInStatus
     time_s: float
     detail: str
-    def __init__(self, node_id: _Optional[str] = ..., status: _Optional[_Union[CheckInStatus, str]] = ..., time_s: _Optional[float] = ..., detail: _Optional[str] = ...) -> None: ...
+    assigned_tag_id: int
+    def __init__(self, node_id: _Optional[str] = ..., status: _Optional[_Union[CheckInStatus, str]] = ..., time_s: _Optional[float] = ..., detail: _Optional[str] = ..., assigned_tag_id: _Optional[int] = ...) -> None: ...
 
 class CheckInRound(_message.Message):
-    __slots__ = ("round_id", "team_id", "state", "opened_time_s", "closes_time_s", "instruction", "node_statuses")
+    __slots__ = ("round_id", "team_id", "state", "opened_time_s", "closes_time_s", "instruction", "node_statuses", "close_reason")
     ROUND_ID_FIELD_NUMBER: _ClassVar[int]
     TEAM_ID_FIELD_NUMBER: _ClassVar[int]
     STATE_FIELD_NUMBER: _ClassVar[int]
@@ -273,6 +277,7 @@ class CheckInRound(_message.Message):
     CLOSES_TIME_S_FIELD_NUMBER: _ClassVar[int]
     INSTRUCTION_FIELD_NUMBER: _ClassVar[int]
     NODE_STATUSES_FIELD_NUMBER: _ClassVar[int]
+    CLOSE_REASON_FIELD_NUMBER: _ClassVar[int]
     round_id: str
     team_id: str
     state: RoundState
@@ -280,7 +285,8 @@ class CheckInRound(_message.Message):
     closes_time_s: float
     instruction: str
     node_statuses: _containers.RepeatedCompositeFieldContainer[NodeCheckInStatus]
-    def __init__(self, round_id: _Optional[str] = ..., team_id: _Optional[str] = ..., state: _Optional[_Union[RoundState, str]] = ..., opened_time_s: _Optional[float] = ..., closes_time_s: _Optional[float] = ..., instruction: _Optional[str] = ..., node_statuses: _Optional[_Iterable[_Union[NodeCheckInStatus, _Mapping]]] = ...) -> None: ...
+    close_reason: str
+    def __init__(self, round_id: _Optional[str] = ..., team_id: _Optional[str] = ..., state: _Optional[_Union[RoundState, str]] = ..., opened_time_s: _Optional[float] = ..., closes_time_s: _Optional[float] = ..., instruction: _Optional[str] = ..., node_statuses: _Optional[_Iterable[_Union[NodeCheckInStatus, _Mapping]]] = ..., close_reason: _Optional[str] = ...) -> None: ...
 
 class SessionNotice(_message.Message):
     __slots__ = ("kind", "message", "dropped_count", "node_id", "time_s")
