@@ -1,0 +1,85 @@
+"""Validation of incoming contract messages, shared by the MQTT peer exchange and the servers.
+
+Each check raises :class:`~locar.errors.LocarInputError` whose ``field`` is the dotted path of the
+offending field as a client sees it (``vio.position_m.x``, ``range.distance_m``), so a gRPC server can
+answer INVALID_ARGUMENT naming it and an MQTT consumer can count the drop by cause.
+"""
+
+from __future__ import annotations
+
+import math
+
+from locar.errors import LocarInputError
+from locar.transport.topics import check_topic_level
+
+#: Largest |time_s| accepted, s: far beyond any session clock (Unix time is ~1.8e9), small enough that
+#: float64 keeps sub-microsecond resolution.
+MAX_ABS_TIME_S = 1.0e10
+#: Largest |coordinate| accepted, m. VIO frames drift, but not by 100 km.
+MAX_ABS_POSITION_M = 1.0e5
+#: Longest range accepted, m (UWB reaches ~300 m at most; anything longer is garbage).
+MAX_RANGE_M = 1000.0
+QUATERNION_NORM_TOLERANCE = 1e-3
+
+
+def _finite(value: float, field: str, *, bound: float) -> float:
+    if not math.isfinite(value):
+        raise LocarInputError(field, f"must be finite, got {value!r}")
+    if abs(value) > bound:
+        raise LocarInputError(field, f"|{value!r}| exceeds {bound:g}")
+    return value
+
+
+def check_node_id(node_id: str, field: str) -> str:
+    """A node id must be usable as one MQTT topic level (no / + # NUL, not empty, no leading $)."""
+    check_topic_level(node_id, field)
+    if len(node_id) > 128:
+        raise LocarInputError(field, f"is {len(node_id)} characters long; at most 128")
+    return node_id
+
+
+def check_time(value: float, field: str) -> float:
+    return _finite(value, field, bound=MAX_ABS_TIME_S)
+
+
+def check_vec3(vec, field: str, *, bound: float = MAX_ABS_POSITION_M) -> None:
+    for axis in ("x", "y", "z"):
+        _finite(getattr(vec, axis), f"{field}.{axis}", bound=bound)
+
+
+def check_quaternion(quat, field: str) -> None:
+    for axis in ("x", "y", "z", "w"):
+        _finite(getattr(quat, axis), f"{field}.{axis}", bound=1.0 + QUATERNION_NORM_TOLERANCE)
+    norm = math.sqrt(quat.x**2 + quat.y**2 + quat.z**2 + quat.w**2)
+    if abs(norm - 1.0) > QUATERNION_NORM_TOLERANCE:
+        raise LocarInputError(field, f"must be a unit quaternion (x, y, z, w), norm is {norm:.6f}")
+
+
+def check_vio(msg, prefix: str = "vio") -> None:
+    """Validate a ``locar.v1.VioSample`` (node id, time, finite position, unit quaternion)."""
+    check_node_id(msg.node_id, f"{prefix}.node_id")
+    check_time(msg.time_s, f"{prefix}.time_s")
+    if not msg.HasField("position_m"):
+        raise LocarInputError(f"{prefix}.position_m", "is required")
+    check_vec3(msg.position_m, f"{prefix}.position_m")
+    if not msg.HasField("orientation"):
+        raise LocarInputError(f"{prefix}.orientation", "is required")
+    check_quaternion(msg.orientation, f"{prefix}.orientation")
+
+
+def check_range(msg, prefix: str = "range") -> None:
+    """Validate a ``locar.v1.RangeSample`` (two distinct node ids, time, 0 <= distance <= 1 km)."""
+    check_node_id(msg.initiator_id, f"{prefix}.initiator_id")
+    check_node_id(msg.responder_id, f"{prefix}.responder_id")
+    if msg.initiator_id == msg.responder_id:
+        raise LocarInputError(f"{prefix}.responder_id", "equals initiator_id; a range needs two nodes")
+    check_time(msg.time_s, f"{prefix}.time_s")
+    distance = _finite(msg.distance_m, f"{prefix}.distance_m", bound=MAX_RANGE_M)
+    if distance < 0.0:
+        raise LocarInputError(f"{prefix}.distance_m", f"must be >= 0, got {distance!r}")
+    if msg.HasField("rssi_dbm"):
+        _finite(msg.rssi_dbm, f"{prefix}.rssi_dbm", bound=1000.0)
+    if msg.HasField("quality"):
+        q = _finite(msg.quality, f"{prefix}.quality", bound=100.0)
+        if q < 0.0:
+            raise LocarInputError(f"{prefix}.quality", f"must be in 0..100, got {q!r}")

@@ -1,0 +1,68 @@
+"""Validation of incoming VioSample / RangeSample names the offending field."""
+
+import math
+
+import pytest
+
+from locar.errors import LocarInputError
+from locar.transport.validate import check_range, check_vio
+from locar.v1 import types_pb2
+
+
+def good_vio(**over):
+    msg = types_pb2.VioSample(node_id="p1", time_s=1.0, position_m=types_pb2.Vec3(x=1, y=2, z=3),
+                              orientation=types_pb2.Quaternion(x=0, y=0, z=0, w=1))
+    for path, value in over.items():
+        obj = msg
+        *parents, leaf = path.split("__")
+        for p in parents:
+            obj = getattr(obj, p)
+        setattr(obj, leaf, value)
+    return msg
+
+
+def test_good_messages_pass():
+    check_vio(good_vio())
+    check_range(types_pb2.RangeSample(initiator_id="a", responder_id="b", time_s=2.0, distance_m=3.5, quality=80))
+
+
+@pytest.mark.parametrize(
+    ("over", "field"),
+    [
+        ({"position_m__x": math.nan}, "vio.position_m.x"),
+        ({"position_m__z": math.inf}, "vio.position_m.z"),
+        ({"time_s": math.nan}, "vio.time_s"),
+        ({"orientation__w": 0.5}, "vio.orientation"),
+        ({"node_id": "a/b"}, "vio.node_id"),
+        ({"node_id": ""}, "vio.node_id"),
+    ],
+)
+def test_bad_vio_names_the_field(over, field):
+    with pytest.raises(LocarInputError) as info:
+        check_vio(good_vio(**over))
+    assert info.value.field == field
+
+
+def test_missing_submessages_are_reported():
+    with pytest.raises(LocarInputError) as info:
+        check_vio(types_pb2.VioSample(node_id="p", time_s=1.0, orientation=types_pb2.Quaternion(w=1)))
+    assert info.value.field == "vio.position_m"
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "field"),
+    [
+        ({"distance_m": -1.0}, "range.distance_m"),
+        ({"distance_m": math.nan}, "range.distance_m"),
+        ({"distance_m": 5000.0}, "range.distance_m"),
+        ({"responder_id": "a"}, "range.responder_id"),
+        ({"quality": 101.0}, "range.quality"),
+        ({"rssi_dbm": math.inf}, "range.rssi_dbm"),
+    ],
+)
+def test_bad_range_names_the_field(kwargs, field):
+    base = dict(initiator_id="a", responder_id="b", time_s=2.0, distance_m=3.0)
+    base.update(kwargs)
+    with pytest.raises(LocarInputError) as info:
+        check_range(types_pb2.RangeSample(**base))
+    assert info.value.field == field
