@@ -1,0 +1,103 @@
+import json
+
+import numpy as np
+import pytest
+
+from locar.errors import ConfigError
+from locar.groundtruth.tagmap import load_tag_map, parse_tag_map, tag_map_to_dict
+
+SIZE = 0.2
+
+
+def _square(center, right, up, size=SIZE):
+    c, r, u = (np.asarray(v, float) for v in (center, right, up))
+    h = size / 2
+    return [list(c - r * h + u * h), list(c + r * h + u * h), list(c + r * h - u * h), list(c - r * h - u * h)]
+
+
+def test_corner_survey_gives_the_tag_pose():
+    # A tag on a wall facing -x: seen facing it, right is +z, up is +y.
+    tm = parse_tag_map({"tags": [{"id": 4, "corners": _square([1, 2, 3], [0, 0, 1], [0, 1, 0])}]})
+    tag = tm.tags[4]
+    assert tag.size_m == pytest.approx(SIZE)
+    np.testing.assert_allclose(tag.position, [1, 2, 3], atol=1e-12)
+    np.testing.assert_allclose(tag.normal, [-1, 0, 0], atol=1e-12)
+    np.testing.assert_allclose(np.linalg.det(tag.rotation), 1.0)
+
+
+def test_pose_form_and_corner_form_agree(tmp_path):
+    tm = parse_tag_map({"tags": [{"id": 1, "size_m": SIZE, "position": [0, 1, 0], "orientation": [0, 0.7071068, 0, 0.7071068]}]})
+    again = parse_tag_map(tag_map_to_dict(tm))
+    np.testing.assert_allclose(again.tags[1].rotation, tm.tags[1].rotation, atol=1e-6)
+    np.testing.assert_allclose(again.tags[1].position, tm.tags[1].position, atol=1e-9)
+    path = tmp_path / "map.json"
+    path.write_text(json.dumps(tag_map_to_dict(tm)))
+    assert load_tag_map(path).tags[1].size_m == pytest.approx(SIZE)
+
+
+def test_survey_noise_of_millimetres_is_accepted():
+    rng = np.random.default_rng(3)
+    corners = np.asarray(_square([0, 1.5, 0], [1, 0, 0], [0, 1, 0])) + rng.normal(0, 0.002, (4, 3))
+    tm = parse_tag_map({"tags": [{"id": 0, "corners": corners.tolist()}]})
+    assert np.linalg.norm(tm.tags[0].position - [0, 1.5, 0]) < 0.004
+
+
+@pytest.mark.parametrize(
+    ("tag", "key"),
+    [
+        ({"id": 1, "corners": [[0, 0, 0]] * 4}, "tags[0].corners"),
+        ({"id": 1, "corners": [[0, 0, 0], [0.2, 0, 0], [0.2, 0.5, 0], [0, 0.2, 0]]}, "tags[0].corners"),
+        ({"id": 1, "corners": [[0, 0, 0], [0.2, 0, 0], [0.2, 0.2, 0]]}, "tags[0].corners"),
+        ({"id": 1, "corners": _square([0, 0, 0], [1, 0, 0], [0, 1, 0]), "size_m": 0.25}, "tags[0].size_m"),
+        ({"id": 1, "corners": [[0, 0, float("nan")], [0.2, 0, 0], [0.2, 0.2, 0], [0, 0.2, 0]]}, "tags[0].corners[0]"),
+        ({"id": 600, "size_m": 0.2, "position": [0, 0, 0], "orientation": [0, 0, 0, 1]}, "tags[0].id"),
+        ({"id": "7", "size_m": 0.2, "position": [0, 0, 0], "orientation": [0, 0, 0, 1]}, "tags[0].id"),
+        ({"id": 1, "position": [0, 0, 0], "orientation": [0, 0, 0, 1]}, "tags[0].size_m"),
+        ({"id": 1, "size_m": 0.2, "position": [0, 0, 0], "orientation": [0, 0, 0, 2]}, "tags[0].orientation"),
+        ({"id": 1, "size_m": 0.2, "position": [0, 0, 0]}, "tags[0]"),
+        ({"id": 1, "size_m": -1, "position": [0, 0, 0], "orientation": [0, 0, 0, 1]}, "tags[0].size_m"),
+        ({"id": 1, "size": 0.2, "position": [0, 0, 0], "orientation": [0, 0, 0, 1]}, "tags[0].size"),
+    ],
+)
+def test_bad_tags_are_rejected_naming_the_key(tag, key):
+    with pytest.raises(ConfigError) as err:
+        parse_tag_map({"tags": [tag]})
+    assert err.value.key == key
+
+
+def test_duplicate_ids_unknown_family_and_empty_maps_are_rejected():
+    tag = {"id": 1, "size_m": 0.2, "position": [0, 0, 0], "orientation": [0, 0, 0, 1]}
+    with pytest.raises(ConfigError, match="appears twice"):
+        parse_tag_map({"tags": [tag, tag]})
+    with pytest.raises(ConfigError) as err:
+        parse_tag_map({"family": "tag16h5", "tags": [tag]})
+    assert err.value.key == "family"
+    with pytest.raises(ConfigError):
+        parse_tag_map({"tags": []})
+
+
+def test_file_errors_name_the_file(tmp_path):
+    bad = tmp_path / "map.toml"
+    bad.write_text("tags = [ {id = 1")
+    with pytest.raises(ConfigError, match="map.toml"):
+        load_tag_map(bad)
+    with pytest.raises(ConfigError, match="cannot read"):
+        load_tag_map(tmp_path / "missing.toml")
+    other = tmp_path / "map.yaml"
+    other.write_text("")
+    with pytest.raises(ConfigError, match=".toml or .json"):
+        load_tag_map(other)
+
+
+def test_nearest_tag():
+    tm = parse_tag_map(
+        {
+            "default_size_m": 0.2,
+            "tags": [
+                {"id": 1, "position": [0, 1, 0], "orientation": [0, 0, 0, 1]},
+                {"id": 2, "position": [10, 1, 0], "orientation": [0, 0, 0, 1]},
+            ],
+        }
+    )
+    assert tm.nearest(np.array([8.0, 1.0, 2.0])).id == 2
+    assert tm.nearest(np.array([1.0, 5.0, 0.0])).id == 1
