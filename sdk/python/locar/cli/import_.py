@@ -1,0 +1,99 @@
+"""``locar import``: bring public or your own UWB data into the recording format.
+
+    locar import rosbag BAG_DIR --out REC_DIR [--synthesize-vio PRESET] [--seed N] [--node-map BODY=NODE,...]
+    locar import range-table CSV [CSV...] --out PAIRS.csv
+    locar import inspect BAG_DIR
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    sub = parser.add_subparsers(dest="kind", metavar="KIND", required=True)
+    bag = sub.add_parser("rosbag", help="a ROS 2 bag in the TIERS UWB layout -> recording directory")
+    bag.add_argument("bag", type=Path, help="bag directory (holding metadata.yaml) or its .db3 file")
+    bag.add_argument("--out", type=Path, required=True, help="recording directory to write")
+    bag.add_argument(
+        "--synthesize-vio", metavar="PRESET", default=None,
+        help="derive VIO from mocap for nodes without odometry: arkit-typical, poor, none (perfect)",
+    )
+    bag.add_argument("--replace-odometry", action="store_true", help="synthesize VIO even where odometry exists")
+    bag.add_argument("--seed", type=int, default=0, help="seed of the VIO synthesis (default 0)")
+    bag.add_argument(
+        "--node-map", default=None, metavar="BODY=NODE,...",
+        help="explicit mocap body -> UWB node map (default: decided from the data)",
+    )
+    bag.add_argument("--body-pattern", default=r"^turtlebot\d+", help="regex of mocap bodies carrying UWB nodes")
+    bag.add_argument("--name", default=None, help="recording name (default: the bag directory's name)")
+    bag.add_argument("--up-axis", choices=("z", "y"), default="z", help="frame of the written files (default z, as recorded)")
+    table = sub.add_parser("range-table", help="CSV range tables with true distances -> generic pairs CSV")
+    table.add_argument("tables", type=Path, nargs="+")
+    table.add_argument("--out", type=Path, required=True)
+    inspect = sub.add_parser("inspect", help="list a bag's topics and how the importer would use them")
+    inspect.add_argument("bag", type=Path)
+
+
+def _parse_map(text: str | None) -> dict[str, str] | None:
+    from locar.errors import DatasetError
+
+    if not text:
+        return None
+    out = {}
+    for item in text.split(","):
+        body, sep, node = item.partition("=")
+        if not sep or not body.strip() or not node.strip():
+            raise DatasetError(f"--node-map: {item!r} is not BODY=NODE")
+        out[body.strip()] = node.strip()
+    return out
+
+
+def run(args: argparse.Namespace) -> int:
+    if args.kind == "inspect":
+        from locar.datasets import rosbag
+        from locar.datasets.tiers import discover_layout
+
+        for t in rosbag.list_topics(args.bag):
+            print(f"{t.name:60s} {t.msgtype:40s} {t.count}")
+        layout = discover_layout(args.bag)
+        print(f"ranges: {len(layout.ranges)} topics; mocap bodies: {', '.join(sorted(layout.mocap.values()))}; "
+              f"odometry: {', '.join(layout.odometry.values()) or 'none'}")
+        return 0
+    if args.kind == "range-table":
+        from locar.datasets.range_tables import RangePairs, read_range_table, write_range_pairs
+
+        pairs = RangePairs.concat([read_range_table(p) for p in args.tables])
+        write_range_pairs(pairs, args.out)
+        print(f"wrote {len(pairs)} ranges with true distances to {args.out}")
+        return 0
+    from locar.datasets.tiers import import_tiers_bag
+    from locar.io.recording import write_recording
+
+    rec = import_tiers_bag(
+        args.bag,
+        synthesize_vio_preset=args.synthesize_vio,
+        replace_odometry=args.replace_odometry,
+        seed=args.seed,
+        node_map=_parse_map(args.node_map),
+        body_pattern=args.body_pattern,
+        name=args.name,
+    )
+    write_recording(rec, args.out, up_axis=args.up_axis)
+    info = rec.meta["import"]
+    evidence = info["mapping_evidence"]
+    args.out.mkdir(parents=True, exist_ok=True)
+    (args.out / "import_report.json").write_text(json.dumps(info, indent=2, default=str) + "\n")
+    print(f"{rec.name}: {len(rec.nodes)} nodes, {len(rec.ranges)} ranges, {len(rec.vio)} VIO rows, "
+          f"{len(rec.groundtruth)} ground-truth rows, {rec.duration_s:.1f} s -> {args.out}")
+    print(f"node map (from {info['node_map_source']}): "
+          + ", ".join(f"{n}={b}" for n, b in info["mocap_body_of"].items()))
+    print(f"mapping score {evidence['score_m']:.3f} m (name-based: {evidence['named_score_m']}), "
+          f"next best {evidence['margin']:.2f}x worse; per body: "
+          + ", ".join(f"{b}->{m['next_node']} {m['ratio']:.2f}x" for b, m in evidence["body_margins"].items()))
+    print("pair residuals (median, MAD over time, m): " + ", ".join(
+        f"{k} {v['median_m']:+.2f}/{v['mad_m']:.2f}" for k, v in evidence["pair_residuals"].items()))
+    print("VIO: " + ", ".join(f"{n} <- {s}" for n, s in info["vio_source"].items()))
+    return 0

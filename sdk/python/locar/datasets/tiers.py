@@ -1,0 +1,316 @@
+"""Importer for ROS 2 bags in the TIERS UWB layout (University of Turku, MIT-licensed data sets).
+
+Topics are discovered by pattern, so any sequence of the published layout imports, not just one bag:
+
+- ranges: ``/uwb/tof/<I>/<J>/distance`` (``sensor_msgs/msg/Range``, metres); initiator I, responder J.
+  Case 4 publishes every measurement on both ``I/J`` and ``J/I``; such mirrored copies (same value within
+  ``MIRROR_WINDOW_S``) are merged so a filter does not count one measurement twice.
+- ground truth: ``/vrpn_client_node/<body>/pose`` (``geometry_msgs/msg/PoseStamped``, OptiTrack, z up).
+- odometry: ``[/cali]/<robot>/odom`` (``nav_msgs/msg/Odometry``); the calibrated ``/cali`` stream wins.
+
+Robots are matched by the number in their names (``turtlebot1_cap`` <-> ``turtle01``). Which UWB node rides
+which body is decided from the data (:mod:`locar.datasets.mapping`), unless given explicitly. Nodes
+without a mocap body are kept as static peers with ``scored = False``.
+
+Output: an in-memory :class:`locar.io.model.Recording` in the SDK frame (y up), ``source_up_axis = "z"``;
+time zero is the first message (its Unix time is ``meta["import"]["time_origin_unix_s"]``).
+"""
+
+from __future__ import annotations
+
+import logging
+import re
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from locar.datasets import rosbag
+from locar.datasets.frames import robot_poses_to_sdk
+from locar.datasets.mapping import MappingEvidence, Trajectory, verify_mapping
+from locar.datasets.vio_synth import VioErrorModel, sort_poses, synthesize_vio, vio_preset
+from locar.errors import DatasetError
+from locar.io.model import NodeInfo, PoseTable, RangeTable, Recording
+
+log = logging.getLogger(__name__)
+
+RANGE_TOPIC = re.compile(r"^/uwb/tof/(?P<i>[^/]+)/(?P<j>[^/]+)/distance$")
+MOCAP_TOPIC = re.compile(r"^/vrpn_client_node/(?P<body>[^/]+)/pose$")
+ODOM_TOPIC = re.compile(r"^(?P<cali>/cali)?/(?P<robot>[^/]+)/odom$")
+ROBOT_NUMBER = re.compile(r"^turtle(?:bot)?0*(?P<k>\d+)(?:_cap)?$")
+NODE_NUMBER = re.compile(r"^n_?0*(?P<k>\d+)$")
+MIRROR_WINDOW_S = 0.02
+
+
+@dataclass(frozen=True)
+class BagLayout:
+    """Topics of one bag, grouped: ranges (topic -> (initiator, responder)), mocap (topic -> body),
+    odometry (robot number -> topic), plus topics matched by no pattern."""
+
+    ranges: dict[str, tuple[str, str]]
+    mocap: dict[str, str]
+    odometry: dict[int, str]
+    other: list[str] = field(default_factory=list)
+
+
+def robot_number(name: str) -> int | None:
+    m = ROBOT_NUMBER.match(name)
+    return int(m.group("k")) if m else None
+
+
+def discover_layout(path: str | Path) -> BagLayout:
+    """Group a bag's topics by the TIERS patterns; ignores empty topics; raises if it has no range topic."""
+    topics = rosbag.list_topics(path)
+    ranges, mocap, odometry, other = {}, {}, {}, []
+    odom_cali: dict[int, bool] = {}
+    expected = ((RANGE_TOPIC, rosbag.RANGE), (MOCAP_TOPIC, rosbag.POSE_STAMPED), (ODOM_TOPIC, rosbag.ODOMETRY))
+    for t in topics:
+        for pattern, msgtype in expected:
+            if pattern.match(t.name) and t.msgtype != msgtype and t.count:
+                known = "unknown message type" if t.msgtype not in rosbag.known_types() else "message type"
+                raise DatasetError(
+                    f"{path}: topic {t.name} has {known} {t.msgtype!r}; the importer expects {msgtype} "
+                    "on it (convert the topic, or rename it so it is not taken for one)"
+                )
+    for t in topics:
+        if (m := RANGE_TOPIC.match(t.name)) and t.msgtype == rosbag.RANGE:
+            if t.count:
+                ranges[t.name] = (m.group("i"), m.group("j"))
+        elif (m := MOCAP_TOPIC.match(t.name)) and t.msgtype == rosbag.POSE_STAMPED:
+            if t.count:
+                mocap[t.name] = m.group("body")
+        elif (m := ODOM_TOPIC.match(t.name)) and t.msgtype == rosbag.ODOMETRY:
+            k = robot_number(m.group("robot"))
+            cali = bool(m.group("cali"))
+            if t.count and k is not None and (k not in odometry or (cali and not odom_cali[k])):
+                odometry[k] = t.name
+                odom_cali[k] = cali
+        else:
+            other.append(t.name)
+    if not ranges:
+        found = ", ".join(t.name for t in topics[:8]) + (" ..." if len(topics) > 8 else "")
+        raise DatasetError(
+            f"{path}: missing topic: no sensor_msgs/msg/Range topic /uwb/tof/<I>/<J>/distance "
+            f"(the bag has: {found or 'no topics'})"
+        )
+    return BagLayout(ranges, mocap, odometry, other)
+
+
+def _merge_mirrored(
+    t: np.ndarray, i: np.ndarray, j: np.ndarray, z: np.ndarray
+) -> tuple[np.ndarray, int]:
+    """Mask (N,) keeping one copy of measurements published on both I/J and J/I topics."""
+    keep = np.ones(len(t), dtype=bool)
+    dropped = 0
+    lo = np.where(i <= j, i, j)
+    hi = np.where(i <= j, j, i)
+    for a, b in set(zip(lo.tolist(), hi.tolist())):
+        fwd = np.nonzero((i == a) & (j == b))[0]
+        rev = np.nonzero((i == b) & (j == a))[0]
+        if a == b or not len(fwd) or not len(rev):
+            continue
+        # Drop a reverse sample when a forward one has the same value within the window.
+        order = np.argsort(t[fwd])
+        tf, zf = t[fwd][order], z[fwd][order]
+        for k in rev:
+            lo_k = np.searchsorted(tf, t[k] - MIRROR_WINDOW_S)
+            hi_k = np.searchsorted(tf, t[k] + MIRROR_WINDOW_S)
+            if np.any(np.abs(zf[lo_k:hi_k] - z[k]) < 1e-6):
+                keep[k] = False
+                dropped += 1
+    return keep, dropped
+
+
+def _parse_node_map(node_map: dict[str, str] | None, bodies: list[str], nodes: list[str]) -> dict[str, str]:
+    """Validate an explicit body -> node map."""
+    out = {}
+    for body, node in (node_map or {}).items():
+        if body not in bodies:
+            raise DatasetError(f"--node-map: no mocap body {body!r} (bodies: {', '.join(bodies)})")
+        if node not in nodes:
+            raise DatasetError(f"--node-map: no UWB node {node!r} (nodes: {', '.join(nodes)})")
+        out[body] = node
+    if len(set(out.values())) != len(out):
+        raise DatasetError("--node-map: two bodies mapped to the same UWB node")
+    return out
+
+
+def import_tiers_bag(
+    path: str | Path,
+    *,
+    synthesize_vio_preset: str | VioErrorModel | None = None,
+    replace_odometry: bool = False,
+    seed: int = 0,
+    node_map: dict[str, str] | None = None,
+    body_pattern: str = r"^turtlebot\d+",
+    name: str | None = None,
+) -> Recording:
+    """Import one TIERS-layout ROS 2 bag as a y-up :class:`Recording`.
+
+    ``synthesize_vio_preset``: a preset name (see :data:`locar.datasets.vio_synth.VIO_PRESETS`) or model
+    used for mocap-tracked nodes without odometry (all of them with ``replace_odometry``); without it such
+    nodes raise DatasetError. ``seed`` seeds that synthesis. ``node_map``: explicit body -> UWB node map
+    (skips the search, still scored and reported). ``body_pattern``: which mocap bodies carry UWB nodes
+    (others, e.g. chairs, are reported and left out).
+    """
+    path = Path(path)
+    layout = discover_layout(path)
+    topics = sorted(layout.ranges) + sorted(layout.mocap) + sorted(layout.odometry.values())
+    arrays = rosbag.read_topics(path, topics)
+    times, clock = rosbag.source_times(arrays)
+    t0 = min(float(times[t].min()) for t in topics if len(times[t]))
+
+    # Ranges, one table, mirrored duplicates merged, non-physical values dropped.
+    rt, ri, rj, rz = [], [], [], []
+    for topic, (i, j) in sorted(layout.ranges.items()):
+        rt.append(times[topic] - t0)
+        ri.append(np.full(len(times[topic]), i, dtype=object))
+        rj.append(np.full(len(times[topic]), j, dtype=object))
+        rz.append(arrays[topic].values["range"])
+    t_r, i_r, j_r, z_r = map(np.concatenate, (rt, ri, rj, rz))
+    physical = np.isfinite(z_r) & (z_r > 0.0)
+    keep, mirrored = _merge_mirrored(t_r, i_r, j_r, z_r)
+    keep &= physical
+    order = np.argsort(t_r[keep], kind="stable")
+    ranges = RangeTable(
+        t_r[keep][order], i_r[keep][order].astype(object), j_r[keep][order].astype(object), z_r[keep][order]
+    )
+    uwb_nodes = sorted(set(ranges.initiator.tolist()) | set(ranges.responder.tolist()))
+
+    # Mocap bodies that can carry a UWB node.
+    pattern = re.compile(body_pattern)
+    body_topics = {b: t for t, b in layout.mocap.items() if pattern.search(b)}
+    unused_bodies = sorted(b for b in layout.mocap.values() if b not in body_topics)
+    if len(body_topics) < 2:
+        raise DatasetError(
+            f"{path}: missing topic: need at least two /vrpn_client_node/<body>/pose topics matching "
+            f"{body_pattern!r} for ground truth (found: {', '.join(sorted(layout.mocap.values())) or 'none'})"
+        )
+    trajectories = {}
+    for body, topic in body_topics.items():
+        tb = times[topic] - t0
+        order_b = np.argsort(tb, kind="stable")
+        trajectories[body] = Trajectory(tb[order_b], arrays[topic].values["position"][order_b])
+
+    pair_series: dict[tuple[str, str], tuple[np.ndarray, np.ndarray]] = {}
+    lo = np.where(ranges.initiator <= ranges.responder, ranges.initiator, ranges.responder)
+    hi = np.where(ranges.initiator <= ranges.responder, ranges.responder, ranges.initiator)
+    for a, b in sorted(set(zip(lo.tolist(), hi.tolist()))):
+        m = (lo == a) & (hi == b)
+        pair_series[(a, b)] = (ranges.t[m], ranges.range_m[m])
+
+    named = {}
+    by_number = {int(m.group("k")): n for n in uwb_nodes if (m := NODE_NUMBER.match(n))}
+    for body in trajectories:
+        k = robot_number(body)
+        if k is not None and k in by_number:
+            named[body] = by_number[k]
+    explicit = _parse_node_map(node_map, sorted(trajectories), uwb_nodes)
+    evidence = verify_mapping(trajectories, pair_series, named=named or None)
+    if explicit:
+        mapping = explicit
+        log.info("using the explicit node map %s (data prefer %s)", explicit, evidence.mapping)
+    else:
+        mapping = evidence.mapping
+        if evidence.margin < 1.2:
+            log.warning(
+                "%s: the node mapping is weakly determined (next best scores only %.2fx worse); "
+                "check it or pass --node-map", path, evidence.margin,
+            )
+    node_of_body = mapping
+    body_of_node = {n: b for b, n in node_of_body.items()}
+
+    def node_id(uwb: str) -> str:
+        body = body_of_node.get(uwb)
+        return re.sub(r"_cap$", "", body) if body else uwb
+
+    ranges = RangeTable(
+        ranges.t,
+        np.array([node_id(n) for n in ranges.initiator], dtype=object),
+        np.array([node_id(n) for n in ranges.responder], dtype=object),
+        ranges.range_m,
+    )
+
+    # Ground truth, y up, device (camera-like) orientation.
+    gt_t, gt_n, gt_p, gt_q = [], [], [], []
+    for body, topic in sorted(body_topics.items()):
+        if body not in node_of_body:
+            continue
+        p, q = robot_poses_to_sdk(arrays[topic].values["position"], arrays[topic].values["orientation"])
+        gt_t.append(times[topic] - t0)
+        gt_n.append(np.full(len(p), node_id(node_of_body[body]), dtype=object))
+        gt_p.append(p)
+        gt_q.append(q)
+    groundtruth = sort_poses(*map(np.concatenate, (gt_t, gt_n, gt_p, gt_q)))
+
+    # VIO: real odometry where recorded, synthesized otherwise (when asked).
+    vio_t, vio_n, vio_p, vio_q = [], [], [], []
+    vio_source: dict[str, str] = {}
+    need_synth: list[str] = []
+    for body in sorted(node_of_body):
+        nid = node_id(node_of_body[body])
+        k = robot_number(body)
+        topic = layout.odometry.get(k) if k is not None else None
+        if topic is not None and not replace_odometry:
+            p, q = robot_poses_to_sdk(arrays[topic].values["position"], arrays[topic].values["orientation"])
+            tv = times[topic] - t0
+            vio_t.append(tv)
+            vio_n.append(np.full(len(p), nid, dtype=object))
+            vio_p.append(p)
+            vio_q.append(q)
+            vio_source[nid] = topic
+        else:
+            need_synth.append(nid)
+    model = None
+    if need_synth:
+        if synthesize_vio_preset is None:
+            raise DatasetError(
+                f"{path}: no odometry recorded for {', '.join(need_synth)}; pass "
+                "--synthesize-vio PRESET (arkit-typical, poor or none) to derive VIO from the mocap poses"
+            )
+        model = (
+            vio_preset(synthesize_vio_preset)
+            if isinstance(synthesize_vio_preset, str)
+            else synthesize_vio_preset
+        )
+        synth = synthesize_vio(groundtruth, need_synth, model, np.random.default_rng(seed))
+        vio_t.append(synth.t)
+        vio_n.append(synth.node)
+        vio_p.append(synth.position)
+        vio_q.append(synth.orientation)
+        for nid in need_synth:
+            vio_source[nid] = f"synthesized:{synthesize_vio_preset if isinstance(synthesize_vio_preset, str) else 'custom'}"
+    vio = sort_poses(*map(np.concatenate, (vio_t, vio_n, vio_p, vio_q)))
+
+    nodes = []
+    for uwb in uwb_nodes:
+        if uwb in body_of_node:
+            nodes.append(NodeInfo(node_id(uwb), "mobile", None, True))
+        else:
+            nodes.append(NodeInfo(uwb, "static", None, False))
+    import_meta = {
+        "source": str(path),
+        "format": "tiers-ros2-bag",
+        "time_origin_unix_s": t0,
+        "clock": clock,
+        "uwb_node_of": {node_id(n): n for n in uwb_nodes},
+        "mocap_body_of": {node_id(n): b for b, n in node_of_body.items()},
+        "node_map_source": "explicit" if explicit else "data",
+        "mapping_evidence": evidence.to_dict(),
+        "unused_mocap_bodies": unused_bodies,
+        "vio_source": vio_source,
+        "vio_model": None if model is None else model.to_dict(),
+        "seed": seed,
+        "mirrored_ranges_merged": int(mirrored),
+        "nonphysical_ranges_dropped": int((~physical).sum()),
+        "unused_topics": layout.other,
+    }
+    return Recording(
+        name=name or path.name,
+        nodes=tuple(nodes),
+        vio=vio,
+        ranges=ranges,
+        groundtruth=groundtruth,
+        source_up_axis="z",
+        meta={"import": import_meta},
+    )
