@@ -22,36 +22,41 @@ _runtime_version.ValidateProtobufRuntimeVersion(
 _sym_db = _symbol_database.Default()
 
 
+from locar.v1 import envelope_pb2 as locar_dot_v1_dot_envelope__pb2
 from locar.v1 import types_pb2 as locar_dot_v1_dot_types__pb2
 
 
-DESCRIPTOR = _descriptor_pool.Default().AddSerializedFile(b'\n\"locar/v1/groundtruth_service.proto\x12\x08locar.v1\x1a\x14locar/v1/types.proto\"F\n\x0e\x43heckInRequest\x12\x0f\n\x07team_id\x18\x01 \x01(\t\x12#\n\x08\x63heck_in\x18\x02 \x01(\x0b\x32\x11.locar.v1.CheckIn\"\xcf\x01\n\x0f\x43heckInResponse\x12\'\n\x06status\x18\x01 \x01(\x0e\x32\x17.locar.v1.CheckInStatus\x12\x0e\n\x06\x64\x65tail\x18\x02 \x01(\t\x12/\n\x0cground_truth\x18\x03 \x01(\x0b\x32\x19.locar.v1.GroundTruthPose\x12\x10\n\x08round_id\x18\x04 \x01(\t\x12\x0e\n\x06reason\x18\x05 \x01(\t\x12\x1d\n\x15reprojection_error_px\x18\x06 \x01(\x01\x12\x11\n\tambiguous\x18\x07 \x01(\x08\"^\n\x10OpenRoundRequest\x12\x0f\n\x07team_id\x18\x01 \x01(\t\x12\x13\n\x0binstruction\x18\x02 \x01(\t\x12\x12\n\nduration_s\x18\x03 \x01(\x01\x12\x10\n\x08node_ids\x18\x04 \x03(\t\":\n\x11OpenRoundResponse\x12%\n\x05round\x18\x01 \x01(\x0b\x32\x16.locar.v1.CheckInRound\"F\n\x11\x43loseRoundRequest\x12\x0f\n\x07team_id\x18\x01 \x01(\t\x12\x10\n\x08round_id\x18\x02 \x01(\t\x12\x0e\n\x06\x63\x61ncel\x18\x03 \x01(\x08\";\n\x12\x43loseRoundResponse\x12%\n\x05round\x18\x01 \x01(\x0b\x32\x16.locar.v1.CheckInRound\"4\n\x0fGetRoundRequest\x12\x0f\n\x07team_id\x18\x01 \x01(\t\x12\x10\n\x08round_id\x18\x02 \x01(\t\"9\n\x10GetRoundResponse\x12%\n\x05round\x18\x01 \x01(\x0b\x32\x16.locar.v1.CheckInRound\"%\n\x12WatchRoundsRequest\x12\x0f\n\x07team_id\x18\x01 \x01(\t\"<\n\x13WatchRoundsResponse\x12%\n\x05round\x18\x01 \x01(\x0b\x32\x16.locar.v1.CheckInRound2\xf4\x02\n\x12GroundTruthService\x12>\n\x07\x43heckIn\x12\x18.locar.v1.CheckInRequest\x1a\x19.locar.v1.CheckInResponse\x12\x44\n\tOpenRound\x12\x1a.locar.v1.OpenRoundRequest\x1a\x1b.locar.v1.OpenRoundResponse\x12G\n\nCloseRound\x12\x1b.locar.v1.CloseRoundRequest\x1a\x1c.locar.v1.CloseRoundResponse\x12\x41\n\x08GetRound\x12\x19.locar.v1.GetRoundRequest\x1a\x1a.locar.v1.GetRoundResponse\x12L\n\x0bWatchRounds\x12\x1c.locar.v1.WatchRoundsRequest\x1a\x1d.locar.v1.WatchRoundsResponse0\x01\x62\x06proto3')
+DESCRIPTOR = _descriptor_pool.Default().AddSerializedFile(b'\n\"locar/v1/groundtruth_service.proto\x12\x08locar.v1\x1a\x17locar/v1/envelope.proto\x1a\x14locar/v1/types.proto\"F\n\x0e\x43heckInRequest\x12\x0f\n\x07team_id\x18\x01 \x01(\t\x12#\n\x08\x63heck_in\x18\x02 \x01(\x0b\x32\x11.locar.v1.CheckIn\"\xcf\x01\n\x0f\x43heckInResponse\x12\'\n\x06status\x18\x01 \x01(\x0e\x32\x17.locar.v1.CheckInStatus\x12\x0e\n\x06\x64\x65tail\x18\x02 \x01(\t\x12/\n\x0cground_truth\x18\x03 \x01(\x0b\x32\x19.locar.v1.GroundTruthPose\x12\x10\n\x08round_id\x18\x04 \x01(\t\x12\x0e\n\x06reason\x18\x05 \x01(\t\x12\x1d\n\x15reprojection_error_px\x18\x06 \x01(\x01\x12\x11\n\tambiguous\x18\x07 \x01(\x08\"^\n\x10OpenRoundRequest\x12\x0f\n\x07team_id\x18\x01 \x01(\t\x12\x13\n\x0binstruction\x18\x02 \x01(\t\x12\x12\n\nduration_s\x18\x03 \x01(\x01\x12\x10\n\x08node_ids\x18\x04 \x03(\t\":\n\x11OpenRoundResponse\x12%\n\x05round\x18\x01 \x01(\x0b\x32\x16.locar.v1.CheckInRound\"F\n\x11\x43loseRoundRequest\x12\x0f\n\x07team_id\x18\x01 \x01(\t\x12\x10\n\x08round_id\x18\x02 \x01(\t\x12\x0e\n\x06\x63\x61ncel\x18\x03 \x01(\x08\";\n\x12\x43loseRoundResponse\x12%\n\x05round\x18\x01 \x01(\x0b\x32\x16.locar.v1.CheckInRound\"4\n\x0fGetRoundRequest\x12\x0f\n\x07team_id\x18\x01 \x01(\t\x12\x10\n\x08round_id\x18\x02 \x01(\t\"9\n\x10GetRoundResponse\x12%\n\x05round\x18\x01 \x01(\x0b\x32\x16.locar.v1.CheckInRound\"%\n\x12WatchRoundsRequest\x12\x0f\n\x07team_id\x18\x01 \x01(\t\"<\n\x13WatchRoundsResponse\x12%\n\x05round\x18\x01 \x01(\x0b\x32\x16.locar.v1.CheckInRound\"L\n\x13LogTelemetryRequest\x12\x0f\n\x07team_id\x18\x01 \x01(\t\x12$\n\x08\x65nvelope\x18\x02 \x01(\x0b\x32\x12.locar.v1.Envelope\"C\n\x14LogTelemetryResponse\x12\x14\n\x0clogged_count\x18\x01 \x01(\x04\x12\x15\n\rdropped_count\x18\x02 \x01(\x04\x32\xc5\x03\n\x12GroundTruthService\x12>\n\x07\x43heckIn\x12\x18.locar.v1.CheckInRequest\x1a\x19.locar.v1.CheckInResponse\x12\x44\n\tOpenRound\x12\x1a.locar.v1.OpenRoundRequest\x1a\x1b.locar.v1.OpenRoundResponse\x12G\n\nCloseRound\x12\x1b.locar.v1.CloseRoundRequest\x1a\x1c.locar.v1.CloseRoundResponse\x12\x41\n\x08GetRound\x12\x19.locar.v1.GetRoundRequest\x1a\x1a.locar.v1.GetRoundResponse\x12L\n\x0bWatchRounds\x12\x1c.locar.v1.WatchRoundsRequest\x1a\x1d.locar.v1.WatchRoundsResponse0\x01\x12O\n\x0cLogTelemetry\x12\x1d.locar.v1.LogTelemetryRequest\x1a\x1e.locar.v1.LogTelemetryResponse(\x01\x62\x06proto3')
 
 _globals = globals()
 _builder.BuildMessageAndEnumDescriptors(DESCRIPTOR, _globals)
 _builder.BuildTopDescriptorsAndMessages(DESCRIPTOR, 'locar.v1.groundtruth_service_pb2', _globals)
 if not _descriptor._USE_C_DESCRIPTORS:
   DESCRIPTOR._loaded_options = None
-  _globals['_CHECKINREQUEST']._serialized_start=70
-  _globals['_CHECKINREQUEST']._serialized_end=140
-  _globals['_CHECKINRESPONSE']._serialized_start=143
-  _globals['_CHECKINRESPONSE']._serialized_end=350
-  _globals['_OPENROUNDREQUEST']._serialized_start=352
-  _globals['_OPENROUNDREQUEST']._serialized_end=446
-  _globals['_OPENROUNDRESPONSE']._serialized_start=448
-  _globals['_OPENROUNDRESPONSE']._serialized_end=506
-  _globals['_CLOSEROUNDREQUEST']._serialized_start=508
-  _globals['_CLOSEROUNDREQUEST']._serialized_end=578
-  _globals['_CLOSEROUNDRESPONSE']._serialized_start=580
-  _globals['_CLOSEROUNDRESPONSE']._serialized_end=639
-  _globals['_GETROUNDREQUEST']._serialized_start=641
-  _globals['_GETROUNDREQUEST']._serialized_end=693
-  _globals['_GETROUNDRESPONSE']._serialized_start=695
-  _globals['_GETROUNDRESPONSE']._serialized_end=752
-  _globals['_WATCHROUNDSREQUEST']._serialized_start=754
-  _globals['_WATCHROUNDSREQUEST']._serialized_end=791
-  _globals['_WATCHROUNDSRESPONSE']._serialized_start=793
-  _globals['_WATCHROUNDSRESPONSE']._serialized_end=853
-  _globals['_GROUNDTRUTHSERVICE']._serialized_start=856
-  _globals['_GROUNDTRUTHSERVICE']._serialized_end=1228
+  _globals['_CHECKINREQUEST']._serialized_start=95
+  _globals['_CHECKINREQUEST']._serialized_end=165
+  _globals['_CHECKINRESPONSE']._serialized_start=168
+  _globals['_CHECKINRESPONSE']._serialized_end=375
+  _globals['_OPENROUNDREQUEST']._serialized_start=377
+  _globals['_OPENROUNDREQUEST']._serialized_end=471
+  _globals['_OPENROUNDRESPONSE']._serialized_start=473
+  _globals['_OPENROUNDRESPONSE']._serialized_end=531
+  _globals['_CLOSEROUNDREQUEST']._serialized_start=533
+  _globals['_CLOSEROUNDREQUEST']._serialized_end=603
+  _globals['_CLOSEROUNDRESPONSE']._serialized_start=605
+  _globals['_CLOSEROUNDRESPONSE']._serialized_end=664
+  _globals['_GETROUNDREQUEST']._serialized_start=666
+  _globals['_GETROUNDREQUEST']._serialized_end=718
+  _globals['_GETROUNDRESPONSE']._serialized_start=720
+  _globals['_GETROUNDRESPONSE']._serialized_end=777
+  _globals['_WATCHROUNDSREQUEST']._serialized_start=779
+  _globals['_WATCHROUNDSREQUEST']._serialized_end=816
+  _globals['_WATCHROUNDSRESPONSE']._serialized_start=818
+  _globals['_WATCHROUNDSRESPONSE']._serialized_end=878
+  _globals['_LOGTELEMETRYREQUEST']._serialized_start=880
+  _globals['_LOGTELEMETRYREQUEST']._serialized_end=956
+  _globals['_LOGTELEMETRYRESPONSE']._serialized_start=958
+  _globals['_LOGTELEMETRYRESPONSE']._serialized_end=1025
+  _globals['_GROUNDTRUTHSERVICE']._serialized_start=1028
+  _globals['_GROUNDTRUTHSERVICE']._serialized_end=1481
 # @@protoc_insertion_point(module_scope)

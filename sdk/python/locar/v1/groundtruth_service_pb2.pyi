@@ -1,3 +1,4 @@
+from locar.v1 import envelope_pb2 as _envelope_pb2
 from locar.v1 import types_pb2 as _types_pb2
 from google.protobuf.internal import containers as _containers
 from google.protobuf import descriptor as _descriptor
@@ -92,3 +93,19 @@ class WatchRoundsResponse(_message.Message):
     ROUND_FIELD_NUMBER: _ClassVar[int]
     round: _types_pb2.CheckInRound
     def __init__(self, round: _Optional[_Union[_types_pb2.CheckInRound, _Mapping]] = ...) -> None: ...
+
+class LogTelemetryRequest(_message.Message):
+    __slots__ = ("team_id", "envelope")
+    TEAM_ID_FIELD_NUMBER: _ClassVar[int]
+    ENVELOPE_FIELD_NUMBER: _ClassVar[int]
+    team_id: str
+    envelope: _envelope_pb2.Envelope
+    def __init__(self, team_id: _Optional[str] = ..., envelope: _Optional[_Union[_envelope_pb2.Envelope, _Mapping]] = ...) -> None: ...
+
+class LogTelemetryResponse(_message.Message):
+    __slots__ = ("logged_count", "dropped_count")
+    LOGGED_COUNT_FIELD_NUMBER: _ClassVar[int]
+    DROPPED_COUNT_FIELD_NUMBER: _ClassVar[int]
+    logged_count: int
+    dropped_count: int
+    def __init__(self, logged_count: _Optional[int] = ..., dropped_count: _Optional[int] = ...) -> None: ...

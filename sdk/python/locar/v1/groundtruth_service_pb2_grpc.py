@@ -59,6 +59,11 @@ class GroundTruthServiceStub:
                 request_serializer=locar_dot_v1_dot_groundtruth__service__pb2.WatchRoundsRequest.SerializeToString,
                 response_deserializer=locar_dot_v1_dot_groundtruth__service__pb2.WatchRoundsResponse.FromString,
                 _registered_method=True)
+        self.LogTelemetry = channel.stream_unary(
+                '/locar.v1.GroundTruthService/LogTelemetry',
+                request_serializer=locar_dot_v1_dot_groundtruth__service__pb2.LogTelemetryRequest.SerializeToString,
+                response_deserializer=locar_dot_v1_dot_groundtruth__service__pb2.LogTelemetryResponse.FromString,
+                _registered_method=True)
 
 
 class GroundTruthServiceServicer:
@@ -99,6 +104,14 @@ class GroundTruthServiceServicer:
         context.set_details('Method not implemented!')
         raise NotImplementedError('Method not implemented!')
 
+    def LogTelemetry(self, request_iterator, context):
+        """Telemetry to log into the session recording (VIO samples, ranges, estimates, announcements),
+        for clients that do not publish on MQTT. Invalid envelopes are dropped and counted, not fatal.
+        """
+        context.set_code(grpc.StatusCode.UNIMPLEMENTED)
+        context.set_details('Method not implemented!')
+        raise NotImplementedError('Method not implemented!')
+
 
 def add_GroundTruthServiceServicer_to_server(servicer, server):
     rpc_method_handlers = {
@@ -126,6 +139,11 @@ def add_GroundTruthServiceServicer_to_server(servicer, server):
                     servicer.WatchRounds,
                     request_deserializer=locar_dot_v1_dot_groundtruth__service__pb2.WatchRoundsRequest.FromString,
                     response_serializer=locar_dot_v1_dot_groundtruth__service__pb2.WatchRoundsResponse.SerializeToString,
+            ),
+            'LogTelemetry': grpc.stream_unary_rpc_method_handler(
+                    servicer.LogTelemetry,
+                    request_deserializer=locar_dot_v1_dot_groundtruth__service__pb2.LogTelemetryRequest.FromString,
+                    response_serializer=locar_dot_v1_dot_groundtruth__service__pb2.LogTelemetryResponse.SerializeToString,
             ),
     }
     generic_handler = grpc.method_handlers_generic_handler(
@@ -263,6 +281,33 @@ class GroundTruthService:
             '/locar.v1.GroundTruthService/WatchRounds',
             locar_dot_v1_dot_groundtruth__service__pb2.WatchRoundsRequest.SerializeToString,
             locar_dot_v1_dot_groundtruth__service__pb2.WatchRoundsResponse.FromString,
+            options,
+            channel_credentials,
+            insecure,
+            call_credentials,
+            compression,
+            wait_for_ready,
+            timeout,
+            metadata,
+            _registered_method=True)
+
+    @staticmethod
+    def LogTelemetry(request_iterator,
+            target,
+            options=(),
+            channel_credentials=None,
+            call_credentials=None,
+            insecure=False,
+            compression=None,
+            wait_for_ready=None,
+            timeout=None,
+            metadata=None):
+        return grpc.experimental.stream_unary(
+            request_iterator,
+            target,
+            '/locar.v1.GroundTruthService/LogTelemetry',
+            locar_dot_v1_dot_groundtruth__service__pb2.LogTelemetryRequest.SerializeToString,
+            locar_dot_v1_dot_groundtruth__service__pb2.LogTelemetryResponse.FromString,
             options,
             channel_credentials,
             insecure,
