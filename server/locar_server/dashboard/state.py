@@ -1,0 +1,212 @@
+"""What the dashboard shows, folded from the team's messages. Pure: no I/O, time passed in.
+
+Positions are drawn in the chosen display's VIO frame (where its filter's estimates live). Ground
+truth arrives in the building frame; once the display itself has a check-in, the pose pair (its
+ground-truth pose, its VIO pose at that time) gives the building -> display-VIO transform (a yaw and
+a translation, both frames being gravity-aligned), and every teammate's ground truth is drawn in the
+display's frame beside its estimate.
+"""
+
+from __future__ import annotations
+
+import bisect
+import math
+import threading
+from collections import defaultdict, deque
+from dataclasses import dataclass, field
+
+import numpy as np
+
+RATE_WINDOW_S = 5.0
+
+
+def _yaw_of(q) -> float:
+    """Heading (rotation about +y) of a quaternion (x, y, z, w): the angle of its rotated -z axis."""
+    x, y, z, w = q
+    # rotated forward axis f = R @ (0, 0, -1)
+    fx = -(2 * (x * z + w * y))
+    fz = -(1 - 2 * (x * x + y * y))
+    return math.atan2(-fx, -fz)
+
+
+@dataclass
+class _Node:
+    kind: str = "mobile"
+    online: bool | None = None
+    vio_times: deque = field(default_factory=lambda: deque(maxlen=2000))
+    vio_t: list = field(default_factory=list)  # for looking up the VIO pose at a check-in time
+    vio_p: list = field(default_factory=list)
+    vio_yaw: list = field(default_factory=list)
+    range_times: deque = field(default_factory=lambda: deque(maxlen=2000))
+
+
+class DashboardState:
+    """Thread-safe accumulator; :meth:`snapshot` returns plain JSON-able dicts."""
+
+    def __init__(self, team: str, *, floor_height_m: float = 4.0, vio_history: int = 20_000) -> None:
+        self.team = team
+        self.floor_height_m = floor_height_m
+        self._vio_history = vio_history
+        self._lock = threading.Lock()
+        self._nodes: dict[str, _Node] = defaultdict(_Node)
+        self._estimates: dict[str, dict[str, dict]] = defaultdict(dict)  # display -> target -> estimate
+        self._groundtruth: dict[str, dict] = {}  # node -> latest pose (building frame)
+        self._rounds: dict[str, dict] = {}
+        self._latest_time = 0.0
+        self.version = 0  # bumps on every change: lets the web layer skip unchanged pushes
+        self.ignored = 0
+
+    # -- ingestion ------------------------------------------------------------------------------------
+    def ingest(self, envelope) -> None:
+        kind = envelope.WhichOneof("payload")
+        handler = getattr(self, f"_on_{kind}", None)
+        if handler is None:
+            self.ignored += 1
+            return
+        with self._lock:
+            handler(getattr(envelope, kind))
+            self.version += 1
+
+    def _touch(self, t: float) -> None:
+        if math.isfinite(t):
+            self._latest_time = max(self._latest_time, t)
+
+    def _on_vio(self, m) -> None:
+        node = self._nodes[m.node_id]
+        node.vio_times.append(m.time_s)
+        if not node.vio_t or m.time_s > node.vio_t[-1]:
+            o = m.orientation
+            node.vio_t.append(m.time_s)
+            node.vio_p.append((m.position_m.x, m.position_m.y, m.position_m.z))
+            node.vio_yaw.append(_yaw_of((o.x, o.y, o.z, o.w)))
+            if len(node.vio_t) > self._vio_history:
+                cut = len(node.vio_t) // 2
+                del node.vio_t[:cut], node.vio_p[:cut], node.vio_yaw[:cut]
+        self._touch(m.time_s)
+
+    def _on_range(self, m) -> None:
+        for n in (m.initiator_id, m.responder_id):
+            self._nodes[n].range_times.append(m.time_s)
+        self._touch(m.time_s)
+
+    def _on_estimate(self, m) -> None:
+        cov = list(m.position_covariance_m2)
+        sigma = math.sqrt(max(0.0, (cov[0] + cov[4] + cov[8]) / 3.0)) if len(cov) == 9 else None
+        self._estimates[m.display_id][m.target_id] = {
+            "x": m.position_m.x, "y": m.position_m.y, "z": m.position_m.z,
+            "sigma_m": sigma, "converged": m.converged, "time_s": m.time_s,
+        }
+        self._nodes[m.display_id]
+        self._nodes[m.target_id]
+        self._touch(m.time_s)
+
+    def _on_estimate_batch(self, batch) -> None:
+        for e in batch.estimates:
+            self._on_estimate(e)
+
+    def _on_announcement(self, m) -> None:
+        from locar.v1 import types_pb2
+
+        self._nodes[m.node_id].kind = types_pb2.NodeKind.Name(m.kind).removeprefix("NODE_KIND_").lower()
+
+    def _on_notice(self, m) -> None:
+        # the transport's retained status: PEER_JOINED = online, PEER_LEFT = offline (last will)
+        from locar.v1 import types_pb2
+
+        if m.node_id and m.kind in (types_pb2.NOTICE_KIND_PEER_JOINED, types_pb2.NOTICE_KIND_PEER_LEFT):
+            self._nodes[m.node_id].online = m.kind == types_pb2.NOTICE_KIND_PEER_JOINED
+
+    def _on_ground_truth(self, m) -> None:
+        o = m.orientation
+        self._groundtruth[m.node_id] = {
+            "time_s": m.time_s,
+            "p": (m.position_m.x, m.position_m.y, m.position_m.z),
+            "yaw": _yaw_of((o.x, o.y, o.z, o.w)),
+        }
+        self._nodes[m.node_id]
+        self._touch(m.time_s)
+
+    def _on_check_in_round(self, m) -> None:
+        from locar.v1 import types_pb2
+
+        self._rounds[m.round_id] = {
+            "round_id": m.round_id,
+            "state": types_pb2.RoundState.Name(m.state).removeprefix("ROUND_STATE_").lower(),
+            "instruction": m.instruction,
+            "opened_time_s": m.opened_time_s,
+            "closes_time_s": m.closes_time_s,
+            "nodes": [
+                {"node_id": s.node_id, "status": types_pb2.CheckInStatus.Name(s.status).removeprefix("CHECK_IN_STATUS_").lower(), "detail": s.detail}
+                for s in m.node_statuses
+            ],
+        }
+
+    # -- views ----------------------------------------------------------------------------------------
+    def _vio_at(self, node: _Node, t: float):
+        if not node.vio_t:
+            return None
+        i = bisect.bisect_left(node.vio_t, t)
+        i = min(max(i, 0), len(node.vio_t) - 1)
+        if i > 0 and abs(node.vio_t[i - 1] - t) < abs(node.vio_t[i] - t):
+            i -= 1
+        if abs(node.vio_t[i] - t) > 0.5:
+            return None
+        return np.array(node.vio_p[i]), node.vio_yaw[i]
+
+    def _building_to_display(self, display: str):
+        """(yaw, translation) mapping building-frame points into the display's VIO frame, or None."""
+        gt = self._groundtruth.get(display)
+        if gt is None:
+            return None
+        vio = self._vio_at(self._nodes[display], gt["time_s"])
+        if vio is None:
+            return None
+        p_vio, yaw_vio = vio
+        yaw = yaw_vio - gt["yaw"]
+        c, s = math.cos(yaw), math.sin(yaw)
+        rot = np.array([[c, 0, s], [0, 1, 0], [-s, 0, c]])
+        return rot, p_vio - rot @ np.array(gt["p"])
+
+    def _floor(self, y: float) -> int:
+        return int(math.floor((y + 0.5 * self.floor_height_m) / self.floor_height_m))
+
+    def snapshot(self, display: str | None = None, *, now_s: float | None = None) -> dict:
+        with self._lock:
+            now = self._latest_time if now_s is None else now_s
+            displays = sorted(self._estimates)
+            if display is None and displays:
+                display = displays[0]
+            nodes = []
+            for node_id in sorted(self._nodes):
+                n = self._nodes[node_id]
+                vio_hz = sum(1 for t in n.vio_times if now - t <= RATE_WINDOW_S) / RATE_WINDOW_S
+                range_hz = sum(1 for t in n.range_times if now - t <= RATE_WINDOW_S) / RATE_WINDOW_S
+                last_vio = n.vio_times[-1] if n.vio_times else None
+                nodes.append({
+                    "id": node_id, "kind": n.kind, "online": n.online,
+                    "vio_hz": round(vio_hz, 1), "range_hz": round(range_hz, 1),
+                    "last_vio_age_s": None if last_vio is None else round(max(0.0, now - last_vio), 2),
+                })
+            positions = []
+            if display is not None:
+                own = self._nodes[display]
+                if own.vio_p:
+                    x, y, z = own.vio_p[-1]
+                    positions.append({"id": display, "x": x, "y": y, "z": z, "floor": self._floor(y), "sigma_m": 0.0, "converged": True, "is_display": True})
+                for target, e in sorted(self._estimates.get(display, {}).items()):
+                    positions.append({"id": target, **{k: e[k] for k in ("x", "y", "z", "sigma_m", "converged")},
+                                      "floor": self._floor(e["y"]), "is_display": False, "age_s": round(max(0.0, now - e["time_s"]), 2)})
+            groundtruth = []
+            transform = None if display is None else self._building_to_display(display)
+            if transform is not None:
+                rot, trans = transform
+                for node_id, gt in sorted(self._groundtruth.items()):
+                    p = rot @ np.array(gt["p"]) + trans
+                    groundtruth.append({"id": node_id, "x": float(p[0]), "y": float(p[1]), "z": float(p[2]), "floor": self._floor(float(p[1])), "time_s": gt["time_s"]})
+            rounds = sorted(self._rounds.values(), key=lambda r: r["opened_time_s"])
+            return {
+                "team": self.team, "display": display, "displays": displays, "time_s": now,
+                "floor_height_m": self.floor_height_m, "nodes": nodes, "positions": positions,
+                "groundtruth": groundtruth, "groundtruth_aligned": transform is not None,
+                "round": rounds[-1] if rounds else None, "version": self.version,
+            }
