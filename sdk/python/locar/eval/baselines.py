@@ -1,0 +1,423 @@
+"""The paper's two baselines (design.md 3.4): ``vio-only`` and ``oracle``.
+
+Both are *absolute* methods: each node is placed in the world frame, and the relative pose of a target
+follows from the two absolute estimates (target position in the display's estimated camera frame).
+
+- ``vio-only``: dead reckoning. Each node's VIO is aligned to the world once, with its ground-truth pose
+  at its first instant t0 (position + yaw; VIO is gravity-aligned so pitch/roll need no alignment), and then
+  follows its VIO alone. Static tags do not move, so their known start pose stays exact.
+- ``oracle``: UWB-VIO with fixed beacons at known positions. Each mobile node runs a particle filter over
+  its world pose ``(x, y, z, theta)`` (theta = yaw of its VIO frame in the world) driven by its VIO motion
+  and corrected by its ranges to beacons; built from the estimator's own models in :mod:`locar.core`.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+
+import numpy as np
+
+from locar.eval.geometry import Trajectory, quat_to_matrix, trajectories, yaw_matrix, yaw_of_matrix
+from locar.eval.methods import EvalContext, MethodRun
+from locar.eval.plan import EvalPlan
+from locar.io.model import Recording
+
+log = logging.getLogger(__name__)
+
+
+def align_vio_to_world(vio: Trajectory, gt: Trajectory) -> tuple[float, float, np.ndarray, np.ndarray] | None:
+    """The rigid alignment of a VIO track to the world at the first instant both exist.
+
+    Returns ``(t0, yaw, vio_position_t0 (3,), world_position_t0 (3,))`` such that
+    ``world(t) = R_y(yaw) (vio(t) - vio_position_t0) + world_position_t0`` and
+    ``R_world(t) = R_y(yaw) R_vio(t)``; None when the two never overlap.
+    """
+    if len(vio) == 0 or len(gt) == 0:
+        return None
+    candidates = gt.t[(gt.t >= vio.start) & (gt.t <= vio.end)]
+    if candidates.size == 0:
+        return None
+    t0 = float(candidates[0])
+    p_vio, q_vio = vio.at(np.array([t0]))
+    p_gt, q_gt = gt.at(np.array([t0]))
+    r_rel = quat_to_matrix(q_gt[0]) @ quat_to_matrix(q_vio[0]).T
+    return t0, float(yaw_of_matrix(r_rel)), p_vio[0], p_gt[0]
+
+
+def dead_reckon(vio: Trajectory, alignment, times: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """World poses (M, 3) and rotation matrices (M, 3, 3) of an aligned VIO track at ``times`` (M,);
+    NaN outside the VIO span."""
+    _, yaw, p_vio0, p_world0 = alignment
+    pos, quat = vio.at(times)
+    r_yaw = yaw_matrix(yaw)
+    world_pos = (pos - p_vio0) @ r_yaw.T + p_world0
+    rot = np.full((times.size, 3, 3), np.nan)
+    ok = np.all(np.isfinite(quat), axis=1)
+    if ok.any():
+        rot[ok] = r_yaw @ quat_to_matrix(quat[ok])
+    return world_pos, rot
+
+
+def _camera_frame_from_rotations(d_pos: np.ndarray, d_rot: np.ndarray, g_pos: np.ndarray) -> np.ndarray:
+    return np.einsum("nji,nj->ni", d_rot, g_pos - d_pos)
+
+
+def run_vio_only(recording: Recording, plan: EvalPlan, context: EvalContext) -> MethodRun:
+    """Dead-reckoning baseline (see the module docstring)."""
+    started = time.process_time()
+    vio = trajectories(recording.vio)
+    gt = trajectories(recording.groundtruth)
+    kinds = {n.id: n.kind for n in recording.nodes}
+    alignment = {}
+    for node in vio:
+        if node in gt:
+            alignment[node] = align_vio_to_world(vio[node], gt[node])
+    est = np.full((len(plan), 3), np.nan)
+    world: dict[str, tuple[np.ndarray, np.ndarray]] = {}
+    for node in set(plan.display.tolist()) | set(plan.target.tolist()):
+        rows = np.flatnonzero((plan.display == node) | (plan.target == node))
+        if kinds.get(node) == "static":
+            world[node] = (plan.target_position[rows], np.full((rows.size, 3, 3), np.nan))
+        elif alignment.get(node) is not None:
+            world[node] = dead_reckon(vio[node], alignment[node], plan.t[rows])
+        else:
+            continue
+        world[node] = (rows, *world[node])  # type: ignore[assignment]
+    notes = []
+    for d in plan.displays:
+        if d not in world:
+            notes.append(f"display {d} has no VIO overlapping its ground truth: not estimated")
+            continue
+        rows = plan.rows_of(d)
+        d_rows, d_pos_all, d_rot_all = world[d]  # type: ignore[misc]
+        for g in sorted(set(plan.target[rows].tolist())):
+            if g not in world:
+                continue
+            sub = rows[plan.target[rows] == g]
+            g_rows, g_pos_all, _ = world[g]  # type: ignore[misc]
+            d_sel = np.searchsorted(d_rows, sub)
+            g_sel = np.searchsorted(g_rows, sub)
+            est[sub] = _camera_frame_from_rotations(d_pos_all[d_sel], d_rot_all[d_sel], g_pos_all[g_sel])
+    displays = plan.displays
+    session = recording.duration_s * max(len(displays), 1)
+    return MethodRun(est, time.process_time() - started, session, tuple(notes))
+
+
+# ---------------------------------------------------------------------------------------------- oracle
+
+ORACLE_PARTICLES = 2000
+# Consecutive range updates whose best particle explains the range this badly (log-likelihood) before the
+# oracle re-initializes a node from the current range shell (it lost track, e.g. after a VIO jump).
+ORACLE_LOST_LOGLIK = -12.0
+ORACLE_LOST_UPDATES = 8
+# ...or when the weighted-mean pose explains the recent ranges this badly: median |residual| (m) over the
+# last ORACLE_CHECK_RANGES ranges (a wrong-heading mode that NLOS tolerance would otherwise keep alive).
+ORACLE_LOST_MEDIAN_M = 0.75
+ORACLE_CHECK_RANGES = 30
+# Initialization: a least-squares fix from ranges to this many distinct anchors within the window (s).
+ORACLE_INIT_ANCHORS = 4
+ORACLE_INIT_WINDOW_S = 3.0
+
+
+def trilaterate(anchors: np.ndarray, ranges: np.ndarray, iterations: int = 15) -> np.ndarray:
+    """Least-squares position (3,) from anchors (R, 3) m and ranges (R,) m.
+
+    Gauss-Newton started at the anchors' centroid lowered by 1 m (a planar anchor set then resolves below
+    its plane, where hand-held devices are). Robust to NLOS: while more than four ranges remain and one reads
+    over 0.5 m longer than the fit, the worst such range is dropped and the fit repeated (walls only ever
+    add distance)."""
+    anchors = np.asarray(anchors, dtype=float)
+    ranges = np.asarray(ranges, dtype=float)
+    keep = np.ones(ranges.size, dtype=bool)
+    while True:
+        x = _gauss_newton(anchors[keep], ranges[keep], iterations)
+        res = ranges - np.linalg.norm(anchors - x, axis=1)
+        res[~keep] = -np.inf
+        worst = int(np.argmax(res))
+        if keep.sum() <= 4 or res[worst] <= 0.5:
+            return x
+        keep[worst] = False
+
+
+def _gauss_newton(anchors: np.ndarray, ranges: np.ndarray, iterations: int) -> np.ndarray:
+    x = anchors.mean(axis=0) - np.array([0.0, 1.0, 0.0])
+    for _ in range(iterations):
+        diff = x - anchors
+        dist = np.maximum(np.linalg.norm(diff, axis=1), 1e-6)
+        res = dist - ranges
+        jac = diff / dist[:, None]
+        step, *_ = np.linalg.lstsq(jac.T @ jac + 1e-6 * np.eye(3), jac.T @ res, rcond=None)
+        x = x - step
+        if np.linalg.norm(step) < 1e-4:
+            break
+    return x
+
+
+class _WorldPoseFilter:
+    """Particle filter over one node's world pose ``(x, y, z, theta, bias)`` from the estimator's models:
+    :class:`locar.core.motion.NodeTrack` accumulates the node's VIO, ``move_target_particles`` moves the
+    particles (theta = yaw of the node's anchored VIO frame in the world), the configured range likelihood
+    weighs ranges to anchors with known positions, and the core's systematic resampling + roughening keep
+    the set healthy. ``static`` nodes do not move (and have no frame)."""
+
+    def __init__(self, config, n: int, rng: np.random.Generator, static: bool = False) -> None:
+        from locar.core.motion import NodeTrack
+        from locar.core.range_models import build_range_likelihood
+        from locar.core.resampling import resampling_scheme, uniforms_needed
+
+        self.config = config
+        self.n = n
+        self.rng = rng
+        self.static = static
+        self.likelihood = build_range_likelihood(config)
+        self.scheme = resampling_scheme(config.resampling)
+        self.n_uniforms = uniforms_needed(self.scheme, n)
+        self.track = None if static else NodeTrack(
+            max_speed=config.vio_max_speed_mps, min_jump=config.vio_reset_min_jump_m,
+            loss_speed=config.tracking_loss_speed_mps, extrapolation_max_s=config.extrapolation_max_s,
+        )
+        self.buffer: list[tuple[float, np.ndarray, float]] = []
+        self.parts: np.ndarray | None = None
+        self.logw = np.full((1, n), -np.log(n))
+        self.lost = 0
+        self.resets = 0
+        self.recent_residuals: list[float] = []
+        self.tempering: dict[tuple, object] = {}
+        self.path_since_anchor: dict[tuple, float] = {}
+
+    @property
+    def initialized(self) -> bool:
+        return self.parts is not None
+
+    def add_vio(self, t: float, position, orientation) -> None:
+        if self.track is not None:
+            self.track.add(t, np.asarray(position, dtype=float), np.asarray(orientation, dtype=float), True)
+
+    def _initialize(self, t: float) -> bool:
+        """Place the particles from the buffered ranges: a least-squares fix from ranges to at least
+        ``ORACLE_INIT_ANCHORS`` distinct anchors inside the buffer window (theta uniform), else nothing yet.
+        Returns True when initialized."""
+        buf = [(tb, a, z) for tb, a, z in self.buffer if t - tb <= (np.inf if self.static else ORACLE_INIT_WINDOW_S)]
+        self.buffer = buf
+        anchors = np.array([a for _, a, _ in buf]).reshape(-1, 3)
+        if len({tuple(np.round(a, 3)) for a in anchors}) < ORACLE_INIT_ANCHORS:
+            return False
+        z = np.array([zz for _, _, zz in buf]) - self.likelihood.offset_m
+        fix = trilaterate(anchors, z)
+        spread = max(1.0, 3.0 * self.config.range_sigma_m)
+        parts = np.zeros((1, self.n, 5), dtype=np.float32)
+        parts[0, :, :3] = fix + self.rng.normal(0.0, spread, (self.n, 3))
+        parts[0, :, 3] = 0.0 if self.static else self.rng.uniform(-np.pi, np.pi, self.n)
+        self.parts = parts
+        self.logw[:] = -np.log(self.n)
+        self.buffer = []
+        if self.track is not None:
+            self.track.take(self.track.t_last)  # motion before the fix is not needed
+        return True
+
+    def add_range(self, t: float, anchor: np.ndarray, z: float) -> None:
+        from locar.core.motion import motion_noise, move_target_particles
+        from locar.core.range_models import range_loglik_many
+        from locar.core.resampling import ess_of_logweights, normalize_logweights, resample_rows, roughen_rows
+
+        if self.parts is None:
+            if self.track is None or self.track.started:
+                self.buffer.append((t, np.asarray(anchor, dtype=float), float(z)))
+                self._initialize(t)
+            return
+        cfg = self.config
+        if self.track is not None and self.track.started:
+            disp = self.track.take(t)
+            sp, st = motion_noise(
+                disp.path_m, disp.dt_s, sigma_per_sqrt_m=cfg.vio_sigma_per_sqrt_m,
+                sigma_per_sqrt_s=cfg.vio_sigma_per_sqrt_s, yaw_sigma_per_sqrt_s=cfg.vio_yaw_sigma_per_sqrt_s,
+                yaw_sigma_per_sqrt_m=cfg.vio_yaw_sigma_per_sqrt_m, extra_pos_var=disp.extra_pos_var,
+                extra_yaw_var=disp.extra_yaw_var,
+            )
+            noise = self.rng.standard_normal(self.parts.shape).astype(np.float32)
+            move_target_particles(self.parts, disp.d.astype(np.float64), sp, st, 0.0, noise)
+            for key in self.path_since_anchor:
+                self.path_since_anchor[key] += disp.path_m
+        predicted = np.linalg.norm(self.parts[0, :, :3].astype(np.float64) - anchor[None, :], axis=1)
+        residual = z - self.likelihood.offset_m - predicted
+        loglik = range_loglik_many(self.likelihood.model_id, self.likelihood.params, self.likelihood.table, residual)
+        if float(loglik.max()) < ORACLE_LOST_LOGLIK:
+            self.lost += 1
+            if self.lost >= ORACLE_LOST_UPDATES:
+                # Lost track (e.g. after a VIO jump): start again from a fresh least-squares fix.
+                self.resets += 1
+                self.lost = 0
+                self.parts = None
+                self.buffer = [(t, np.asarray(anchor, dtype=float), float(z))]
+            return
+        self.lost = 0
+        w = np.exp(self.logw[0] - self.logw[0].max())
+        mean_residual = float(residual @ w / w.sum())
+        self.recent_residuals.append(abs(mean_residual))
+        if len(self.recent_residuals) >= ORACLE_CHECK_RANGES:
+            bad = float(np.median(self.recent_residuals)) > ORACLE_LOST_MEDIAN_M
+            self.recent_residuals = []
+            if bad:
+                self.resets += 1
+                self.parts = None
+                self.buffer = [(t, np.asarray(anchor, dtype=float), float(z))]
+                return
+        key = tuple(np.round(anchor, 3))
+        tempering = self.tempering.get(key)
+        if tempering is None:
+            from locar.core.range_models import PairTempering
+
+            tempering = self.tempering[key] = PairTempering(
+                cfg.range_correlation_s, cfg.range_decorrelation_m, cfg.tempering_min_exponent, cfg.range_tempering
+            )
+        alpha = tempering.exponent(t, self.path_since_anchor.get(key, 0.0))
+        self.path_since_anchor[key] = 0.0
+        row = self.logw[0]
+        row += alpha * loglik
+        normalize_logweights(row)
+        if ess_of_logweights(row) < cfg.resample_threshold * self.n:
+            rows = np.zeros(1, dtype=np.int64)
+            uniforms = self.rng.random((1, self.n_uniforms))
+            resample_rows(self.parts, self.logw, rows, self.scheme, uniforms, self.parts, self.logw)
+            noise = self.rng.standard_normal(self.parts.shape).astype(np.float32)
+            roughen_rows(self.parts, rows, cfg.roughening, cfg.roughening_min_m,
+                         0.0 if self.static else cfg.roughening_min_rad, 0.0, False, noise)
+            if self.static:
+                self.parts[..., 3] = 0.0
+
+    def pose(self, t: float) -> tuple[np.ndarray, np.ndarray]:
+        """World position (3,) and camera rotation (3, 3) at ``t`` (after feeding VIO up to ``t``); NaN when
+        not initialized."""
+        if self.parts is None:
+            return np.full(3, np.nan), np.full((3, 3), np.nan)
+        w = np.exp(self.logw[0] - self.logw[0].max())
+        w /= w.sum()
+        p = self.parts[0, :, :3].astype(np.float64)
+        theta = self.parts[0, :, 3].astype(np.float64)
+        if self.track is None:
+            return w @ p, np.full((3, 3), np.nan)
+        d = self.track.peek(t)
+        c, s = np.cos(theta), np.sin(theta)
+        moved = p + np.stack([d[0] * c + d[2] * s, np.full_like(c, d[1]), d[2] * c - d[0] * s], axis=1)
+        mean_theta = float(np.arctan2(w @ s, w @ c))
+        rot = yaw_matrix(mean_theta) @ yaw_matrix(-self.track.anchor_yaw) @ self.track.rotation_last
+        return w @ moved, rot
+
+
+def _node_ranges(recording: Recording, node: str, anchors: dict[str, np.ndarray]):
+    """Ranges between ``node`` and any of ``anchors``: times (R,), anchor ids (R,), ranges (R,)."""
+    r = recording.ranges
+    peer = np.where(r.initiator == node, r.responder, r.initiator)
+    mask = ((r.initiator == node) | (r.responder == node)) & np.isin(peer, list(anchors))
+    return r.t[mask], peer[mask], r.range_m[mask]
+
+
+def _run_world_filter(filt: _WorldPoseFilter, vio: Trajectory | None, r_t, r_anchor_pos, r_z, queries: np.ndarray):
+    """Feed VIO (time order), ranges and queries to one world-pose filter. Returns positions (Q, 3) and
+    rotations (Q, 3, 3) at ``queries`` (sorted, unique)."""
+    q_pos = np.full((queries.size, 3), np.nan)
+    q_rot = np.full((queries.size, 3, 3), np.nan)
+    events = np.concatenate([r_t, queries])
+    kind = np.concatenate([np.zeros(r_t.size, dtype=np.int8), np.ones(queries.size, dtype=np.int8)])
+    index = np.concatenate([np.arange(r_t.size), np.arange(queries.size)])
+    order = np.lexsort((kind, events))
+    vt = vio.t if vio is not None else np.zeros(0)
+    vp = vio.position.tolist() if vio is not None else []
+    vq = vio.orientation.tolist() if vio is not None else []
+    iv = 0
+    for e in order:
+        t = float(events[e])
+        while iv < vt.size and vt[iv] <= t:
+            filt.add_vio(float(vt[iv]), vp[iv], vq[iv])
+            iv += 1
+        if kind[e] == 0:
+            i = index[e]
+            filt.add_range(t, r_anchor_pos[i], float(r_z[i]))
+        else:
+            q_pos[index[e]], q_rot[index[e]] = filt.pose(t)
+    return q_pos, q_rot
+
+
+def run_oracle(recording: Recording, plan: EvalPlan, context: EvalContext) -> MethodRun:
+    """UWB-VIO oracle (see the module docstring). Static tags are localized the same way from their ranges
+    to beacons; a tag that never ranged a beacon is localized from its ranges to the oracle's own estimates
+    of the mobile nodes."""
+    from locar.core.config import FilterConfig
+
+    from locar.eval.replay import stream_seed
+
+    config = context.filter_config if context.filter_config is not None else FilterConfig()
+    n_particles = int(context.oracle_particles)
+    beacons = {n.id: np.asarray(n.position, dtype=float) for n in recording.nodes
+               if n.kind == "beacon" and n.position is not None}
+    kinds = {n.id: n.kind for n in recording.nodes}
+    vio = trajectories(recording.vio)
+    needed = sorted(set(plan.display.tolist()) | set(plan.target.tolist()))
+    mobile = [n for n in needed if kinds.get(n) == "mobile"]
+    static = [n for n in needed if kinds.get(n) == "static"]
+    world: dict[str, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}  # node -> (query times, pos, rot)
+    history: dict[str, Trajectory] = {}
+    cpu = 0.0
+    notes: list[str] = []
+    resets = {}
+    for index, node in enumerate(sorted(kinds)):
+        if node not in mobile:
+            continue
+        started = time.process_time()
+        rows = (plan.display == node) | (plan.target == node)
+        queries = np.unique(plan.t[rows])
+        r_t, r_peer, r_z = _node_ranges(recording, node, beacons)
+        # Also estimate on a 1 s grid, so static tags can use this node as a moving anchor.
+        grid = np.arange(np.floor(recording.start_time), recording.start_time + recording.duration_s + 1.0, 1.0)
+        all_q = np.unique(np.concatenate([queries, grid]))
+        filt = _WorldPoseFilter(config, n_particles, np.random.default_rng(stream_seed(context.seed, index, 7)))
+        pos, rot = _run_world_filter(filt, vio.get(node), r_t, np.array([beacons[p] for p in r_peer]).reshape(-1, 3),
+                                     r_z, all_q)
+        cpu += time.process_time() - started
+        sel = np.searchsorted(all_q, queries)
+        world[node] = (queries, pos[sel], rot[sel])
+        ok = np.all(np.isfinite(pos), axis=1)
+        if ok.any():
+            history[node] = Trajectory.from_arrays(all_q[ok], pos[ok], np.tile([0.0, 0.0, 0.0, 1.0], (ok.sum(), 1)))
+        if r_t.size == 0:
+            notes.append(f"{node} never ranged a beacon: not localized")
+        resets[node] = filt.resets
+    for index, node in enumerate(static):
+        started = time.process_time()
+        r_t, r_peer, r_z = _node_ranges(recording, node, beacons)
+        if r_t.size >= 10:
+            anchor_pos = np.array([beacons[p] for p in r_peer]).reshape(-1, 3)
+        else:
+            movers = {m: np.zeros(3) for m in history}
+            r_t, r_peer, r_z = _node_ranges(recording, node, movers)
+            anchor_pos = np.full((r_t.size, 3), np.nan)
+            for m, traj in history.items():
+                sel = r_peer == m
+                anchor_pos[sel] = traj.at(r_t[sel])[0]
+            ok = np.all(np.isfinite(anchor_pos), axis=1)
+            r_t, r_z, anchor_pos = r_t[ok], r_z[ok], anchor_pos[ok]
+            notes.append(f"static {node}: localized from ranges to the oracle's mobile estimates (no beacon ranges)")
+        queries = np.unique(plan.t[plan.target == node])
+        filt = _WorldPoseFilter(config, n_particles, np.random.default_rng(stream_seed(context.seed, 1000 + index, 7)),
+                                static=True)
+        pos, rot = _run_world_filter(filt, None, r_t, anchor_pos, r_z, queries)
+        cpu += time.process_time() - started
+        world[node] = (queries, pos, rot)
+    est = np.full((len(plan), 3), np.nan)
+    for d in plan.displays:
+        if d not in world:
+            continue
+        dq, dpos, drot = world[d]
+        rows = plan.rows_of(d)
+        for g in sorted(set(plan.target[rows].tolist())):
+            if g not in world:
+                continue
+            sub = rows[plan.target[rows] == g]
+            gq, gpos, _ = world[g]
+            di = np.searchsorted(dq, plan.t[sub])
+            gi = np.searchsorted(gq, plan.t[sub])
+            est[sub] = _camera_frame_from_rotations(dpos[di], drot[di], gpos[gi])
+    session = recording.duration_s * max(len(plan.displays), 1)
+    return MethodRun(est, cpu, session, tuple(notes), extras={"reinitializations": resets,
+                                                              "particles": n_particles})

@@ -1,0 +1,278 @@
+"""Replay of a recording into one :class:`locar.localizer.RelativeLocalizer` per display.
+
+What a display's filter sees, in arrival order (design.md 5, "network between devices"):
+
+- its own VIO at the recorded rate (60 Hz), local, no delay;
+- every teammate's VIO shared at 10 Hz through the network model (latency, jitter, loss);
+- every range it took part in (as initiator or responder), local, no delay;
+- static tags (kind ``static``) announced with ``add_static_peer`` at the start. Beacons are
+  infrastructure (known positions): only the oracle uses them, so their ranges are not replayed here.
+
+At each ground-truth instant of the plan the replay calls ``flush(t)`` and then ``relative_to_display`` for
+every scored target. Filter CPU (``time.process_time`` around the replay loop) is accumulated per display.
+Every random stream is derived from the evaluation seed and the display's index, so results are the same
+whether displays run in one process or several.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from locar.eval.methods import EvalContext, MethodRun
+from locar.eval.plan import EvalPlan
+from locar.io.model import Recording
+
+log = logging.getLogger(__name__)
+
+SHARED_VIO_RATE_HZ = 10.0
+
+
+def stream_seed(seed: int, *keys: int) -> int:
+    """A 32-bit seed for one stream, derived from the evaluation seed and integer keys."""
+    return int(np.random.SeedSequence([int(seed) & 0xFFFFFFFF, *keys]).generate_state(1)[0])
+
+
+def decimate(t: np.ndarray, rate_hz: float) -> np.ndarray:
+    """Indices of samples of a time-sorted stream ``t`` (N,) kept when resending it at ``rate_hz``: the first
+    sample at or after each 1/rate tick since the stream's start."""
+    if t.size == 0:
+        return np.zeros(0, dtype=int)
+    period = 1.0 / rate_hz
+    tick = np.floor((t - t[0]) / period + 1e-9).astype(np.int64)
+    keep = np.ones(t.size, dtype=bool)
+    keep[1:] = tick[1:] != tick[:-1]
+    return np.flatnonzero(keep)
+
+
+@dataclass(frozen=True)
+class _DisplayStreams:
+    """Events of one display, sorted by arrival: ``arrival`` (E,) s, ``kind`` (E,) 0 = vio, 1 = range,
+    ``node`` (E,) peer or own id, ``t`` (E,) source time, ``a`` (E, 3) position or (range, 0, 0),
+    ``q`` (E, 4) orientation (unused for ranges)."""
+
+    arrival: np.ndarray
+    kind: np.ndarray
+    node: list
+    t: np.ndarray
+    a: np.ndarray
+    q: np.ndarray
+    dropped_vio: int
+    shared_vio: int
+
+
+def build_streams(recording: Recording, display: str, network, rng: np.random.Generator) -> _DisplayStreams:
+    """Everything display ``display`` receives, in arrival order (see the module docstring)."""
+    from locar.eval.network import deliver
+
+    kinds = {n.id: n.kind for n in recording.nodes}
+    vio = recording.vio
+    parts_arrival, parts_kind, parts_node, parts_t, parts_a, parts_q = [], [], [], [], [], []
+    dropped = shared = 0
+    for node in sorted(set(vio.node.tolist())):
+        mask = vio.node == node
+        t = vio.t[mask]
+        pos = vio.position[mask]
+        quat = vio.orientation[mask]
+        if node == display:
+            arrival = t.copy()
+        elif kinds.get(node) == "mobile":
+            keep = decimate(t, SHARED_VIO_RATE_HZ)
+            t, pos, quat = t[keep], pos[keep], quat[keep]
+            arrival = deliver(network, t, rng)
+            ok = np.isfinite(arrival)
+            shared += int(t.size)
+            dropped += int((~ok).sum())
+            t, pos, quat, arrival = t[ok], pos[ok], quat[ok], arrival[ok]
+        else:
+            continue
+        parts_arrival.append(arrival)
+        parts_kind.append(np.zeros(t.size, dtype=np.int8))
+        parts_node.append(np.full(t.size, node, dtype=object))
+        parts_t.append(t)
+        parts_a.append(pos)
+        parts_q.append(quat)
+    r = recording.ranges
+    involved = (r.initiator == display) | (r.responder == display)
+    peer = np.where(r.initiator == display, r.responder, r.initiator)
+    useful = involved & np.array([kinds.get(p) in ("mobile", "static") for p in peer.tolist()], dtype=bool)
+    useful &= peer != display
+    n = int(useful.sum())
+    a = np.zeros((n, 3))
+    a[:, 0] = r.range_m[useful]
+    parts_arrival.append(r.t[useful])
+    parts_kind.append(np.ones(n, dtype=np.int8))
+    parts_node.append(peer[useful].astype(object))
+    parts_t.append(r.t[useful])
+    parts_a.append(a)
+    parts_q.append(np.zeros((n, 4)))
+    arrival = np.concatenate(parts_arrival)
+    kind = np.concatenate(parts_kind)
+    order = np.lexsort((kind, arrival))
+    return _DisplayStreams(
+        arrival=arrival[order],
+        kind=kind[order],
+        node=np.concatenate(parts_node)[order].tolist(),
+        t=np.concatenate(parts_t)[order],
+        a=np.concatenate(parts_a)[order],
+        q=np.concatenate(parts_q)[order],
+        dropped_vio=dropped,
+        shared_vio=shared,
+    )
+
+
+@dataclass(frozen=True)
+class DisplayReplay:
+    """Result of one display's replay: ``rows`` (M,) plan rows, ``est_cam`` (M, 3), ``cpu_s``, stats."""
+
+    display: str
+    rows: np.ndarray
+    est_cam: np.ndarray
+    cpu_s: float
+    stats: dict
+
+
+def replay_display(
+    recording: Recording,
+    plan: EvalPlan,
+    display: str,
+    display_index: int,
+    method: str,
+    context: EvalContext,
+    progress=None,
+) -> DisplayReplay:
+    """Run one display's localizer over the recording and read its estimates at the plan's instants."""
+    from locar.localizer import RelativeLocalizer
+
+    net_rng = np.random.default_rng(stream_seed(context.seed, display_index, 1))
+    streams = build_streams(recording, display, context.network, net_rng)
+    kwargs = {} if context.filter_config is None else {"config": context.filter_config}
+    loc = RelativeLocalizer(display, seed=stream_seed(context.seed, display_index, 2), method=method, **kwargs)
+    kinds = {n.id: n.kind for n in recording.nodes}
+    rows = plan.rows_of(display)
+    q_times = plan.t[rows]
+    q_targets = plan.target[rows].tolist()
+    est = np.full((rows.size, 3), np.nan)
+    # Query instants, each with the slice of rows it covers.
+    uniq_t, first = np.unique(q_times, return_index=True)
+    bounds = list(first) + [rows.size]
+
+    arrival, kind, node, ts, a, q = streams.arrival, streams.kind, streams.node, streams.t, streams.a, streams.q
+    a_list = a.tolist()
+    q_list = q.tolist()
+    n_events = arrival.size
+    started = time.process_time()
+    for peer in sorted(n for n, k in kinds.items() if k == "static"):
+        loc.add_static_peer(peer)
+    i = 0
+    for qi, tq in enumerate(uniq_t):
+        stop = int(np.searchsorted(arrival, tq, side="right"))
+        while i < stop:
+            if kind[i] == 0:
+                loc.add_vio(node[i], float(ts[i]), a_list[i], q_list[i])
+            else:
+                loc.add_range(node[i], float(ts[i]), a_list[i][0])
+            i += 1
+        loc.flush(float(tq))
+        for j in range(bounds[qi], bounds[qi + 1]):
+            rel = loc.relative_to_display(q_targets[j])
+            if rel is not None:
+                est[j] = rel
+        if progress is not None:
+            progress(i / max(n_events, 1))
+    cpu = time.process_time() - started
+    stats = {"shared_vio": streams.shared_vio, "dropped_vio": streams.dropped_vio}
+    try:
+        stats.update({k: v for k, v in dict(loc.stats()).items() if isinstance(v, (int, float, str, bool))})
+    except Exception:  # stats() is diagnostic only; never let it break an evaluation
+        log.debug("localizer.stats() failed", exc_info=True)
+    return DisplayReplay(display, rows, est, cpu, stats)
+
+
+# Shared state for forked workers: set right before the pool starts, read by _worker (fork inherits it,
+# so the recording is never pickled).
+_FORK_STATE: dict = {}
+
+
+def _worker(job: tuple[str, int, str]) -> DisplayReplay:
+    display, index, method = job
+    s = _FORK_STATE
+    return replay_display(s["recording"], s["plan"], display, index, method, s["context"])
+
+
+def run_localizer(recording: Recording, plan: EvalPlan, context: EvalContext, method: str) -> MethodRun:
+    """Replay every display of ``plan`` through a RelativeLocalizer(method=...) and gather the estimates."""
+    displays = plan.displays
+    est = np.full((len(plan), 3), np.nan)
+    jobs = [(d, i, method) for i, d in enumerate(displays)]
+    workers = max(1, min(int(context.workers), len(jobs)))
+    results: list[DisplayReplay] = []
+    if workers > 1 and "fork" in _start_methods():
+        import multiprocessing
+
+        # Compile the numba kernels once in the parent, so the forked children inherit them.
+        _warm_up(recording, plan, context, method)
+        _FORK_STATE.update(recording=recording, plan=plan, context=context)
+        try:
+            with multiprocessing.get_context("fork").Pool(workers) as pool:
+                for k, res in enumerate(pool.imap(_worker, jobs)):
+                    results.append(res)
+                    if context.progress is not None:
+                        context.progress(method, (k + 1) / len(jobs))
+        finally:
+            _FORK_STATE.clear()
+    else:
+        for k, (d, i, m) in enumerate(jobs):
+            def step(frac: float, k: int = k) -> None:
+                if context.progress is not None:
+                    context.progress(method, (k + frac) / len(jobs))
+
+            results.append(replay_display(recording, plan, d, i, m, context, step))
+    cpu = 0.0
+    per_display = {}
+    for res in results:
+        est[res.rows] = res.est_cam
+        cpu += res.cpu_s
+        per_display[res.display] = dict(res.stats, cpu_s=res.cpu_s)
+    session = recording.duration_s * max(len(displays), 1)
+    return MethodRun(est, cpu, session, extras={"per_display": per_display})
+
+
+def _start_methods() -> list[str]:
+    import multiprocessing
+
+    return multiprocessing.get_all_start_methods() if os.name == "posix" else []
+
+
+def _warm_up(recording: Recording, plan: EvalPlan, context: EvalContext, method: str) -> None:
+    """Run a few seconds of the first display so every numba kernel is compiled before forking."""
+    from locar.localizer import RelativeLocalizer
+
+    kwargs = {} if context.filter_config is None else {"config": context.filter_config}
+    r = recording.ranges
+    if len(r) == 0 or len(recording.vio) == 0 or not plan.displays:
+        return
+    display = plan.displays[0]
+    loc = RelativeLocalizer(display, seed=0, method=method, **kwargs)
+    t_end = float(r.t[0]) + 5.0
+    streams = build_streams(recording, display, context.network, np.random.default_rng(0))
+    for i in range(int(np.searchsorted(streams.arrival, t_end))):
+        if streams.kind[i] == 0:
+            loc.add_vio(streams.node[i], float(streams.t[i]), streams.a[i].tolist(), streams.q[i].tolist())
+        else:
+            loc.add_range(streams.node[i], float(streams.t[i]), float(streams.a[i][0]))
+    loc.flush(t_end)
+    for peer in loc.estimates():
+        loc.relative_to_display(peer)
+
+
+def run_locar(recording: Recording, plan: EvalPlan, context: EvalContext) -> MethodRun:
+    return run_localizer(recording, plan, context, "locar")
+
+
+def run_independent(recording: Recording, plan: EvalPlan, context: EvalContext) -> MethodRun:
+    return run_localizer(recording, plan, context, "independent")

@@ -1,0 +1,247 @@
+"""The report folder of ``locar eval --report DIR`` and ``locar demo`` (issue 4 item 6).
+
+Writes PNG plots (matplotlib, Agg backend, so no display is needed): CDF of 3D error and of DPE for every
+method, 3D error and DPE vs true distance, error over time; plus ``results.json`` (the stable JSON of
+design.md 7 with curves added) and ``summary.md`` (our numbers beside the paper's and the project targets).
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from locar.eval.metrics import BinnedErrors
+from locar.eval.runner import EvalResult
+
+log = logging.getLogger(__name__)
+
+# Paper (section 6.3, Figs. 8-9): medians of the 3D error (m) and LoCAR's DPE median / p99.
+PAPER = {
+    "locar": {"error_median_m": 0.9, "dpe_median": 0.1, "dpe_p99": 0.5},
+    "vio-only": {"error_median_m": 2.5},
+    "oracle": {"error_median_m": 0.8},
+}
+# design.md 9, reference scenario.
+TARGETS = {
+    "locar": "median <= 0.6 m, p90 <= 1.5 m, DPE median <= 0.07, p99 <= 0.4",
+    "vio-only": "median >= 2 m (the scenario is as hard as the paper's)",
+}
+
+COLORS = {"locar": "#1f77b4", "independent": "#ff7f0e", "vio-only": "#d62728", "oracle": "#2ca02c"}
+
+PLOTS = ("cdf_error_3d.png", "cdf_dpe.png", "error_vs_distance.png", "error_over_time.png")
+
+
+def _pyplot():
+    import matplotlib
+
+    matplotlib.use("Agg", force=True)
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def _color(name: str) -> str | None:
+    return COLORS.get(name)
+
+
+def _binned_json(b: BinnedErrors) -> dict[str, Any]:
+    def clean(a):
+        return [None if not np.isfinite(x) else round(float(x), 6) for x in np.asarray(a, dtype=float)]
+
+    return {"edges": clean(b.edges), "count": [int(c) for c in b.count], "median": clean(b.median),
+            "mean": clean(b.mean), "p90": clean(b.p90)}
+
+
+def results_json(result: EvalResult) -> dict[str, Any]:
+    """The stable JSON plus per-method curves (error vs distance/time) and convergence per pair."""
+    out = result.to_json()
+    for name, res in result.methods.items():
+        m = res.metrics
+        out["methods"][name]["curves"] = {
+            "error_3d_vs_distance": _binned_json(m.by_distance_error),
+            "dpe_vs_distance": _binned_json(m.by_distance_dpe),
+            "error_3d_vs_time": _binned_json(m.by_time_error),
+        }
+        out["methods"][name]["convergence"] = [
+            {"display": c.display, "target": c.target, "time_s": c.time_s} for c in m.convergence
+        ]
+    return out
+
+
+def _cdf(ax, values: np.ndarray, label: str, color: str | None) -> None:
+    v = np.sort(values[np.isfinite(values)])
+    if v.size == 0:
+        return
+    ax.plot(v, np.arange(1, v.size + 1) / v.size, label=f"{label} (median {np.median(v):.2f})", color=color)
+
+
+def plot_cdfs(result: EvalResult, out: Path) -> list[Path]:
+    plt = _pyplot()
+    paths = []
+    for key, fname, xlabel, title, xmax in (
+        ("error_3d", "cdf_error_3d.png", "3D relative error (m)", "CDF of 3D relative error", 8.0),
+        ("dpe", "cdf_dpe.png", "display-proportional error (fraction of screen width)", "CDF of DPE", 1.0),
+    ):
+        fig, ax = plt.subplots(figsize=(6.4, 4.4))
+        for name, res in result.methods.items():
+            _cdf(ax, getattr(res.metrics, key), name, _color(name))
+        ax.set_xlim(0.0, xmax)
+        ax.set_ylim(0.0, 1.0)
+        ax.set_xlabel(xlabel)
+        ax.set_ylabel("fraction of samples")
+        ax.set_title(f"{title} - {result.recording.name}")
+        ax.grid(True, alpha=0.3)
+        ax.legend(loc="lower right")
+        fig.tight_layout()
+        path = out / fname
+        fig.savefig(path, dpi=110)
+        plt.close(fig)
+        paths.append(path)
+    return paths
+
+
+def _binned_line(ax, b: BinnedErrors, label: str, color: str | None, x=None) -> None:
+    ok = b.count > 0
+    if not ok.any():
+        return
+    x = b.centers if x is None else x
+    ax.plot(x[ok], b.median[ok], marker="o", label=f"{label} median", color=color)
+    ax.fill_between(x[ok], b.median[ok], b.p90[ok], alpha=0.15, color=color, label=f"{label} median-p90")
+
+
+def plot_vs_distance(result: EvalResult, out: Path) -> Path:
+    plt = _pyplot()
+    fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(11.0, 4.4))
+    for name, res in result.methods.items():
+        _binned_line(ax1, res.metrics.by_distance_error, name, _color(name))
+        _binned_line(ax2, res.metrics.by_distance_dpe, name, _color(name))
+    ax1.set_xlabel("true display-target distance (m)")
+    ax1.set_ylabel("3D relative error (m)")
+    ax1.set_title("3D error vs distance")
+    ax2.set_xlabel("true display-target distance (m)")
+    ax2.set_ylabel("DPE (fraction of screen width)")
+    ax2.set_title("DPE vs distance")
+    for ax in (ax1, ax2):
+        ax.grid(True, alpha=0.3)
+        ax.set_ylim(bottom=0.0)
+        ax.legend(fontsize="small")
+    fig.suptitle(result.recording.name)
+    fig.tight_layout()
+    path = out / "error_vs_distance.png"
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def plot_over_time(result: EvalResult, out: Path) -> Path:
+    plt = _pyplot()
+    fig, ax = plt.subplots(figsize=(7.5, 4.4))
+    for name, res in result.methods.items():
+        b = res.metrics.by_time_error
+        _binned_line(ax, b, name, _color(name), x=b.centers / 60.0)
+    ax.set_xlabel("time since session start (min)")
+    ax.set_ylabel("3D relative error (m)")
+    ax.set_title(f"3D error over time (median and p90 per minute) - {result.recording.name}")
+    ax.set_ylim(bottom=0.0)
+    ax.grid(True, alpha=0.3)
+    ax.legend(fontsize="small")
+    fig.tight_layout()
+    path = out / "error_over_time.png"
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def _fmt(x: float | None, digits: int = 2) -> str:
+    if x is None or not np.isfinite(x):
+        return "-"
+    return f"{x:.{digits}f}"
+
+
+def comparison_rows(result: EvalResult) -> list[list[str]]:
+    """Table rows: method, median, mean, p90, p99 (m), DPE median, p99, samples, CPU %, paper median."""
+    rows = []
+    for name, res in result.methods.items():
+        e, d = res.metrics.error_stats, res.metrics.dpe_stats
+        paper = PAPER.get(name, {}).get("error_median_m")
+        rows.append([
+            name, _fmt(e.median), _fmt(e.mean), _fmt(e.p90), _fmt(e.p99), _fmt(d.median, 3), _fmt(d.p99, 3),
+            f"{res.metrics.samples}/{res.metrics.expected}", _fmt(100.0 * res.run.cpu_s_per_s, 2),
+            _fmt(paper) if paper is not None else "-",
+        ])
+    return rows
+
+
+HEADER = ["method", "median m", "mean m", "p90 m", "p99 m", "DPE med", "DPE p99", "samples", "CPU %/display",
+          "paper median m"]
+
+
+def format_table(result: EvalResult) -> str:
+    """Plain-text comparison table for a terminal."""
+    rows = [HEADER] + comparison_rows(result)
+    widths = [max(len(r[i]) for r in rows) for i in range(len(HEADER))]
+    lines = ["  ".join(c.ljust(w) if i == 0 else c.rjust(w) for i, (c, w) in enumerate(zip(r, widths))) for r in rows]
+    lines.insert(1, "  ".join("-" * w for w in widths))
+    for name, reason in result.skipped.items():
+        lines.append(f"{name}: skipped ({reason})")
+    return "\n".join(lines)
+
+
+def summary_markdown(result: EvalResult, command: str | None = None) -> str:
+    rec = result.recording
+    js = result.to_json()
+    lines = [
+        f"# LocAR evaluation: {rec.name}",
+        "",
+        f"Source `{result.source}`, {js['duration_s']:.0f} s, {js['mobile']} mobile, {js['static']} static, "
+        f"{js['beacons']} beacons, seed {result.seed}; {js['pairs']} scored (display, target) pairs, "
+        f"ground truth every 5 s (dense) or at check-ins (sparse).",
+        "",
+    ]
+    if command:
+        lines += [f"Command: `{command}`", ""]
+    lines += ["| " + " | ".join(HEADER) + " |", "|" + "---|" * len(HEADER)]
+    for row in comparison_rows(result):
+        lines.append("| " + " | ".join(row) + " |")
+    lines.append("")
+    for name, reason in result.skipped.items():
+        lines.append(f"- `{name}` skipped: {reason}.")
+    lines += [
+        "",
+        "Paper (reference building, 5 users, 3 floors): `locar` median 0.9 m, `vio-only` 2.5 m, `oracle` 0.8 m;"
+        " `locar` DPE median 0.1, p99 0.5.",
+        "Project targets (design.md 9): "
+        + "; ".join(f"`{k}` {v}" for k, v in TARGETS.items())
+        + ". The targets are defined on the full 15-minute reference scenario; shorter runs are indicative only.",
+        "",
+        "Convergence (first time the error stays under 1 m, median over pairs; fraction of pairs converged):",
+        "",
+    ]
+    for name, res in result.methods.items():
+        m = res.metrics
+        lines.append(f"- `{name}`: {_fmt(m.median_convergence_s, 1)} s, {_fmt(100 * m.converged_fraction, 0)} % of pairs")
+    notes = [(n, note) for n, res in result.methods.items() for note in res.run.notes]
+    if notes:
+        lines += ["", "Notes:", ""] + [f"- `{n}`: {note}" for n, note in notes]
+    lines += ["", "Plots: " + ", ".join(f"[{p}]({p})" for p in PLOTS), ""]
+    return "\n".join(lines)
+
+
+def write_report(result: EvalResult, out_dir: str | Path, command: str | None = None) -> list[Path]:
+    """Write plots, ``results.json`` and ``summary.md`` into ``out_dir`` (created); returns the paths."""
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    paths = plot_cdfs(result, out)
+    paths.append(plot_vs_distance(result, out))
+    paths.append(plot_over_time(result, out))
+    js = out / "results.json"
+    js.write_text(json.dumps(results_json(result), indent=2) + "\n")
+    md = out / "summary.md"
+    md.write_text(summary_markdown(result, command))
+    log.info("report written to %s", out)
+    return paths + [js, md]

@@ -1,0 +1,200 @@
+"""``evaluate(source, methods, seed, duration_s) -> EvalResult``: the whole evaluation of design.md 4 and 7.
+
+``source`` is a scenario file (``*.toml``, simulated on the fly), a recording directory, or an in-memory
+:class:`~locar.io.model.Recording`. Every method runs on the same recording and is scored on the same
+ground-truth samples (:mod:`locar.eval.plan`).
+"""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from locar.errors import ConfigError
+from locar.eval.methods import EvalContext, MethodRun, get_method, parse_methods
+from locar.eval.metrics import CameraModel, MethodMetrics, score
+from locar.eval.plan import DEFAULT_INTERVAL_S, EvalPlan, build_plan
+from locar.io.model import PoseTable, RangeTable, Recording
+
+log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class MethodResult:
+    name: str
+    metrics: MethodMetrics
+    run: MethodRun
+
+
+@dataclass(frozen=True)
+class EvalResult:
+    """One evaluation: ``source`` (path or name), ``recording`` evaluated, ``plan`` scored samples,
+    ``methods`` name -> result (in run order), ``skipped`` name -> reason, ``seed``."""
+
+    source: str
+    recording: Recording
+    plan: EvalPlan
+    methods: dict[str, MethodResult]
+    skipped: dict[str, str] = field(default_factory=dict)
+    seed: int = 0
+
+    @property
+    def duration_s(self) -> float:
+        return self.recording.duration_s
+
+    @property
+    def node_count(self) -> int:
+        """Nodes that are localized (mobile users and static tags; beacons are infrastructure)."""
+        return sum(n.kind != "beacon" for n in self.recording.nodes)
+
+    def to_json(self) -> dict[str, Any]:
+        """The stable JSON of design.md 7 (plus extra keys)."""
+        kinds = [n.kind for n in self.recording.nodes]
+        methods = {}
+        for name, res in self.methods.items():
+            m = res.metrics
+            methods[name] = {
+                "error_3d_m": {
+                    "median": _num(m.error_stats.median),
+                    "mean": _num(m.error_stats.mean),
+                    "p90": _num(m.error_stats.p90),
+                    "p99": _num(m.error_stats.p99),
+                },
+                "dpe": {"median": _num(m.dpe_stats.median), "p99": _num(m.dpe_stats.p99)},
+                "samples": m.samples,
+                "cpu_s_per_s": _num(res.run.cpu_s_per_s),
+                # extras
+                "expected_samples": m.expected,
+                "convergence_s_median": m.median_convergence_s,
+                "converged_pairs": _num(m.converged_fraction),
+                "notes": list(res.run.notes),
+            }
+        return {
+            "source": self.source,
+            "duration_s": round(float(self.duration_s), 3),
+            "nodes": self.node_count,
+            "methods": methods,
+            # extras
+            "seed": self.seed,
+            "mobile": kinds.count("mobile"),
+            "static": kinds.count("static"),
+            "beacons": kinds.count("beacon"),
+            "pairs": len({(d, g) for d, g in zip(self.plan.display.tolist(), self.plan.target.tolist())}),
+            "skipped": dict(self.skipped),
+        }
+
+
+def _num(x: float | None) -> float | None:
+    """JSON has no NaN: undefined statistics (no samples) are written as null."""
+    if x is None:
+        return None
+    x = float(x)
+    return None if not np.isfinite(x) else round(x, 6)
+
+
+def truncate(recording: Recording, duration_s: float) -> Recording:
+    """The first ``duration_s`` seconds of a recording (all tables cut at start + duration)."""
+    if not duration_s > 0:
+        raise ConfigError("duration_s", f"must be positive, got {duration_s}")
+    end = recording.start_time + duration_s
+
+    def cut_poses(p: PoseTable) -> PoseTable:
+        m = p.t <= end
+        return PoseTable(p.t[m], p.node[m], p.position[m], p.orientation[m])
+
+    r = recording.ranges
+    m = r.t <= end
+    ranges = RangeTable(r.t[m], r.initiator[m], r.responder[m], r.range_m[m], {k: v[m] for k, v in r.extras.items()})
+    return replace(recording, vio=cut_poses(recording.vio), ranges=ranges, groundtruth=cut_poses(recording.groundtruth))
+
+
+@dataclass(frozen=True)
+class LoadedSource:
+    name: str
+    recording: Recording
+    network: Any
+    seed: int
+
+
+def load_source(source: str | Path | Recording, seed: int | None, duration_s: float | None) -> LoadedSource:
+    """Resolve ``source`` to a recording (simulating a scenario file) and the network model to replay it."""
+    from locar.eval import network as net
+
+    if isinstance(source, Recording):
+        rec = source if duration_s is None else truncate(source, duration_s)
+        return LoadedSource(source.name, rec, net.NetworkParams(), 0 if seed is None else int(seed))
+    path = Path(source)
+    if path.is_file() and path.suffix == ".toml":
+        from locar.sim import load_scenario, simulate
+
+        scenario = load_scenario(path)
+        sim_seed = int(seed) if seed is not None else int(getattr(scenario, "seed", 0))
+        rec = simulate(scenario, seed=sim_seed, duration_s=duration_s)
+        return LoadedSource(str(source), rec, net.network_of_scenario(scenario), sim_seed)
+    if path.is_dir():
+        from locar.io.recording import read_recording
+
+        rec = read_recording(path)
+        if duration_s is not None:
+            rec = truncate(rec, duration_s)
+        return LoadedSource(str(source), rec, net.NetworkParams(), 0 if seed is None else int(seed))
+    raise ConfigError(
+        "source", f"{source}: not a scenario file (*.toml) nor a recording directory; check the path"
+    )
+
+
+def evaluate(
+    source: str | Path | Recording,
+    methods: str | list[str] | tuple[str, ...] | None = None,
+    seed: int | None = None,
+    duration_s: float | None = None,
+    *,
+    filter_config: Any = None,
+    interval_s: float = DEFAULT_INTERVAL_S,
+    camera: CameraModel = CameraModel(),
+    workers: int = 1,
+    oracle_particles: int = 2000,
+    progress=None,
+) -> EvalResult:
+    """Evaluate ``methods`` (default: all four) on ``source``; see the module docstring.
+
+    ``seed`` seeds the simulation (scenario sources; default: the scenario's own seed) and every filter
+    and network stream; ``duration_s`` shortens the run; ``filter_config`` a ``FilterConfig`` or a dict
+    of overrides for the ``locar``/``independent`` filters (the oracle uses its range and motion
+    settings too); ``workers`` processes for per-display replays; ``oracle_particles`` per oracle node;
+    ``progress(method, fraction)`` is called as methods advance.
+    """
+    names = parse_methods(methods)
+    loaded = load_source(source, seed, duration_s)
+    rec = loaded.recording
+    plan = build_plan(rec, interval_s)
+    if filter_config is not None and isinstance(filter_config, dict):
+        from locar.core.config import FilterConfig
+
+        filter_config = FilterConfig.from_dict(filter_config)
+    context = EvalContext(
+        seed=loaded.seed, filter_config=filter_config, network=loaded.network, workers=workers, progress=progress,
+        oracle_particles=oracle_particles,
+    )
+    has_beacons = any(n.kind == "beacon" and n.position is not None for n in rec.nodes)
+    results: dict[str, MethodResult] = {}
+    skipped: dict[str, str] = {}
+    if len(plan) == 0:
+        log.warning("%s: no scored samples (no mobile node with ground truth and a target)", loaded.name)
+    for name in names:
+        spec = get_method(name)
+        if spec.needs_beacons and not has_beacons:
+            skipped[name] = "the source has no beacons with known positions"
+            log.info("skipping %s: %s", name, skipped[name])
+            continue
+        log.info("running %s on %s (%d samples)", name, loaded.name, len(plan))
+        run = spec.run(rec, plan, context)
+        metrics = score(plan.t_rel, plan.display, plan.target, plan.true_cam, run.est_cam, camera)
+        results[name] = MethodResult(name, metrics, run)
+        if progress is not None:
+            progress(name, 1.0)
+    return EvalResult(loaded.name, rec, plan, results, skipped, loaded.seed)

@@ -1,0 +1,92 @@
+import io
+import json
+
+import numpy as np
+import pytest
+
+from eval_synthetic import make_recording
+from locar.errors import ConfigError
+from locar.eval.progress import ProgressBar
+from locar.eval.report import PLOTS, format_table, write_report
+from locar.eval.runner import evaluate, truncate
+
+STABLE_TOP = {"source", "duration_s", "nodes", "methods"}
+STABLE_METHOD = {"error_3d_m", "dpe", "samples", "cpu_s_per_s"}
+
+
+def check_stable_json(js: dict, methods: list[str]) -> None:
+    assert STABLE_TOP <= set(js)
+    assert isinstance(js["source"], str)
+    assert isinstance(js["duration_s"], float)
+    assert isinstance(js["nodes"], int)
+    assert list(js["methods"]) == methods
+    for m in methods:
+        entry = js["methods"][m]
+        assert STABLE_METHOD <= set(entry)
+        assert set(entry["error_3d_m"]) == {"median", "mean", "p90", "p99"}
+        assert set(entry["dpe"]) == {"median", "p99"}
+        assert isinstance(entry["samples"], int)
+        assert isinstance(entry["cpu_s_per_s"], float)
+    json.dumps(js, allow_nan=False)  # strict JSON: no NaN anywhere
+
+
+def test_evaluate_vio_only_on_a_recording_object_gives_the_stable_json():
+    rec = make_recording(mobile=3, static=1, beacons=0, duration_s=40.0)
+    result = evaluate(rec, "vio-only,oracle")
+    js = result.to_json()
+    check_stable_json(js, ["vio-only"])
+    assert js["nodes"] == 4 and js["mobile"] == 3 and js["static"] == 1
+    assert js["methods"]["vio-only"]["samples"] == 8 * 3 * 3
+    assert js["methods"]["vio-only"]["error_3d_m"]["median"] == pytest.approx(0.0, abs=1e-6)
+    # the oracle needs beacons: skipped with a note, not an error
+    assert "oracle" in result.skipped and "beacon" in js["skipped"]["oracle"]
+
+
+def test_truncate_and_duration():
+    rec = make_recording(duration_s=30.0)
+    short = truncate(rec, 10.0)
+    assert short.duration_s == pytest.approx(10.0)
+    assert evaluate(rec, "vio-only", duration_s=10.0).to_json()["duration_s"] == pytest.approx(10.0)
+    with pytest.raises(ConfigError):
+        truncate(rec, 0.0)
+
+
+def test_unknown_method_and_bad_source_are_refused(tmp_path):
+    rec = make_recording(duration_s=5.0)
+    with pytest.raises(ConfigError, match="unknown method"):
+        evaluate(rec, "locar,teleport")
+    with pytest.raises(ConfigError, match="not a scenario file"):
+        evaluate(tmp_path / "missing.toml", "vio-only")
+
+
+def test_report_files_are_written(tmp_path):
+    rec = make_recording(mobile=2, static=1, beacons=0, duration_s=130.0, vio_yaw_drift_rad_per_s=0.001)
+    result = evaluate(rec, "vio-only")
+    paths = write_report(result, tmp_path / "rep", command="test")
+    names = {p.name for p in paths}
+    assert set(PLOTS) <= names and {"results.json", "summary.md"} <= names
+    for p in PLOTS:
+        data = (tmp_path / "rep" / p).read_bytes()
+        assert data[:8] == b"\x89PNG\r\n\x1a\n" and len(data) > 5000
+    js = json.loads((tmp_path / "rep" / "results.json").read_text())
+    check_stable_json(js, ["vio-only"])
+    assert js["methods"]["vio-only"]["curves"]["error_3d_vs_time"]["count"][0] > 0
+    md = (tmp_path / "rep" / "summary.md").read_text()
+    assert "| vio-only |" in md and "2.50" in md and "0.9 m" in md
+    table = format_table(result)
+    assert table.splitlines()[0].startswith("method")
+
+
+def test_progress_bar_only_on_a_tty():
+    class Tty(io.StringIO):
+        def isatty(self):
+            return True
+
+    quiet = io.StringIO()
+    ProgressBar(quiet)("locar", 0.5)
+    assert quiet.getvalue() == ""
+    tty = Tty()
+    bar = ProgressBar(tty)
+    bar("locar", 1.0)
+    bar.close()
+    assert "100.0%" in tty.getvalue() and tty.getvalue().endswith("\n")
