@@ -1,0 +1,236 @@
+/* The node's AT command surface and boot behaviour, with a fake HAL (no radio traffic: the multi-node
+ * simulation test covers ranging). */
+#include <stdio.h>
+#include <string.h>
+
+#include "harness.h"
+#include "locar/node.h"
+
+typedef struct {
+    uint64_t now;
+    char uart[8192];
+    size_t uart_len;
+    uint8_t flash[2 * SETTINGS_SLOT_SIZE];
+    bool uwb_on;
+    int reboots;
+    uint32_t rng;
+    bool timers[TIMER_COUNT];
+    int adverts;
+} fake_t;
+
+static uint64_t f_now(void *c) { return ((fake_t *)c)->now; }
+static void f_timer_start(void *c, locar_timer_t t, uint32_t d) { ((fake_t *)c)->timers[t] = true; }
+static void f_timer_stop(void *c, locar_timer_t t) { ((fake_t *)c)->timers[t] = false; }
+static void f_uart(void *c, const uint8_t *d, size_t n)
+{
+    fake_t *f = c;
+    if (f->uart_len + n >= sizeof f->uart) n = sizeof f->uart - f->uart_len - 1;
+    memcpy(f->uart + f->uart_len, d, n);
+    f->uart_len += n;
+    f->uart[f->uart_len] = '\0';
+}
+static bool f_read(void *c, uint32_t off, void *b, size_t n)
+{
+    memcpy(b, ((fake_t *)c)->flash + off, n);
+    return true;
+}
+static bool f_write(void *c, uint32_t off, const void *b, size_t n)
+{
+    fake_t *f = c;
+    memset(f->flash + off, 0xFF, SETTINGS_SLOT_SIZE);
+    memcpy(f->flash + off, b, n);
+    return true;
+}
+static void f_led(void *c, uint8_t l, bool on) {}
+static uint32_t f_rng(void *c) { return ((fake_t *)c)->rng = ((fake_t *)c)->rng * 1103515245u + 12345u; }
+static void f_reboot(void *c) { ((fake_t *)c)->reboots++; }
+static bool f_uwb_power(void *c, bool on, const uwb_config_t *cfg)
+{
+    ((fake_t *)c)->uwb_on = on;
+    return true;
+}
+static void f_uwb_rx(void *c, bool on) {}
+static uint64_t f_uwb_time(void *c) { return (uint64_t)(((fake_t *)c)->now * DW_TICKS_PER_US) & DW_TIME_MASK; }
+static bool f_uwb_tx(void *c, const uint8_t *fr, size_t n, uint64_t at) { return true; }
+static void f_adv(void *c, const uint8_t *p, size_t n, uint32_t i) { ((fake_t *)c)->adverts++; }
+static void f_scan(void *c, bool on) {}
+
+static fake_t fake;
+static locar_hal_t hal = {.ctx = &fake,
+                          .now_us = f_now,
+                          .timer_start = f_timer_start,
+                          .timer_stop = f_timer_stop,
+                          .uart_write = f_uart,
+                          .flash_read = f_read,
+                          .flash_erase_write = f_write,
+                          .led_set = f_led,
+                          .rng = f_rng,
+                          .reboot = f_reboot,
+                          .uwb_power = f_uwb_power,
+                          .uwb_rx_enable = f_uwb_rx,
+                          .uwb_time = f_uwb_time,
+                          .uwb_tx = f_uwb_tx,
+                          .ble_advertise = f_adv,
+                          .ble_scan = f_scan,
+                          .twr_step_timeout_us = 3000};
+static locar_node_t node;
+
+static const char *cmd(const char *line)
+{
+    fake.uart_len = 0;
+    fake.uart[0] = '\0';
+    locar_node_on_uart_rx(&node, (const uint8_t *)line, strlen(line));
+    locar_node_on_uart_rx(&node, (const uint8_t *)"\r\n", 2);
+    return fake.uart;
+}
+
+static int setup(void **state)
+{
+    memset(&fake, 0, sizeof fake);
+    memset(fake.flash, 0xFF, sizeof fake.flash);
+    locar_node_init(&node, &hal, RESET_POWER_ON, 77);
+    return 0;
+}
+
+static void boot_banner_and_defaults(void **state)
+{
+    assert_non_null(strstr(fake.uart, "+BOOT:1,0,77,0.1.0,power-on,defaults-empty\r\n"));
+    assert_true(fake.uwb_on); /* default BOOTMODE 2 */
+    assert_string_equal(cmd("AT"), "OK\r\n");
+    assert_string_equal(cmd("AT+ID"), "+ID:77\r\nOK\r\n");
+    assert_string_equal(cmd("AT+RATE"), "+RATE:100\r\nOK\r\n");
+    assert_string_equal(cmd("AT+PANID"), "+PANID:0xDECA\r\nOK\r\n");
+    assert_string_equal(cmd("AT+CALIBRATE"), "+CALIBRATE:16436\r\nOK\r\n");
+}
+
+static void every_setting_reads_back_and_validates(void **state)
+{
+    static const struct {
+        const char *set, *get, *reply, *bad;
+    } cases[] = {
+        {"AT+ID 513", "AT+ID", "+ID:513", "AT+ID 0"},
+        {"AT+BOOTMODE 1", "AT+BOOTMODE", "+BOOTMODE:1", "AT+BOOTMODE 3"},
+        {"AT+RATE 250", "AT+RATE", "+RATE:250", "AT+RATE 5"},
+        {"AT+RATE 0", "AT+RATE", "+RATE:0", "AT+RATE -1"},
+        {"AT+CHANNEL 2", "AT+CHANNEL", "+CHANNEL:2", "AT+CHANNEL 6"},
+        {"AT+TXPOWER 1", "AT+TXPOWER", "+TXPOWER:1", "AT+TXPOWER 2"},
+        {"AT+TIMEOUT 15000", "AT+TIMEOUT", "+TIMEOUT:15000", "AT+TIMEOUT 999"},
+        {"AT+STREAMMODE 0", "AT+STREAMMODE", "+STREAMMODE:0", "AT+STREAMMODE x"},
+        {"AT+TWRMODE 0", "AT+TWRMODE", "+TWRMODE:0", "AT+TWRMODE 1 2"},
+        {"AT+LEDMODE 2", "AT+LEDMODE", "+LEDMODE:2", "AT+LEDMODE 9"},
+        {"AT+FORMAT 1", "AT+FORMAT", "+FORMAT:1", "AT+FORMAT 3"},
+        {"AT+CALIBRATE 16400", "AT+CALIBRATE", "+CALIBRATE:16400", "AT+CALIBRATE 70000"},
+        {"AT+PANID 0x1234", "AT+PANID", "+PANID:0x1234", "AT+PANID 0xFFFF"},
+        {"AT+EVICT 1", "AT+EVICT", "+EVICT:1", "AT+EVICT 3"},
+        {"AT+RSSI -80", "AT+RSSI", "+RSSI:-80", "AT+RSSI 5"},
+    };
+    char expect[64];
+    for (size_t i = 0; i < sizeof cases / sizeof cases[0]; i++) {
+        assert_string_equal(cmd(cases[i].set), "OK\r\n");
+        snprintf(expect, sizeof expect, "%s\r\nOK\r\n", cases[i].reply);
+        assert_string_equal(cmd(cases[i].get), expect);
+        const char *r = cmd(cases[i].bad);
+        assert_true(strncmp(r, "ERROR ", 6) == 0);
+        assert_non_null(strstr(r, "expected"));
+        assert_string_equal(cmd(cases[i].get), expect); /* a rejected value changes nothing */
+    }
+    assert_string_equal(cmd("AT+FORMAT 0"), "OK\r\n");
+    assert_string_equal(cmd("AT+RATE AUTO"), "OK\r\n");
+    assert_non_null(strstr(cmd("AT+RATE"), "+RATE:AUTO,"));
+    /* settings survive a reboot */
+    fake.uwb_on = false; /* a reboot resets the radio */
+    locar_node_init(&node, &hal, RESET_SOFTWARE, 77);
+    assert_non_null(strstr(fake.uart, "+BOOT:1,0,513,0.1.0,software,loaded"));
+    assert_string_equal(cmd("AT+CHANNEL"), "+CHANNEL:2\r\nOK\r\n");
+    assert_string_equal(cmd("AT+EVICT"), "+EVICT:1\r\nOK\r\n");
+    assert_false(fake.uwb_on); /* BOOTMODE 1: BLE only, idle */
+    assert_non_null(strstr(cmd("AT+STATUS"), "state=idle"));
+}
+
+static void errors_say_what_was_wrong(void **state)
+{
+    assert_string_equal(cmd("AT+FOO"), "ERROR unknown command AT+FOO (try AT+HELP)\r\n");
+    assert_string_equal(cmd("hello"), "ERROR expected a command starting with AT+ (try AT+HELP)\r\n");
+    assert_string_equal(cmd("AT+STATUS 1"), "ERROR STATUS: takes no argument\r\n");
+    char big[400];
+    memset(big, 'X', sizeof big - 1);
+    big[sizeof big - 1] = '\0';
+    assert_string_equal(cmd(big), "ERROR line too long (max 127 characters), discarded\r\n");
+    assert_string_equal(cmd("AT+ID\x01"), "ERROR line held non-printable bytes, discarded\r\n");
+    assert_string_equal(cmd("AT+ID"), "+ID:77\r\nOK\r\n");
+    assert_non_null(strstr(cmd("AT+HELP"), "AT+NEIGHBORS"));
+}
+
+static void actions_and_power_states(void **state)
+{
+    assert_string_equal(cmd("AT+STOPUWB"), "OK\r\n");
+    assert_false(fake.uwb_on);
+    assert_non_null(strstr(cmd("AT+STATUS"), "state=idle,ble=1,uwb=0,wish=0"));
+    assert_string_equal(cmd("AT+STOPBLE"), "OK\r\n");
+    assert_non_null(strstr(cmd("AT+STATUS"), "state=off"));
+    assert_string_equal(cmd("AT+STARTBLE"), "OK\r\n");
+    assert_string_equal(cmd("AT+STARTUWB"), "OK\r\n");
+    assert_true(fake.uwb_on);
+    fake.now += 2000000;
+    const char *s = cmd("AT+STATUS");
+    assert_non_null(strstr(s, "state=active"));
+    assert_non_null(strstr(s, "t_active_ms=2000"));
+    assert_non_null(strstr(s, "energy_mj=1600")); /* 2 s x 800 mW */
+    assert_string_equal(cmd("AT+TIME"), "+TIME:2000\r\nOK\r\n");
+    assert_string_equal(cmd("AT+NEIGHBORS"), "+NEIGHBORS:0\r\nOK\r\n");
+    assert_non_null(strstr(cmd("AT+VERSION"), "+VERSION:0.1.0,report=1,settings=1,platform=host"));
+    assert_string_equal(cmd("AT+REBOOT"), "OK\r\n");
+    assert_int_equal(fake.reboots, 1);
+    assert_string_equal(cmd("AT+RATE 500"), "OK\r\n");
+    assert_string_equal(cmd("AT+RESET"), "OK\r\n");
+    assert_int_equal(fake.reboots, 2);
+    locar_node_init(&node, &hal, RESET_SOFTWARE, 77);
+    assert_string_equal(cmd("AT+RATE"), "+RATE:100\r\nOK\r\n");
+}
+
+static void corrupt_settings_are_announced_at_boot(void **state)
+{
+    cmd("AT+RATE 300");
+    fake.flash[20] ^= 0x10;
+    fake.uart_len = 0;
+    locar_node_init(&node, &hal, RESET_WATCHDOG, 77);
+    assert_non_null(strstr(fake.uart, "+BOOT:1,0,77,0.1.0,watchdog,defaults-corrupt\r\n"));
+    assert_string_equal(cmd("AT+RATE"), "+RATE:100\r\nOK\r\n");
+}
+
+static void binary_format_wraps_replies_in_frames(void **state)
+{
+    /* the reply to the switch already comes in the new format */
+    const char *r = cmd("AT+FORMAT 2");
+    assert_int_equal(r[0], FRAME_MAGIC);
+    r = cmd("AT+ID");
+    frame_decoder_t d;
+    frame_decoder_init(&d);
+    frame_t f;
+    int frames = 0;
+    for (size_t i = 0; i < fake.uart_len; i++) frames += frame_decoder_feed(&d, (uint8_t)r[i], &f);
+    assert_int_equal(frames, 1);
+    assert_int_equal(f.type, FRAME_REPLY);
+    assert_int_equal(f.len, strlen("+ID:77\r\nOK\r\n"));
+    assert_memory_equal(f.payload, "+ID:77\r\nOK\r\n", f.len);
+    fake.uart_len = 0;
+    locar_node_init(&node, &hal, RESET_PIN, 77);
+    frames = 0;
+    for (size_t i = 0; i < fake.uart_len; i++) frames += frame_decoder_feed(&d, (uint8_t)fake.uart[i], &f);
+    assert_int_equal(frames, 1);
+    assert_int_equal(f.type, FRAME_BOOT);
+    assert_int_equal(f.payload[5], RESET_PIN);
+}
+
+int main(void)
+{
+    const struct CMUnitTest tests[] = {
+        cmocka_unit_test_setup(boot_banner_and_defaults, setup),
+        cmocka_unit_test_setup(every_setting_reads_back_and_validates, setup),
+        cmocka_unit_test_setup(errors_say_what_was_wrong, setup),
+        cmocka_unit_test_setup(actions_and_power_states, setup),
+        cmocka_unit_test_setup(corrupt_settings_are_announced_at_boot, setup),
+        cmocka_unit_test_setup(binary_format_wraps_replies_in_frames, setup),
+    };
+    return cmocka_run_group_tests(tests, NULL, NULL);
+}
