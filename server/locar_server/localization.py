@@ -1,0 +1,758 @@
+"""``locar serve``: the gRPC localization server for phones (grpc.aio).
+
+A phone opens one bidirectional ``Session`` (metadata ``authorization: Bearer <team token>``), sends
+``join``, then streams its VIO and its board's ranges; the server answers ``joined`` and streams its
+teammates' estimates (display = the phone) at the session's rate. Inside:
+
+- one ``TeamRuntime`` per team with a bounded inbound queue and one worker task; the worker merges the
+  team's sources in time order (``TeamState``, see localization_team.py) and runs the filters in a bounded
+  thread pool, so the event loop only does I/O and bookkeeping, and one team's CPU never stalls another
+  team's streams;
+- one ``RelativeLocalizer`` per connected phone, seeded ``phone_seed(config.seed, team, node)``;
+- each session has a bounded outbox of estimate batches: a phone that stops reading loses its *oldest*
+  batches (counted), and only its own writer waits on HTTP/2 flow control;
+- optional MQTT bridge: local phones' VIO (at ``mqtt_vio_rate_hz``), ranges, estimates and status are
+  published on ``locar/v1/{team}/{node}/...``; other instances' and field devices' VIO and ranges come
+  back in and feed the same team, so instances behind a load balancer serve one team together.
+
+Error handling follows docs/protocol.md: UNAUTHENTICATED (no/unknown token), PERMISSION_DENIED (another
+team, or samples about a node the session does not speak for), INVALID_ARGUMENT naming the field (bad
+join; bad samples when ``invalid_sample_policy = "reject"``), FAILED_PRECONDITION (no join first),
+ALREADY_EXISTS (node already connected), RESOURCE_EXHAUSTED (message over ``max_message_bytes``). With the
+default policy ``"drop"``, an invalid sample (NaN, non-unit quaternion, older than the reorder window,
+off the team clock) is dropped, counted and reported in a ``DROPPED`` notice naming the field; the stream
+goes on. No error in one session touches another.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import collections
+import itertools
+import logging
+import math
+import os
+import time
+import uuid
+from collections.abc import AsyncIterator
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import grpc
+from grpc_health.v1 import health_pb2, health_pb2_grpc
+from grpc_health.v1.health import aio as health_aio
+from grpc_reflection.v1alpha import reflection
+
+from locar.errors import LocarInputError, TransportError
+from locar.transport.validate import check_node_id, check_range, check_vio
+from locar.v1 import envelope_pb2, localization_service_pb2 as svc_pb2, localization_service_pb2_grpc as svc_grpc
+from locar.v1 import types_pb2
+from locar_server import localization_convert as convert
+from locar_server.auth import TokenTable, bearer_token
+from locar_server.config import ServerConfig
+from locar_server.localization_team import RangeEvent, TeamState, TickOutput, VioEvent, phone_seed
+
+log = logging.getLogger(__name__)
+
+SERVICE_NAME = svc_pb2.DESCRIPTOR.services_by_name["LocalizationService"].full_name
+JOIN_TIMEOUT_S = 10.0
+#: At most one DROPPED notice per session per this many seconds (the count is cumulative).
+NOTICE_INTERVAL_S = 1.0
+
+
+class SessionAbort(Exception):
+    """Ends one session with a status code (raised inside the session's own tasks only)."""
+
+    def __init__(self, code: grpc.StatusCode, details: str) -> None:
+        super().__init__(details)
+        self.code = code
+        self.details = details
+
+
+@dataclass
+class NodeCounters:
+    """Per-node counters of a team (kept after the node leaves, for GetSessionStats)."""
+
+    vio_received: int = 0
+    ranges_received: int = 0
+    dropped_invalid: int = 0
+    dropped_late: int = 0
+    estimates_sent: int = 0
+    estimates_dropped: int = 0
+    last_time_s: float = 0.0
+    connected: bool = False
+
+    @property
+    def dropped(self) -> int:
+        return self.dropped_invalid + self.dropped_late + self.estimates_dropped
+
+
+class PhoneSession:
+    """One open Session stream: identity, bounded outbox, counters."""
+
+    def __init__(self, team: str, node: str, rate_hz: float, outbox_batches: int, counters: NodeCounters) -> None:
+        self.session_id = uuid.uuid4().hex
+        self.team = team
+        self.node = node
+        self.rate_hz = rate_hz
+        self.counters = counters
+        self.outbox: collections.deque[svc_pb2.SessionResponse] = collections.deque()
+        self.outbox_batches = outbox_batches
+        self.wake = asyncio.Event()
+        self.abort: SessionAbort | None = None
+        self.finished = False
+        self.latest_vio_t = -math.inf
+        self.latest_range_t = -math.inf
+        self.speaks_for: set[str] = {node}
+        self.last_notice_wall = 0.0
+        self.last_drop_reason = ""
+
+    def offer_estimates(self, response: svc_pb2.SessionResponse) -> None:
+        """Queue an estimate batch; when the outbox is full the oldest batch is dropped (coalesced)."""
+        estimates_waiting = sum(1 for r in self.outbox if r.HasField("estimates"))
+        if estimates_waiting >= self.outbox_batches:
+            for i, r in enumerate(self.outbox):
+                if r.HasField("estimates"):
+                    del self.outbox[i]
+                    self.counters.estimates_dropped += 1
+                    break
+        self.outbox.append(response)
+        self.wake.set()
+
+    def offer_notice(self, notice: types_pb2.SessionNotice) -> None:
+        if len(self.outbox) < self.outbox_batches + 8:  # notices are best effort, bounded too
+            self.outbox.append(svc_pb2.SessionResponse(notice=notice))
+            self.wake.set()
+
+    def fail(self, abort: SessionAbort) -> None:
+        if self.abort is None:
+            self.abort = abort
+        self.wake.set()
+
+
+class TeamRuntime:
+    """A team on this server: its sessions, its TeamState, its inbound queue and worker task."""
+
+    def __init__(self, server: "LocalizationServer", team: str) -> None:
+        self.server = server
+        self.team = team
+        config = server.config
+        self.state = TeamState(
+            team,
+            make_localizer=self._make_localizer,
+            stall_timeout_s=config.stall_timeout_s,
+            remote_hold_s=config.remote_hold_s,
+            max_pending_events=config.max_pending_events,
+            max_catchup_ticks=config.max_catchup_ticks,
+        )
+        self.sessions: dict[str, PhoneSession] = {}
+        self.counters: dict[str, NodeCounters] = {}
+        self.latest_batch: dict[str, types_pb2.EstimateBatch] = {}
+        self.queue: asyncio.Queue[tuple] = asyncio.Queue(maxsize=config.team_queue_items)
+        self.remote_dropped = 0
+        self.remote_events = 0
+        self._mqtt_last_vio: dict[str, float] = {}
+        self._sequence = itertools.count(1)
+        self.started_wall = time.time()
+        self.worker = asyncio.get_running_loop().create_task(self._work(), name=f"locar-team-{team}")
+
+    def _make_localizer(self, node: str) -> Any:
+        from locar.localizer import RelativeLocalizer
+
+        return RelativeLocalizer(
+            node,
+            config=self.server.filter_config,
+            seed=phone_seed(self.server.config.seed, self.team, node),
+            method=self.server.config.method,
+        )
+
+    def node_counters(self, node: str) -> NodeCounters:
+        counters = self.counters.get(node)
+        if counters is None:
+            counters = self.counters[node] = NodeCounters()
+        return counters
+
+    # -- worker ----------------------------------------------------------------------------------
+
+    async def _work(self) -> None:
+        loop = asyncio.get_running_loop()
+        executor = self.server.executor
+        state = self.state
+        while True:
+            try:
+                item = await asyncio.wait_for(self.queue.get(), timeout=0.1)
+            except TimeoutError:
+                item = None
+            items = [] if item is None else [item]
+            while len(items) < 4096:
+                try:
+                    items.append(self.queue.get_nowait())
+                except asyncio.QueueEmpty:
+                    break
+            for kind, *args in items:
+                if kind == "event":
+                    source, event, local = args
+                    state.push(source, event, local=local)
+                    if local:
+                        self._publish_event(source, event)
+                elif kind == "join":
+                    (session,) = args
+                    await loop.run_in_executor(executor, state.add_phone, session.node, session.rate_hz)
+                elif kind == "leave":
+                    (session,) = args
+                    state.remove_phone(session.node)
+            if not state.pending:
+                continue
+            events, until = state.release()
+            if not events and not state.phones:
+                continue
+            try:
+                ticks = await loop.run_in_executor(executor, self._process, events, until)
+            except Exception:  # noqa: BLE001 - a filter bug must not take the whole team down silently
+                log.exception("filter update failed for team %s", self.team)
+                for session in list(self.sessions.values()):
+                    session.fail(SessionAbort(grpc.StatusCode.INTERNAL, "filter update failed; see server log"))
+                continue
+            for batch in ticks:
+                self._deliver(batch)
+
+    def _process(self, events: list, until: float) -> list[types_pb2.EstimateBatch]:
+        """Executor side: run the filters, convert their ticks to protobuf (CPU work off the loop)."""
+        ticks: list[TickOutput] = self.state.process(events, until)
+        return [convert.estimate_batch(tick) for tick in ticks]
+
+    def _deliver(self, batch: types_pb2.EstimateBatch) -> None:
+        self.latest_batch[batch.display_id] = batch
+        session = self.sessions.get(batch.display_id)
+        if session is not None:
+            session.offer_estimates(convert.estimates_response(batch))
+        bridge = self.server.mqtt
+        if bridge is not None and self.server.config.mqtt_publish_estimates:
+            bridge.publish(self.team, batch.display_id, "estimate", envelope_pb2.Envelope(estimate_batch=batch))
+
+    def _publish_event(self, source: str, event: VioEvent | RangeEvent) -> None:
+        bridge = self.server.mqtt
+        if bridge is None:
+            return
+        if isinstance(event, VioEvent):
+            last = self._mqtt_last_vio.get(source, -math.inf)
+            if event.t - last < 1.0 / self.server.config.mqtt_vio_rate_hz - 1e-9:
+                return
+            self._mqtt_last_vio[source] = event.t
+            bridge.publish(self.team, source, "vio", envelope_pb2.Envelope(vio=convert.vio_sample(event)))
+        else:
+            bridge.publish(self.team, source, "range", envelope_pb2.Envelope(range=convert.range_sample(event)))
+
+    # -- membership --------------------------------------------------------------------------------
+
+    def notify_peers(self, node: str, kind: int) -> None:
+        text = "joined" if kind == types_pb2.NOTICE_KIND_PEER_JOINED else "left"
+        notice = types_pb2.SessionNotice(kind=kind, message=f"{node} {text}", node_id=node, time_s=time.time())
+        for other in self.sessions.values():
+            if other.node != node:
+                other.offer_notice(notice)
+
+    def remote_event(self, source: str, event: VioEvent | RangeEvent) -> None:
+        """An event from MQTT (loop thread). Dropped, counted, when the queue is full."""
+        if source in self.sessions:
+            return  # our own phone, echoed by the broker or another instance's stale copy
+        try:
+            self.queue.put_nowait(("event", source, event, False))
+            self.remote_events += 1
+        except asyncio.QueueFull:
+            self.remote_dropped += 1
+
+    def stats(self) -> svc_pb2.GetSessionStatsResponse:
+        nodes = []
+        for node in sorted(self.counters):
+            c = self.counters[node]
+            nodes.append(
+                svc_pb2.NodeSessionStats(
+                    node_id=node,
+                    connected=node in self.sessions,
+                    vio_received=c.vio_received,
+                    ranges_received=c.ranges_received,
+                    dropped=c.dropped,
+                    estimates_sent=c.estimates_sent,
+                    last_time_s=c.last_time_s,
+                )
+            )
+        return svc_pb2.GetSessionStatsResponse(
+            team_id=self.team,
+            nodes=nodes,
+            filter_cpu_s=self.state.filter_cpu_s,
+            session_duration_s=time.time() - self.started_wall,
+        )
+
+
+class LocalizationServicer(svc_grpc.LocalizationServiceServicer):
+    """Converts protobuf <-> domain and delegates to the server's team runtimes."""
+
+    def __init__(self, server: "LocalizationServer") -> None:
+        self.server = server
+
+    # -- auth helpers ------------------------------------------------------------------------------
+
+    async def _team_of(self, context: grpc.aio.ServicerContext) -> str | None:
+        """Team of the caller's token; aborts UNAUTHENTICATED. None = anonymous (dev mode)."""
+        token = bearer_token(context.invocation_metadata())
+        if token is None:
+            if self.server.tokens.allow_anonymous:
+                return None
+            await context.abort(grpc.StatusCode.UNAUTHENTICATED, "missing 'authorization: Bearer <team token>' metadata")
+        team = self.server.tokens.team_for(token)
+        if team is None:
+            await context.abort(grpc.StatusCode.UNAUTHENTICATED, "unknown team token")
+        return team
+
+    async def _check_team(self, context: grpc.aio.ServicerContext, token_team: str | None, team_id: str, field: str) -> str:
+        try:
+            check_node_id(team_id, field)
+        except LocarInputError as err:
+            await context.abort(grpc.StatusCode.INVALID_ARGUMENT, str(err))
+        if token_team is not None and team_id != token_team:
+            await context.abort(grpc.StatusCode.PERMISSION_DENIED, f"{field}: the token does not belong to team {team_id!r}")
+        return team_id
+
+    # -- unary -------------------------------------------------------------------------------------
+
+    async def GetEstimates(self, request: svc_pb2.GetEstimatesRequest, context: grpc.aio.ServicerContext) -> svc_pb2.GetEstimatesResponse:
+        token_team = await self._team_of(context)
+        team = await self._check_team(context, token_team, request.team_id, "team_id")
+        runtime = self.server.teams.get(team)
+        batch = runtime.latest_batch.get(request.display_id) if runtime is not None else None
+        if runtime is None or (request.display_id not in runtime.sessions and batch is None):
+            await context.abort(grpc.StatusCode.NOT_FOUND, f"display_id: {request.display_id!r} is not a display of team {team!r}")
+        if batch is None:
+            batch = types_pb2.EstimateBatch(display_id=request.display_id)
+        if request.target_ids:
+            wanted = set(request.target_ids)
+            batch = types_pb2.EstimateBatch(
+                display_id=batch.display_id, time_s=batch.time_s, estimates=[e for e in batch.estimates if e.target_id in wanted]
+            )
+        return svc_pb2.GetEstimatesResponse(batch=batch)
+
+    async def GetSessionStats(self, request: svc_pb2.GetSessionStatsRequest, context: grpc.aio.ServicerContext) -> svc_pb2.GetSessionStatsResponse:
+        token_team = await self._team_of(context)
+        team = await self._check_team(context, token_team, request.team_id, "team_id")
+        runtime = self.server.teams.get(team)
+        if runtime is None:
+            return svc_pb2.GetSessionStatsResponse(team_id=team)
+        return runtime.stats()
+
+    # -- the session -------------------------------------------------------------------------------
+
+    async def Session(self, request_iterator: AsyncIterator[svc_pb2.SessionRequest], context: grpc.aio.ServicerContext) -> None:
+        token_team = await self._team_of(context)
+        try:
+            first = await asyncio.wait_for(anext(request_iterator), timeout=JOIN_TIMEOUT_S)
+        except StopAsyncIteration:
+            return
+        except TimeoutError:
+            await context.abort(grpc.StatusCode.DEADLINE_EXCEEDED, f"no join within {JOIN_TIMEOUT_S:g} s")
+        if first.WhichOneof("message") != "join":
+            await context.abort(grpc.StatusCode.FAILED_PRECONDITION, "the first message of a Session must be join")
+        join = first.join
+        team = await self._check_team(context, token_team, join.team_id, "join.team_id")
+        try:
+            check_node_id(join.node_id, "join.node_id")
+            rate = self.server.clamp_rate(join.estimate_rate_hz)
+        except LocarInputError as err:
+            await context.abort(grpc.StatusCode.INVALID_ARGUMENT, str(err))
+        if self.server.closing:
+            await context.abort(grpc.StatusCode.UNAVAILABLE, "server is shutting down")
+        runtime = self.server.team(team)
+        if join.node_id in runtime.sessions:
+            await context.abort(grpc.StatusCode.ALREADY_EXISTS, f"join.node_id: {join.node_id!r} already has an open session in team {team!r}")
+        counters = runtime.node_counters(join.node_id)
+        session = PhoneSession(team, join.node_id, rate, self.server.config.outbox_batches, counters)
+        runtime.sessions[session.node] = session
+        counters.connected = True
+        peers = [types_pb2.NodeAnnouncement(node_id=n, kind=types_pb2.NODE_KIND_MOBILE) for n in sorted(runtime.sessions) if n != session.node]
+        await runtime.queue.put(("join", session))
+        runtime.notify_peers(session.node, types_pb2.NOTICE_KIND_PEER_JOINED)
+        if self.server.mqtt is not None:
+            self.server.mqtt.team_joined(team, session.node)
+        log.info("session %s: %s joined team %s at %.3g Hz", session.session_id[:8], session.node, team, rate)
+        reader = asyncio.get_running_loop().create_task(self._read(session, runtime, request_iterator))
+        try:
+            await context.write(
+                svc_pb2.SessionResponse(
+                    joined=svc_pb2.SessionJoined(
+                        session_id=session.session_id,
+                        team_id=team,
+                        node_id=session.node,
+                        estimate_rate_hz=rate,
+                        reorder_window_s=self.server.config.reorder_window_s,
+                        max_message_bytes=self.server.config.max_message_bytes,
+                        peers=peers,
+                        server_time_s=time.time(),
+                    )
+                )
+            )
+            await self._write_loop(session, context)
+        finally:
+            reader.cancel()
+            session.finished = True
+            if runtime.sessions.get(session.node) is session:
+                del runtime.sessions[session.node]
+            counters.connected = False
+            try:
+                runtime.queue.put_nowait(("leave", session))
+            except asyncio.QueueFull:
+                asyncio.get_running_loop().create_task(runtime.queue.put(("leave", session)))
+            runtime.notify_peers(session.node, types_pb2.NOTICE_KIND_PEER_LEFT)
+            if self.server.mqtt is not None:
+                self.server.mqtt.team_left(team, session.node)
+            log.info("session %s: %s left team %s", session.session_id[:8], session.node, team)
+        if session.abort is not None:
+            await context.abort(session.abort.code, session.abort.details)
+
+    async def _write_loop(self, session: PhoneSession, context: grpc.aio.ServicerContext) -> None:
+        while True:
+            if session.abort is not None:
+                return
+            if not session.outbox:
+                if session.finished:
+                    return
+                session.wake.clear()
+                await session.wake.wait()
+                continue
+            response = session.outbox.popleft()
+            await context.write(response)
+            if response.HasField("estimates"):
+                session.counters.estimates_sent += 1
+
+    async def _read(self, session: PhoneSession, runtime: TeamRuntime, request_iterator: AsyncIterator[svc_pb2.SessionRequest]) -> None:
+        try:
+            async for request in request_iterator:
+                case = request.WhichOneof("message")
+                if case == "vio":
+                    event = self._accept_vio(session, runtime, request.vio)
+                elif case == "range":
+                    event = self._accept_range(session, runtime, request.range)
+                elif case == "announcement":
+                    self._accept_announcement(session, request.announcement)
+                    continue
+                elif case == "leave":
+                    break
+                elif case == "join":
+                    raise SessionAbort(grpc.StatusCode.FAILED_PRECONDITION, "join was already sent on this stream")
+                else:
+                    self._drop(session, LocarInputError("message", "empty SessionRequest"))
+                    continue
+                if event is not None:
+                    await runtime.queue.put(("event", session.node, event, True))
+        except SessionAbort as abort:
+            session.fail(abort)
+            return
+        except asyncio.CancelledError:
+            raise
+        except Exception as err:  # noqa: BLE001 - the stream broke (client gone); end quietly
+            log.debug("session %s: read ended: %s", session.session_id[:8], err)
+        session.finished = True
+        session.wake.set()
+
+    def _drop(self, session: PhoneSession, err: LocarInputError, *, late: bool = False) -> None:
+        if self.server.invalid_sample_policy == "reject":
+            raise SessionAbort(grpc.StatusCode.INVALID_ARGUMENT, str(err))
+        if late:
+            session.counters.dropped_late += 1
+        else:
+            session.counters.dropped_invalid += 1
+        session.last_drop_reason = str(err)
+        now = time.monotonic()
+        if now - session.last_notice_wall >= NOTICE_INTERVAL_S:
+            session.last_notice_wall = now
+            session.offer_notice(
+                types_pb2.SessionNotice(
+                    kind=types_pb2.NOTICE_KIND_DROPPED,
+                    message=str(err),
+                    dropped_count=session.counters.dropped_invalid + session.counters.dropped_late,
+                    node_id=session.node,
+                    time_s=time.time(),
+                )
+            )
+
+    def _check_clock(self, session: PhoneSession, runtime: TeamRuntime, t: float, latest: float, field: str) -> bool:
+        window = self.server.config.reorder_window_s
+        if t < latest - window:
+            self._drop(session, LocarInputError(field, f"{t:.6f} s is {latest - t:.3f} s older than this stream's newest sample (reorder window {window:g} s)"), late=True)
+            return False
+        team_clock = runtime.state.team_clock(exclude=session.node)
+        skew = self.server.config.max_clock_skew_s
+        if team_clock is not None and abs(t - team_clock) > skew:
+            self._drop(session, LocarInputError(field, f"{t:.6f} s is {abs(t - team_clock):.1f} s from the team clock ({team_clock:.3f} s; max_clock_skew_s {skew:g}); every device of a team must stamp samples with one session clock"))
+            return False
+        return True
+
+    def _accept_vio(self, session: PhoneSession, runtime: TeamRuntime, msg: types_pb2.VioSample) -> VioEvent | None:
+        session.counters.vio_received += 1
+        if msg.node_id and msg.node_id not in session.speaks_for:
+            raise SessionAbort(grpc.StatusCode.PERMISSION_DENIED, f"vio.node_id: this session speaks for {session.node!r}, not {msg.node_id!r}")
+        if not msg.node_id:
+            msg.node_id = session.node
+        try:
+            check_vio(msg)
+        except LocarInputError as err:
+            self._drop(session, err)
+            return None
+        if not self._check_clock(session, runtime, msg.time_s, session.latest_vio_t, "vio.time_s"):
+            return None
+        session.latest_vio_t = max(session.latest_vio_t, msg.time_s)
+        session.counters.last_time_s = max(session.counters.last_time_s, msg.time_s)
+        return convert.vio_event(msg)
+
+    def _accept_range(self, session: PhoneSession, runtime: TeamRuntime, msg: types_pb2.RangeSample) -> RangeEvent | None:
+        session.counters.ranges_received += 1
+        if msg.initiator_id not in session.speaks_for and msg.responder_id not in session.speaks_for:
+            raise SessionAbort(
+                grpc.StatusCode.PERMISSION_DENIED,
+                f"range.initiator_id: a session may only report ranges of its own board ({session.node!r}), not {msg.initiator_id!r}-{msg.responder_id!r}",
+            )
+        try:
+            check_range(msg)
+        except LocarInputError as err:
+            self._drop(session, err)
+            return None
+        if not self._check_clock(session, runtime, msg.time_s, session.latest_range_t, "range.time_s"):
+            return None
+        session.latest_range_t = max(session.latest_range_t, msg.time_s)
+        session.counters.last_time_s = max(session.counters.last_time_s, msg.time_s)
+        return convert.range_event(msg)
+
+    def _accept_announcement(self, session: PhoneSession, msg: types_pb2.NodeAnnouncement) -> None:
+        try:
+            check_node_id(msg.node_id, "announcement.node_id")
+        except LocarInputError as err:
+            self._drop(session, err)
+            return
+        if msg.kind == types_pb2.NODE_KIND_STATIC:
+            # A static tag the phone's board ranges to: the phone may report its ranges.
+            session.speaks_for.add(msg.node_id)
+
+
+class MqttBridge:
+    """The server's MQTT side: publishes local phones' data, feeds remote data into the teams."""
+
+    def __init__(self, server: "LocalizationServer", loop: asyncio.AbstractEventLoop) -> None:
+        from locar.transport.mqtt import MqttTransport
+
+        config = server.config
+        self.server = server
+        self.loop = loop
+        self.instance_id = server.instance_id
+        self.transport = MqttTransport(
+            config.broker_url or "",
+            client_id=f"locar-serve-{self.instance_id}",
+            username=config.broker_username,
+            password=config.broker_password,
+            ca_file=config.broker_ca_file,
+            on_message=self._on_message,
+        )
+        self._teams: set[str] = set()
+        self._sequence = itertools.count(1)
+        self.invalid = 0
+
+    def connect(self) -> None:
+        self.transport.connect()
+
+    def close(self) -> None:
+        self.transport.close()
+
+    def team_joined(self, team: str, node: str) -> None:
+        from locar.transport.topics import subscription
+
+        if team not in self._teams:
+            self._teams.add(team)
+            for kind in ("vio", "range"):
+                self.transport.subscribe(subscription(team, kind))
+        self.publish_status(team, node, online=True)
+
+    def team_left(self, team: str, node: str) -> None:
+        self.publish_status(team, node, online=False)
+
+    def publish_status(self, team: str, node: str, *, online: bool) -> None:
+        from locar.transport import codec
+        from locar.transport.topics import QOS, topic
+
+        envelope = codec.status_envelope(node, online=online, team=team)
+        envelope.sender_id = self.instance_id
+        self.transport.publish_raw(topic(team, node, "status"), envelope.SerializeToString(), qos=QOS["status"], retain=True)
+
+    def publish(self, team: str, node: str, kind: str, envelope: envelope_pb2.Envelope) -> None:
+        envelope.team_id = team
+        envelope.sender_id = self.instance_id
+        envelope.sequence = next(self._sequence)
+        envelope.sent_time_s = time.time()
+        self.transport.publish(team, node, kind, envelope)
+
+    def _on_message(self, message: Any) -> None:
+        """paho thread: skip our own echoes, validate, hand to the event loop."""
+        if message.envelope.sender_id == self.instance_id:
+            return
+        envelope = message.envelope
+        try:
+            if message.kind == "vio":
+                check_vio(envelope.vio)
+                if envelope.vio.node_id != message.node:
+                    raise LocarInputError("vio.node_id", f"{envelope.vio.node_id!r} published on {message.node!r}'s topic")
+                event: VioEvent | RangeEvent = convert.vio_event(envelope.vio)
+            elif message.kind == "range":
+                check_range(envelope.range)
+                if message.node not in (envelope.range.initiator_id, envelope.range.responder_id):
+                    raise LocarInputError("range", f"range {envelope.range.initiator_id}-{envelope.range.responder_id} published on {message.node!r}'s topic")
+                event = convert.range_event(envelope.range)
+            else:
+                return
+        except LocarInputError as err:
+            self.invalid += 1
+            log.debug("dropping invalid MQTT %s from %s/%s: %s", message.kind, message.team, message.node, err)
+            return
+        self.loop.call_soon_threadsafe(self.server.remote_event, message.team, message.node, event)
+
+
+class LocalizationServer:
+    """The running server: gRPC server + team runtimes + filter executor + optional MQTT bridge.
+
+    Build it with :func:`create_server`; ``await start()``, ``await stop(grace)``,
+    ``await wait_for_termination()``.
+    """
+
+    def __init__(self, config: ServerConfig) -> None:
+        self.config = config
+        self.invalid_sample_policy = config.invalid_sample_policy
+        self.tokens = TokenTable(config.tokens, allow_anonymous=config.allow_anonymous)
+        self.filter_config = config.filter_config()
+        self.instance_id = config.instance_id or f"serve-{uuid.uuid4().hex[:8]}"
+        self.executor = ThreadPoolExecutor(max_workers=config.filter_workers, thread_name_prefix="locar-filter")
+        self.teams: dict[str, TeamRuntime] = {}
+        self.mqtt: MqttBridge | None = None
+        self.closing = False
+        self.health = health_aio.HealthServicer()
+        self.grpc_server = grpc.aio.server(options=self._channel_options())
+        svc_grpc.add_LocalizationServiceServicer_to_server(LocalizationServicer(self), self.grpc_server)
+        health_pb2_grpc.add_HealthServicer_to_server(self.health, self.grpc_server)
+        reflection.enable_server_reflection((SERVICE_NAME, reflection.SERVICE_NAME, "grpc.health.v1.Health"), self.grpc_server)
+        self.port = 0
+
+    def _channel_options(self) -> list[tuple[str, int]]:
+        c = self.config
+        return [
+            ("grpc.max_receive_message_length", c.max_message_bytes),
+            ("grpc.max_send_message_length", 4 * 1024 * 1024),
+            ("grpc.keepalive_time_ms", int(c.keepalive_time_s * 1000)),
+            ("grpc.keepalive_timeout_ms", int(c.keepalive_timeout_s * 1000)),
+            ("grpc.keepalive_permit_without_calls", 1),
+            # Phones may ping every 10 s; faster pings are abuse (GOAWAY too_many_pings).
+            ("grpc.http2.min_recv_ping_interval_without_data_ms", 10_000),
+            ("grpc.http2.max_ping_strikes", 3),
+            ("grpc.max_connection_idle_ms", int(c.max_connection_idle_s * 1000)),
+        ]
+
+    def bind(self, address: str) -> int:
+        c = self.config
+        if c.tls_cert is not None and c.tls_key is not None:
+            client_ca = Path(c.tls_client_ca).read_bytes() if c.tls_client_ca else None
+            credentials = grpc.ssl_server_credentials(
+                [(Path(c.tls_key).read_bytes(), Path(c.tls_cert).read_bytes())],
+                root_certificates=client_ca,
+                require_client_auth=client_ca is not None,
+            )
+            port = self.grpc_server.add_secure_port(address, credentials)
+        else:
+            port = self.grpc_server.add_insecure_port(address)
+        if port == 0:
+            raise TransportError(f"cannot bind {address!r}")
+        self.port = port
+        return port
+
+    def clamp_rate(self, requested: float) -> float:
+        c = self.config
+        if not math.isfinite(requested) or requested < 0:
+            raise LocarInputError("join.estimate_rate_hz", f"must be >= 0 (0 = server default), got {requested!r}")
+        if requested == 0:
+            return c.estimate_rate_hz
+        return min(max(requested, c.min_estimate_rate_hz), c.max_estimate_rate_hz)
+
+    def team(self, team: str) -> TeamRuntime:
+        runtime = self.teams.get(team)
+        if runtime is None:
+            runtime = self.teams[team] = TeamRuntime(self, team)
+        return runtime
+
+    def remote_event(self, team: str, source: str, event: VioEvent | RangeEvent) -> None:
+        runtime = self.teams.get(team)
+        if runtime is not None and runtime.sessions:
+            runtime.remote_event(source, event)
+
+    async def start(self) -> None:
+        if self.config.broker_url:
+            self.mqtt = MqttBridge(self, asyncio.get_running_loop())
+            await asyncio.get_running_loop().run_in_executor(None, self.mqtt.connect)
+        await self.grpc_server.start()
+        await self.health.set("", health_pb2.HealthCheckResponse.SERVING)
+        await self.health.set(SERVICE_NAME, health_pb2.HealthCheckResponse.SERVING)
+        log.info("locar serve listening on port %d (%s)", self.port, "TLS" if self.config.tls_cert else "plaintext")
+
+    async def stop(self, grace: float | None = None) -> None:
+        """Graceful shutdown: NOT_SERVING, refuse new joins, let streams end within ``grace`` s."""
+        self.closing = True
+        await self.health.enter_graceful_shutdown()
+        await self.grpc_server.stop(self.config.grace_s if grace is None else grace)
+        for runtime in self.teams.values():
+            runtime.worker.cancel()
+        for runtime in self.teams.values():
+            try:
+                await runtime.worker
+            except (asyncio.CancelledError, Exception):  # noqa: BLE001
+                pass
+        if self.mqtt is not None:
+            await asyncio.get_running_loop().run_in_executor(None, self.mqtt.close)
+        self.executor.shutdown(wait=True, cancel_futures=True)
+
+    async def wait_for_termination(self) -> None:
+        await self.grpc_server.wait_for_termination()
+
+
+def create_server(
+    address: str = "127.0.0.1:0",
+    *,
+    config: ServerConfig | None = None,
+    **overrides: Any,
+) -> tuple[LocalizationServer, int]:
+    """Build (not start) a localization server bound to ``address``; returns (server, bound port).
+
+    Call inside a running event loop. ``overrides`` replace fields of ``config`` (e.g.
+    ``tokens={"team-a": ("secret",)}``, ``broker_url="mqtt://127.0.0.1:1883"``). Tests bind port 0.
+    """
+    config = (config or ServerConfig()).replace(**overrides) if overrides else (config or ServerConfig())
+    server = LocalizationServer(config)
+    port = server.bind(address)
+    return server, port
+
+
+async def serve(config: ServerConfig, *, ready: Any = None) -> None:
+    """Run until SIGINT/SIGTERM, then shut down gracefully (``locar serve``)."""
+    import signal
+
+    server, port = create_server(config.address, config=config)
+    await server.start()
+    if ready is not None:
+        ready(port)
+    stop = asyncio.Event()
+    loop = asyncio.get_running_loop()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        try:
+            loop.add_signal_handler(sig, stop.set)
+        except (NotImplementedError, RuntimeError):  # pragma: no cover - non-main thread / Windows
+            pass
+    await stop.wait()
+    log.info("shutting down (grace %.1f s)", config.grace_s)
+    await server.stop()
+
+
+def default_filter_workers() -> int:
+    return max(1, min(4, os.cpu_count() or 1))

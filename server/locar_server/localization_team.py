@@ -1,0 +1,308 @@
+"""A team's shared event stream and the per-phone filters of ``locar serve`` (no I/O, no asyncio).
+
+Every phone of a team sends VIO and ranges; every connected phone has its own ``RelativeLocalizer``
+(display = that phone). The server must give each filter its teammates' data *in time order* and make the
+result reproducible, so the team merges its sources by a watermark:
+
+- each local phone's newest sample time is tracked; the team watermark W is the minimum over the phones
+  that are not stalled (silent for less than ``stall_timeout_s`` of wall time; a phone that joined but
+  sent nothing yet counts as -inf, so streaming may start in any order);
+- events with ``t < W`` are released sorted by ``(t, source, sequence)``; later ones wait;
+- each phone filter takes its released events (every node's VIO; ranges it is an end of) and, on its
+  estimate grid ``t_k = k / rate_hz``, adds the events with ``t <= t_k``, calls ``flush(until_t=t_k)``
+  and reads ``estimates()``: one estimate batch per tick.
+
+So the calls each filter sees depend only on the data and the rate, never on network timing (as long as no
+phone stalls): an offline ``RelativeLocalizer`` fed the same sorted events on the same grid produces the same
+estimates bit for bit. Remote sources (other server instances, field devices over MQTT) join the merge but
+not the watermark; while a team has them, release is held back by ``remote_hold_s`` to keep their
+(broker-delayed) samples in order. Events older than what was already released are "late": still fed to the
+filters (whose own reorder window copes with small delays) and counted.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import heapq
+import logging
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+from locar.errors import LocarInputError
+
+log = logging.getLogger(__name__)
+
+
+def phone_seed(base_seed: int, team: str, node: str) -> int:
+    """Deterministic seed of one phone's filter: blake2b of (base seed, team, node), 63 bits."""
+    digest = hashlib.blake2b(f"{int(base_seed)}\x00{team}\x00{node}".encode(), digest_size=8).digest()
+    return int.from_bytes(digest, "little") & ((1 << 63) - 1)
+
+
+def first_tick_index(t: float, rate_hz: float) -> int:
+    """Index k of the first estimate tick ``k / rate_hz`` at or after time ``t``."""
+    k = math.ceil(t * rate_hz)
+    # ceil of a product can be off by one ulp; make the defining inequality exact.
+    while k / rate_hz < t:
+        k += 1
+    while (k - 1) / rate_hz >= t:
+        k -= 1
+    return k
+
+
+@dataclass(frozen=True, slots=True)
+class VioEvent:
+    """A VIO pose of ``node`` in its own VIO frame: position (3,) m, orientation (qx, qy, qz, qw)."""
+
+    t: float
+    node: str
+    position: tuple[float, float, float]
+    orientation: tuple[float, float, float, float]
+    tracking: bool = True
+
+
+@dataclass(frozen=True, slots=True)
+class RangeEvent:
+    """A UWB range between ``initiator`` and ``responder``, metres; ``quality`` as add_range kwargs."""
+
+    t: float
+    initiator: str
+    responder: str
+    distance_m: float
+    quality: tuple[tuple[str, float], ...] = ()
+
+
+Event = VioEvent | RangeEvent
+
+
+@dataclass(slots=True)
+class Source:
+    """One node feeding the team: its newest sample time and when it last spoke (monotonic wall s)."""
+
+    node: str
+    local: bool
+    latest_t: float = -math.inf
+    last_wall: float = 0.0
+    sequence: int = 0
+    events: int = 0
+    late: int = 0
+
+
+@dataclass
+class TickOutput:
+    """Estimates of one phone's filter at one tick: ``estimates`` maps target -> PeerEstimate."""
+
+    display: str
+    t: float
+    estimates: dict[str, Any]
+
+
+class PhoneFilter:
+    """One connected phone's RelativeLocalizer with its estimate grid."""
+
+    def __init__(self, node: str, localizer: Any, rate_hz: float, *, max_catchup_ticks: int = 50) -> None:
+        self.node = node
+        self.localizer = localizer
+        self.rate_hz = float(rate_hz)
+        self.max_catchup_ticks = max_catchup_ticks
+        self.next_tick: int | None = None
+        self.events_fed = 0
+        self.events_refused = 0
+        self.ticks = 0
+        self.skipped_ticks = 0
+
+    def relevant(self, event: Event) -> bool:
+        if isinstance(event, VioEvent):
+            return True
+        return self.node in (event.initiator, event.responder)
+
+    def _tick(self, out: list[TickOutput]) -> None:
+        assert self.next_tick is not None
+        t_k = self.next_tick / self.rate_hz
+        self.localizer.flush(until_t=t_k)
+        out.append(TickOutput(self.node, t_k, dict(self.localizer.estimates())))
+        self.ticks += 1
+        self.next_tick += 1
+
+    def _catch_up_to(self, t: float, out: list[TickOutput]) -> None:
+        """Emit every tick ``t_k < t`` (all events up to t_k are in), skipping the middle of a long gap."""
+        assert self.next_tick is not None
+        last = first_tick_index(t, self.rate_hz) - 1
+        if last - self.next_tick >= self.max_catchup_ticks:
+            # A gap in the data (or a stalled team): a few ticks at its end instead of hundreds in a row.
+            skip = last - self.next_tick - (self.max_catchup_ticks - 1)
+            self.skipped_ticks += skip
+            self.next_tick += skip
+        while self.next_tick <= last:
+            self._tick(out)
+
+    def feed(self, events: list[Event], until_t: float) -> list[TickOutput]:
+        """Feed released events (sorted) and emit every tick ``t_k < until_t``."""
+        out: list[TickOutput] = []
+        for event in events:
+            if not self.relevant(event):
+                continue
+            if self.next_tick is None:
+                self.next_tick = first_tick_index(event.t, self.rate_hz)
+            # Ticks strictly before this event are complete: every event with t <= t_k is in.
+            self._catch_up_to(event.t, out)
+            if add_event(self.localizer, self.node, event):
+                self.events_fed += 1
+            else:
+                self.events_refused += 1
+        if self.next_tick is not None and math.isfinite(until_t):
+            self._catch_up_to(until_t, out)
+        return out
+
+
+def add_event(localizer: Any, display: str, event: Event) -> bool:
+    """Hand one event to ``localizer`` (display = ``display``) the way the server does.
+
+    Returns False when the localizer refused it (e.g. a range to a peer whose VIO it has not seen yet,
+    or a distance beyond its limit); the caller counts those.
+    """
+    try:
+        if isinstance(event, VioEvent):
+            localizer.add_vio(event.node, event.t, event.position, event.orientation, tracking=event.tracking)
+            return True
+        return bool(localizer.add_range_between(event.initiator, event.responder, event.t, event.distance_m, **dict(event.quality)))
+    except LocarInputError as err:
+        log.debug("filter of %s refused %s: %s", display, type(event).__name__, err)
+        return False
+
+
+@dataclass
+class ReleaseStats:
+    released: int = 0
+    late: int = 0
+    forced: int = 0
+
+
+class TeamState:
+    """Sources, pending events and local phone filters of one team. Not thread-safe: the server calls
+    ``push``/``release``/``add_phone``/``remove_phone`` from its event loop and ``process`` from one
+    worker at a time."""
+
+    def __init__(
+        self,
+        team: str,
+        *,
+        make_localizer: Callable[[str], Any],
+        stall_timeout_s: float = 1.0,
+        remote_hold_s: float = 0.15,
+        max_pending_events: int = 100_000,
+        max_catchup_ticks: int = 50,
+        clock: Callable[[], float] = time.monotonic,
+    ) -> None:
+        self.team = team
+        self.make_localizer = make_localizer
+        self.stall_timeout_s = stall_timeout_s
+        self.remote_hold_s = remote_hold_s
+        self.max_pending_events = max_pending_events
+        self.max_catchup_ticks = max_catchup_ticks
+        self.clock = clock
+        self.sources: dict[str, Source] = {}
+        self.phones: dict[str, PhoneFilter] = {}
+        self._pending: list[tuple[float, str, int, Event]] = []
+        self.released_until = -math.inf
+        self.stats = ReleaseStats()
+        self.filter_cpu_s = 0.0
+        self.created_wall = time.time()
+
+    # -- membership ------------------------------------------------------------------------------
+
+    def add_phone(self, node: str, rate_hz: float) -> PhoneFilter:
+        phone = PhoneFilter(node, self.make_localizer(node), rate_hz, max_catchup_ticks=self.max_catchup_ticks)
+        self.phones[node] = phone
+        source = self.sources.get(node)
+        if source is None or not source.local:
+            self.sources[node] = Source(node, local=True, last_wall=self.clock())
+        else:
+            source.last_wall = self.clock()
+        return phone
+
+    def remove_phone(self, node: str) -> None:
+        self.phones.pop(node, None)
+        source = self.sources.get(node)
+        if source is not None and source.local:
+            del self.sources[node]
+
+    # -- events ----------------------------------------------------------------------------------
+
+    def team_clock(self, exclude: str | None = None) -> float | None:
+        """Newest sample time of the team's other active sources (None when there is none)."""
+        now = self.clock()
+        times = [s.latest_t for s in self.sources.values()
+                 if s.node != exclude and math.isfinite(s.latest_t) and now - s.last_wall <= self.stall_timeout_s]
+        return max(times) if times else None
+
+    def push(self, source_node: str, event: Event, *, local: bool) -> bool:
+        """Queue one event from ``source_node``; returns False if it is late (already released time)."""
+        source = self.sources.get(source_node)
+        if source is None:
+            source = self.sources[source_node] = Source(source_node, local=local)
+        source.last_wall = self.clock()
+        source.sequence += 1
+        source.events += 1
+        if event.t > source.latest_t:
+            source.latest_t = event.t
+        late = event.t < self.released_until
+        if late:
+            source.late += 1
+            self.stats.late += 1
+        heapq.heappush(self._pending, (event.t, source_node, source.sequence, event))
+        return not late
+
+    @property
+    def pending(self) -> int:
+        return len(self._pending)
+
+    def watermark(self) -> float:
+        """Release boundary: events with t < watermark are complete (see the module docstring)."""
+        now = self.clock()
+        local = [s for s in self.sources.values() if s.local and now - s.last_wall <= self.stall_timeout_s]
+        if not local:
+            # Nobody holds the team back: everything pending may go.
+            return math.inf
+        w = min(s.latest_t for s in local)
+        has_remote = any(not s.local and now - s.last_wall <= self.stall_timeout_s for s in self.sources.values())
+        return w - self.remote_hold_s if has_remote else w
+
+    def release(self) -> tuple[list[Event], float]:
+        """Pop the events below the watermark, sorted; returns (events, until_t) for ``process``."""
+        w = self.watermark()
+        out: list[Event] = []
+        pending = self._pending
+        if len(pending) > self.max_pending_events:
+            # A source far ahead of a stuck one must not grow memory without bound: force the oldest out.
+            excess = len(pending) - self.max_pending_events
+            self.stats.forced += excess
+            for _ in range(excess):
+                out.append(heapq.heappop(pending)[3])
+        while pending and pending[0][0] < w:
+            out.append(heapq.heappop(pending)[3])
+        if math.isinf(w):
+            until = out[-1].t if out else self.released_until
+        else:
+            until = w
+        if out and out[-1].t > until:
+            until = out[-1].t
+        if until > self.released_until:
+            self.released_until = until
+        self.stats.released += len(out)
+        return out, self.released_until
+
+    def process(self, events: list[Event], until_t: float) -> list[TickOutput]:
+        """Feed released events to every local phone filter; return the ticks they completed.
+
+        This is the CPU-heavy part; the server runs it in its filter executor, one call per team at a time.
+        """
+        start = time.thread_time()
+        out: list[TickOutput] = []
+        for phone in list(self.phones.values()):
+            out.extend(phone.feed(events, until_t))
+        self.filter_cpu_s += time.thread_time() - start
+        return out

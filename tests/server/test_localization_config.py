@@ -1,0 +1,125 @@
+"""ServerConfig loading, token table and the team's deterministic merge helpers (no network)."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+
+from locar.errors import ConfigError
+from locar_server.auth import TokenTable, bearer_token
+from locar_server.config import ServerConfig, config_from_dict, load_config
+from locar_server.localization_team import TeamState, VioEvent, first_tick_index, phone_seed
+
+
+def test_config_file_round_trip(tmp_path):
+    path = tmp_path / "serve.toml"
+    path.write_text(
+        '[server]\naddress = "0.0.0.0:6000"\nestimate_rate_hz = 5.0\n'
+        '[teams]\nteam-a = "tok"\nteam-b = ["old", "new"]\n'
+        '[mqtt]\nurl = "mqtt://127.0.0.1:1883"\nusername = "srv"\n'
+        '[filter]\ndisplay_particles = 8\n'
+    )
+    config = load_config(path)
+    assert config.address == "0.0.0.0:6000" and config.estimate_rate_hz == 5.0
+    assert dict(config.tokens) == {"team-a": ("tok",), "team-b": ("old", "new")}
+    assert config.broker_url == "mqtt://127.0.0.1:1883" and config.broker_username == "srv"
+    assert config.filter_config().display_particles == 8
+
+
+@pytest.mark.parametrize(
+    ("data", "key"),
+    [
+        ({"server": {"estimate_rte_hz": 5}}, "server.estimate_rte_hz"),
+        ({"mqtt": {"uri": "x"}}, "mqtt.uri"),
+        ({"serv": {}}, "serv"),
+        ({"teams": {"team-a": ""}}, "teams.team-a"),
+        ({"server": {"estimate_rate_hz": -1.0}}, "estimate_rate_hz"),
+        ({"server": {"max_message_bytes": 10}}, "max_message_bytes"),
+        ({"server": {"tls_cert": "a.pem"}}, "tls_cert"),
+        ({"server": {"invalid_sample_policy": "ignore"}}, "invalid_sample_policy"),
+    ],
+)
+def test_config_errors_name_the_key(data, key):
+    with pytest.raises(ConfigError) as info:
+        config_from_dict(data)
+    assert info.value.key == key
+
+
+def test_token_table_and_bearer_parsing():
+    table = TokenTable({"team-a": ("t1", "t2"), "team-b": ("t3",)})
+    assert table.team_for("t2") == "team-a" and table.team_for("t3") == "team-b" and table.team_for("x") is None
+    assert bearer_token([("authorization", "Bearer abc")]) == "abc"
+    assert bearer_token([("authorization", "bearer  abc ")]) == "abc"
+    assert bearer_token([("authorization", "Basic abc")]) is None
+    assert bearer_token([]) is None
+
+
+def test_phone_seed_is_stable_and_distinct():
+    assert phone_seed(0, "team-a", "alice") == phone_seed(0, "team-a", "alice")
+    seeds = {phone_seed(s, t, n) for s in (0, 1) for t in ("a", "b") for n in ("x", "y")}
+    assert len(seeds) == 8 and all(0 <= s < 2**63 for s in seeds)
+
+
+def test_first_tick_index_is_exact():
+    for rate in (10.0, 3.0, 60.0, 7.5):
+        for t in (0.0, 0.1, 0.3, 100.0, 100.05, 123.456789, -2.5):
+            k = first_tick_index(t, rate)
+            assert k / rate >= t and (k - 1) / rate < t
+
+
+class FakeClock:
+    def __init__(self) -> None:
+        self.now = 0.0
+
+    def __call__(self) -> float:
+        return self.now
+
+
+class RecordingLocalizer:
+    """Records the calls a phone filter makes (the real RelativeLocalizer is exercised end to end)."""
+
+    def __init__(self, node: str) -> None:
+        self.node, self.calls = node, []
+
+    def add_vio(self, node, t, position, orientation, tracking=True):
+        self.calls.append(("vio", node, t))
+
+    def add_range_between(self, initiator, responder, t, distance_m, **quality):
+        self.calls.append(("range", initiator, responder, t))
+        return True
+
+    def flush(self, until_t=None):
+        self.calls.append(("flush", until_t))
+
+    def estimates(self):
+        return {}
+
+
+def vio(node, t):
+    return VioEvent(t, node, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0, 1.0))
+
+
+def test_watermark_orders_sources_and_waits_for_silent_joiners_until_they_stall():
+    clock = FakeClock()
+    team = TeamState("t", make_localizer=RecordingLocalizer, stall_timeout_s=1.0, clock=clock)
+    a = team.add_phone("a", 10.0)
+    team.add_phone("b", 10.0)
+    team.push("a", vio("a", 1.00), local=True)
+    team.push("a", vio("a", 1.25), local=True)
+    # b joined but sent nothing: nothing may be released yet.
+    assert team.release()[0] == []
+    team.push("b", vio("b", 1.10), local=True)
+    events, until = team.release()
+    assert [(e.node, e.t) for e in events] == [("a", 1.00)] and until == 1.10
+    ticks = team.process(events, until)
+    assert [t.t for t in ticks if t.display == "a"] == [1.0]
+    assert a.localizer.calls == [("vio", "a", 1.00), ("flush", 1.0)]
+    # b goes silent: after the stall timeout a alone moves the watermark.
+    clock.now = 2.0
+    team.push("a", vio("a", 1.6), local=True)
+    events, until = team.release()
+    assert [(e.node, e.t) for e in events] == [("b", 1.10), ("a", 1.25)]
+    # A sample older than the release point is late (still delivered, counted).
+    assert team.push("b", vio("b", 1.2), local=True) is False and team.stats.late == 1
+    assert math.isfinite(until)
