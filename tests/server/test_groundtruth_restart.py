@@ -1,0 +1,109 @@
+"""A ground-truth server killed with SIGKILL loses no acknowledged check-in (real subprocess)."""
+
+from __future__ import annotations
+
+import os
+import signal
+import sqlite3
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import grpc
+import pytest
+
+from gt_helpers import Client, camera_pose_facing, corners_check_in, write_tag_map
+from locar.v1 import types_pb2
+
+REPO = Path(__file__).resolve().parents[2]
+
+
+def _start(tmp_path: Path, tag_map: str, db: Path, name: str) -> tuple[subprocess.Popen, int]:
+    port_file = tmp_path / f"{name}.port"
+    log = open(tmp_path / f"{name}.log", "wb")  # noqa: SIM115 - kept open for the child's lifetime
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "locar", "groundtruth", "serve", "--tag-map", tag_map, "--db", str(db),
+         "--address", "127.0.0.1:0", "--token", "alpha=alpha-token", "--port-file", str(port_file)],
+        stdout=log, stderr=subprocess.STDOUT, cwd=REPO, start_new_session=True,
+    )
+    deadline = time.monotonic() + 30.0
+    while time.monotonic() < deadline:
+        if port_file.exists():
+            return proc, int(port_file.read_text())
+        if proc.poll() is not None:
+            pytest.fail(f"server exited: {(tmp_path / f'{name}.log').read_text()}")
+        time.sleep(0.05)
+    proc.kill()
+    pytest.fail("server did not start within 30 s")
+
+
+def test_sigkill_loses_no_acknowledged_check_in(tmp_path):
+    tag_map = write_tag_map(tmp_path / "tags.json")
+    db = tmp_path / "gt.sqlite"
+    proc, port = _start(tmp_path, tag_map, db, "first")
+    acknowledged: list[float] = []
+    position, rotation = camera_pose_facing(1)
+    try:
+        client = Client(port)
+        opened = client.open_round(duration_s=600.0, node_ids=["phone-a", "phone-b"])
+        assert client.check_in(corners_check_in("phone-a", 1.0, 1, position, rotation)).round_id == opened.round_id
+        acknowledged.append(1.0)
+        stop = threading.Event()
+
+        def hammer(node: str, offset: float) -> None:
+            k = 0
+            while not stop.is_set():
+                t = 10.0 + offset + k
+                try:
+                    response = client.check_in(corners_check_in(node, t, 1, position, rotation), timeout=5.0)
+                except grpc.RpcError:
+                    return  # the server died under us: this one was never acknowledged
+                assert response.status == types_pb2.CHECK_IN_STATUS_ACCEPTED
+                acknowledged.append(t)
+                k += 1
+
+        # Two concurrent senders, so the kill lands while check-ins are in flight.
+        senders = [threading.Thread(target=hammer, args=("phone-c", 0.0)), threading.Thread(target=hammer, args=("phone-d", 0.5))]
+        for s in senders:
+            s.start()
+        deadline = time.monotonic() + 20.0
+        while len(acknowledged) < 40 and time.monotonic() < deadline:
+            time.sleep(0.01)
+        os.killpg(proc.pid, signal.SIGKILL)
+        proc.wait(timeout=10)
+        stop.set()
+        for s in senders:
+            s.join(timeout=10)
+        client.close()
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+    assert len(acknowledged) >= 40
+
+    conn = sqlite3.connect(db)
+    stored = {row[0] for row in conn.execute("SELECT time_s FROM check_ins")}
+    conn.close()
+    missing = sorted(set(acknowledged) - stored)
+    assert not missing, f"acknowledged but lost: {missing}"
+
+    # The restarted server knows the open round and who already checked in, and carries on.
+    proc, port = _start(tmp_path, tag_map, db, "second")
+    try:
+        client = Client(port)
+        state = client.get_round(opened.round_id)
+        assert state.state == types_pb2.ROUND_STATE_OPEN
+        statuses = {s.node_id: s.status for s in state.node_statuses}
+        assert statuses == {"phone-a": types_pb2.CHECK_IN_STATUS_ACCEPTED, "phone-b": types_pb2.CHECK_IN_STATUS_PENDING}
+        response = client.check_in(corners_check_in("phone-b", 500.0, 1, position, rotation))
+        assert response.round_id == opened.round_id
+        assert client.get_round(opened.round_id).close_reason == "complete"
+        client.close()
+    finally:
+        proc.send_signal(signal.SIGTERM)
+        try:
+            proc.wait(timeout=10)
+        except subprocess.TimeoutExpired:
+            os.killpg(proc.pid, signal.SIGKILL)
+    assert proc.returncode == 0
