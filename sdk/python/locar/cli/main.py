@@ -23,6 +23,7 @@ from locar.errors import LocarError
 COMMANDS: dict[str, tuple[str, str]] = {
     "convert": ("locar.cli.convert", "convert a recording directory to a .pblog log or back"),
     "dashboard": ("locar.cli.dashboard", "serve the live field dashboard of one team (fed from MQTT)"),
+    "groundtruth": ("locar.cli.groundtruth", "ground-truth server (AprilTag check-ins, rounds, logging) and its export to a recording"),
     "import": ("locar.cli.import_", "import a ROS 2 bag (TIERS UWB layout) or CSV range tables"),
     "simulate": ("locar.cli.simulate", "simulate a scenario (TOML) into a recording directory"),
 }
