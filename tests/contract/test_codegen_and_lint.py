@@ -2,8 +2,11 @@
 
 from __future__ import annotations
 
+import importlib.metadata
 import importlib.util
+import re
 import shutil
+import tomllib
 import subprocess
 from pathlib import Path
 
@@ -21,6 +24,34 @@ def _load_gen_proto():
 
 
 gen_proto = _load_gen_proto()
+
+
+def _requirement(requirements: list[str], name: str) -> str:
+    for req in requirements:
+        if re.match(rf"{re.escape(name)}\s*[<>=!~]", req):
+            return req
+    raise AssertionError(f"{name} is not listed in pyproject.toml")
+
+
+def test_pinned_versions_match_the_checked_in_gencode():
+    project = tomllib.loads((REPO / "pyproject.toml").read_text())["project"]
+    runtime, dev = project["dependencies"], project["optional-dependencies"]["dev"]
+    tools_pin = _requirement(dev, "grpcio-tools")
+    pinned_tools = tools_pin.split("==", 1)[1].strip()
+    installed_tools = importlib.metadata.version("grpcio-tools")
+    assert installed_tools == pinned_tools, (
+        f"grpcio-tools {installed_tools} is installed but pyproject pins {pinned_tools}; the gencode "
+        "comparison needs the pinned generator: run scripts/install-test-deps.sh"
+    )
+    gencode = (REPO / "sdk" / "python" / "locar" / "v1" / "types_pb2.py").read_text()
+    major, minor, patch = re.search(
+        r"ValidateProtobufRuntimeVersion\(\s*_runtime_version.Domain.PUBLIC,\s*(\d+),\s*(\d+),\s*(\d+),", gencode
+    ).groups()
+    # protobuf's runtime check: runtime >= gencode version, same major.
+    assert _requirement(runtime, "protobuf").replace(" ", "") == f"protobuf>={major}.{minor}.{patch},<{int(major) + 1}"
+    grpc_gencode = (REPO / "sdk" / "python" / "locar" / "v1" / "localization_service_pb2_grpc.py").read_text()
+    generated = re.search(r"GRPC_GENERATED_VERSION = '([0-9.]+)'", grpc_gencode).group(1)
+    assert _requirement(runtime, "grpcio").replace(" ", "") == f"grpcio>={generated},<2"
 
 
 def test_checked_in_code_matches_a_fresh_generation(tmp_path):
