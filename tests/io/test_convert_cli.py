@@ -5,10 +5,21 @@ from __future__ import annotations
 import subprocess
 import sys
 
-from locar.cli.main import main
-from locar.io.recording import read_recording, recording_differences
+import numpy as np
 
-from test_recording_validation import make_dir
+from locar.cli.main import main
+from locar.io.model import NodeInfo, PoseTable, RangeTable, Recording
+from locar.io.recording import read_recording, recording_differences, write_recording
+
+
+def make_dir(tmp_path):
+    vio = PoseTable(np.array([0.0, 0.0, 0.1]), np.array(["a", "b", "a"], dtype=object),
+                    np.arange(9.0).reshape(3, 3), np.tile([0.0, 0.0, 0.0, 1.0], (3, 1)))
+    ranges = RangeTable(np.array([0.05]), np.array(["a"], dtype=object), np.array(["b"], dtype=object),
+                        np.array([1.5]), {"rssi_dbm": np.array([-80.0])})
+    rec = Recording("cli", (NodeInfo("a"), NodeInfo("b"), NodeInfo("bc", "beacon", (1.0, 2.0, 3.0))), vio, ranges,
+                    PoseTable.empty(), meta={"seed": 1})
+    return write_recording(rec, tmp_path / "rec")
 
 
 def test_convert_directory_to_log_and_back(tmp_path, capsys):
