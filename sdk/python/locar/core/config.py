@@ -1,0 +1,213 @@
+"""Filter configuration: one frozen dataclass, validated when built, unknown keys rejected.
+
+Every tunable of the estimator lives here as a plain field, so a TOML/JSON fragment (for example the
+range-model parameters fitted on real data by ``locar fit-range-model``) can be loaded with
+:meth:`FilterConfig.from_dict` and overlaid with :meth:`FilterConfig.replace`.
+Units: metres, seconds, radians.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass, fields
+from typing import Any, Mapping
+
+from locar.errors import ConfigError
+
+RANGE_MODELS: tuple[str, ...] = ("mixture", "paper", "gaussian")
+RESAMPLING_SCHEMES: tuple[str, ...] = ("systematic", "stratified", "residual")
+HEIGHT_PRIORS: tuple[str, ...] = ("multi_floor", "single_floor", "none")
+
+
+@dataclass(frozen=True)
+class FilterConfig:
+    """Parameters of the collaborative RBPF (and of the ``independent`` baseline built from it).
+
+    Particle counts
+        display_particles: M, particles of the display's own position (``locar`` only).
+        target_particles: K, particles per target set per display particle while a target is uncertain.
+        target_particles_min: K used once a target has converged (adaptive_particles).
+        independent_particles: particles per target of the ``independent`` baseline; 0 means M*K, the
+            same budget per target as the RBPF.
+    Range likelihood (``range_model``: "mixture" default, "paper", "gaussian")
+        range_sigma_m: LOS noise std. range_band_m: half-width of the flat top of the mixture's LOS core.
+        range_bias_m: constant bias subtracted from every range (calibration offset).
+        nlos_prob: weight of the positive-bias NLOS component (mixture); P_nlos floor of the paper model.
+        nlos_bias_mean_m: mean of the exponential NLOS excess distance.
+        outlier_prob / outlier_range_m: uniform floor over [0, outlier_range_m].
+        range_correlation_s / range_decorrelation_m: tempering of repeated same-pair ranges: each range's
+            log-likelihood is scaled by 1/n, n = decayed count of recent ranges of that pair (decay over
+            this time, or over this much relative motion). tempering_min_exponent bounds the scale.
+    Motion (VIO) model
+        vio_sigma_per_sqrt_m / vio_sigma_per_sqrt_s: position random walk per sqrt(path metre) and per
+            sqrt(second); vio_vertical_noise_ratio scales it for y (VIO is gravity aligned and measures
+            height changes well). vio_yaw_sigma_per_sqrt_s / vio_yaw_sigma_per_sqrt_m: yaw-offset random walk.
+        vio_max_speed_mps / vio_reset_min_jump_m: a VIO step faster than this (and longer than the jump
+            minimum) is a reset (relocalization), not motion. tracking_loss_speed_mps: position noise
+            rate while a node's VIO was lost.
+        extrapolation_max_s: how far a node's last VIO pose is extrapolated to a range's timestamp.
+    Resampling: resampling scheme, resample_threshold (ESS/N), roughening coefficient and floors.
+    Height prior (design.md 3.3): height_prior, floor_height_m, floor_levels (levels above and below),
+        height_sigma_m (device height spread), height_prior_weight (exponent applied per range update).
+    Recovery (augmented MCL): recovery_alpha_slow/fast averages of the predictive density; when
+        w_fast / w_slow drops below recovery_ratio, a fraction up to recovery_max_fraction of every set is
+        replaced by particles from the current range shell.
+    Outputs: converged_position_m (sqrt of covariance trace), converged_yaw_rad, min_display_baseline_m.
+    Range-bias self-calibration: estimate_range_bias adds a per-target bias dimension with a uniform prior
+        on [0, range_bias_prior_max_m] and random walk range_bias_sigma_per_sqrt_s.
+    Events: reorder_window_s.
+    """
+
+    display_particles: int = 24
+    target_particles: int = 256
+    target_particles_min: int = 96
+    adaptive_particles: bool = True
+    independent_particles: int = 0
+
+    range_model: str = "mixture"
+    range_sigma_m: float = 0.10
+    range_band_m: float = 0.10
+    range_bias_m: float = 0.0
+    nlos_prob: float = 0.25
+    nlos_bias_mean_m: float = 0.8
+    outlier_prob: float = 0.02
+    outlier_range_m: float = 300.0
+    range_tempering: bool = True
+    range_correlation_s: float = 1.0
+    range_decorrelation_m: float = 1.0
+    tempering_min_exponent: float = 0.1
+
+    vio_sigma_per_sqrt_m: float = 0.03
+    vio_sigma_per_sqrt_s: float = 0.01
+    vio_vertical_noise_ratio: float = 0.2
+    vio_yaw_sigma_per_sqrt_s: float = 0.01
+    vio_yaw_sigma_per_sqrt_m: float = 0.005
+    vio_max_speed_mps: float = 5.0
+    vio_reset_min_jump_m: float = 0.15
+    tracking_loss_speed_mps: float = 0.5
+    extrapolation_max_s: float = 0.3
+
+    resampling: str = "systematic"
+    resample_threshold: float = 0.5
+    roughening: float = 0.5
+    roughening_min_m: float = 0.005
+    roughening_min_rad: float = 0.002
+
+    height_prior: str = "multi_floor"
+    floor_height_m: float = 4.0
+    floor_levels: int = 2
+    height_sigma_m: float = 0.3
+    height_prior_weight: float = 0.05
+
+    recovery_alpha_slow: float = 0.01
+    recovery_alpha_fast: float = 0.2
+    recovery_max_fraction: float = 0.05
+    recovery_ratio: float = 0.3
+
+    converged_position_m: float = 1.0
+    converged_yaw_rad: float = 0.3
+    min_display_baseline_m: float = 1.0
+
+    estimate_range_bias: bool = False
+    range_bias_prior_max_m: float = 0.8
+    range_bias_sigma_per_sqrt_s: float = 0.002
+
+    reorder_window_s: float = 0.25
+
+    def __post_init__(self) -> None:
+        for f in fields(self):
+            value = getattr(self, f.name)
+            expected = f.type if isinstance(f.type, str) else f.type.__name__
+            if expected == "bool":
+                if not isinstance(value, bool):
+                    raise ConfigError(f.name, f"must be true or false, got {value!r}")
+            elif expected == "int":
+                if isinstance(value, bool) or not isinstance(value, int):
+                    raise ConfigError(f.name, f"must be an integer, got {value!r}")
+            elif expected == "float":
+                if isinstance(value, bool) or not isinstance(value, (int, float)):
+                    raise ConfigError(f.name, f"must be a number, got {value!r}")
+                if not math.isfinite(value):
+                    raise ConfigError(f.name, f"must be finite, got {value!r}")
+                object.__setattr__(self, f.name, float(value))
+            elif expected == "str":
+                if not isinstance(value, str):
+                    raise ConfigError(f.name, f"must be a string, got {value!r}")
+        self._check_choice("range_model", RANGE_MODELS)
+        self._check_choice("resampling", RESAMPLING_SCHEMES)
+        self._check_choice("height_prior", HEIGHT_PRIORS)
+        for name in ("display_particles", "target_particles", "target_particles_min"):
+            if getattr(self, name) < 1:
+                raise ConfigError(name, "must be at least 1")
+        if self.target_particles_min > self.target_particles:
+            raise ConfigError("target_particles_min", "must not exceed target_particles")
+        if self.independent_particles < 0:
+            raise ConfigError("independent_particles", "must be >= 0 (0 = display_particles * target_particles)")
+        positive = (
+            "range_sigma_m", "nlos_bias_mean_m", "outlier_range_m", "range_correlation_s",
+            "range_decorrelation_m", "vio_max_speed_mps", "floor_height_m", "height_sigma_m",
+            "converged_position_m", "converged_yaw_rad", "range_bias_prior_max_m",
+        )
+        for name in positive:
+            if getattr(self, name) <= 0.0:
+                raise ConfigError(name, f"must be > 0, got {getattr(self, name)}")
+        non_negative = (
+            "range_band_m", "vio_sigma_per_sqrt_m", "vio_sigma_per_sqrt_s", "vio_vertical_noise_ratio", "vio_yaw_sigma_per_sqrt_s",
+            "vio_yaw_sigma_per_sqrt_m", "vio_reset_min_jump_m", "tracking_loss_speed_mps",
+            "extrapolation_max_s", "roughening", "roughening_min_m", "roughening_min_rad",
+            "height_prior_weight", "min_display_baseline_m", "range_bias_sigma_per_sqrt_s",
+            "reorder_window_s",
+        )
+        for name in non_negative:
+            if getattr(self, name) < 0.0:
+                raise ConfigError(name, f"must be >= 0, got {getattr(self, name)}")
+        for name in ("nlos_prob", "outlier_prob"):
+            if not 0.0 <= getattr(self, name) < 1.0:
+                raise ConfigError(name, "must be in [0, 1)")
+        if self.nlos_prob + self.outlier_prob >= 1.0:
+            raise ConfigError("nlos_prob", "nlos_prob + outlier_prob must be < 1")
+        if self.range_model == "paper" and not 0.0 < self.nlos_prob < 0.5:
+            raise ConfigError("nlos_prob", "the paper model needs 0 < nlos_prob < 0.5 (P_nlos floor)")
+        if not 0.0 < self.tempering_min_exponent <= 1.0:
+            raise ConfigError("tempering_min_exponent", "must be in (0, 1]")
+        if not 0.0 < self.resample_threshold <= 1.0:
+            raise ConfigError("resample_threshold", "must be in (0, 1]")
+        for name in ("recovery_alpha_slow", "recovery_alpha_fast"):
+            if not 0.0 < getattr(self, name) <= 1.0:
+                raise ConfigError(name, "must be in (0, 1]")
+        if self.recovery_alpha_slow >= self.recovery_alpha_fast:
+            raise ConfigError("recovery_alpha_slow", "must be smaller than recovery_alpha_fast")
+        if not 0.0 < self.recovery_ratio <= 1.0:
+            raise ConfigError("recovery_ratio", "must be in (0, 1]")
+        if not 0.0 <= self.recovery_max_fraction <= 0.5:
+            raise ConfigError("recovery_max_fraction", "must be in [0, 0.5]")
+        if self.floor_levels < 0:
+            raise ConfigError("floor_levels", "must be >= 0")
+
+    def _check_choice(self, name: str, choices: tuple[str, ...]) -> None:
+        value = getattr(self, name)
+        if value not in choices:
+            raise ConfigError(name, f"unknown value {value!r}; choose one of {', '.join(choices)}")
+
+    @classmethod
+    def from_dict(cls, data: Mapping[str, Any]) -> "FilterConfig":
+        """Build from a mapping (a parsed TOML/JSON fragment); unknown keys raise ConfigError."""
+        if not isinstance(data, Mapping):
+            raise ConfigError("<root>", f"expected a table of settings, got {type(data).__name__}")
+        known = {f.name for f in fields(cls)}
+        for key in data:
+            if key not in known:
+                raise ConfigError(str(key), f"unknown filter setting; known settings: {', '.join(sorted(known))}")
+        return cls(**dict(data))
+
+    def replace(self, **changes: Any) -> "FilterConfig":
+        """A copy with some fields changed (validated; unknown names raise ConfigError)."""
+        known = {f.name for f in fields(self)}
+        for key in changes:
+            if key not in known:
+                raise ConfigError(key, "unknown filter setting")
+        return dataclasses.replace(self, **changes)
+
+    def to_dict(self) -> dict[str, Any]:
+        return dataclasses.asdict(self)

@@ -1,0 +1,229 @@
+"""VIO motion model (paper eq. 2-5, design.md 3.1) and lazy accumulation of a node's VIO.
+
+Particles of a target live in the estimator's *internal frame*: the display's VIO frame re-anchored at the
+display's first VIO heading. A target's displacement is taken in its own VIO frame re-anchored at *its*
+first heading, so each particle's yaw offset theta is relative between two anchored frames. Anchoring makes
+every computation invariant to the arbitrary yaw of each device's VIO frame (frame invariance), and lets a
+VIO reset (the frame jumps) be absorbed by moving the anchor rather than the particles.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from numba import njit
+
+from locar.core.frames import quaternion_to_matrix, rot_y, wrap_angle, yaw_of_matrix
+
+# Particle layout of a target set, shape (M, K, STATE_DIM) float32.
+X, Y, Z, THETA, BIAS = 0, 1, 2, 3, 4
+STATE_DIM = 5
+
+
+@njit(cache=True, fastmath=False)
+def move_target_particles(parts, d, sigma_pos, sigma_vertical, sigma_theta, sigma_bias, noise):
+    """Apply one accumulated VIO displacement to every particle of a target (in place).
+
+    parts: (M, K, 5) float32 (x, y, z, theta, bias), internal frame, m, rad.
+    d: (3,) float64, the target's displacement (dx, dy, dz) in its anchored VIO frame, m.
+    sigma_pos / sigma_vertical / sigma_theta / sigma_bias: noise stds of this step (horizontal, vertical,
+        yaw, bias), already scaled to path and time.
+    noise: (M, K, 5) float32 standard normals.
+    x += dx cos(theta) + dz sin(theta); y += dy; z += dz cos(theta) - dx sin(theta) (paper eq. 2-4).
+    """
+    m_count, k_count = parts.shape[0], parts.shape[1]
+    two_pi = 2.0 * math.pi
+    for m in range(m_count):
+        for k in range(k_count):
+            th = parts[m, k, 3]
+            c = math.cos(th)
+            s = math.sin(th)
+            parts[m, k, 0] += d[0] * c + d[2] * s + sigma_pos * noise[m, k, 0]
+            parts[m, k, 1] += d[1] + sigma_vertical * noise[m, k, 1]
+            parts[m, k, 2] += d[2] * c - d[0] * s + sigma_pos * noise[m, k, 2]
+            th = th + sigma_theta * noise[m, k, 3]
+            if th > math.pi:
+                th -= two_pi
+            elif th <= -math.pi:
+                th += two_pi
+            parts[m, k, 3] = th
+            if sigma_bias > 0.0:
+                b = parts[m, k, 4] + sigma_bias * noise[m, k, 4]
+                parts[m, k, 4] = b if b > 0.0 else -b  # reflect: a range bias is never negative
+
+
+def motion_noise(
+    path_m: float,
+    dt_s: float,
+    *,
+    sigma_per_sqrt_m: float,
+    sigma_per_sqrt_s: float,
+    yaw_sigma_per_sqrt_s: float,
+    yaw_sigma_per_sqrt_m: float,
+    extra_pos_var: float = 0.0,
+    extra_yaw_var: float = 0.0,
+) -> tuple[float, float]:
+    """Position and yaw noise stds (m, rad) of one lazy step: a random walk in path length and time."""
+    path_m = max(path_m, 0.0)
+    dt_s = max(dt_s, 0.0)
+    var_pos = sigma_per_sqrt_m**2 * path_m + sigma_per_sqrt_s**2 * dt_s + extra_pos_var
+    var_yaw = yaw_sigma_per_sqrt_s**2 * dt_s + yaw_sigma_per_sqrt_m**2 * path_m + extra_yaw_var
+    return math.sqrt(var_pos), math.sqrt(var_yaw)
+
+
+@dataclass
+class Displacement:
+    """What a node did since its particles were last moved.
+
+    d: (3,) m in the node's anchored frame; path_m: path length; dt_s: elapsed time;
+    extra_pos_var / extra_yaw_var: added variance from resets and tracking losses (m^2, rad^2);
+    reset: a VIO reset or a tracking gap happened in between (the filter may inject particles).
+    """
+
+    d: np.ndarray
+    path_m: float
+    dt_s: float
+    extra_pos_var: float
+    extra_yaw_var: float
+    reset: bool
+
+
+class NodeTrack:
+    """Accumulates one node's VIO between range updates (lazy motion, design.md 3.3).
+
+    Feed every VIO sample with :meth:`add`; :meth:`take` returns the displacement up to a range's time
+    (extrapolated from the last sample by the last velocity, at most ``extrapolation_max_s``) and marks it
+    consumed; :meth:`peek` does the same without consuming (for estimates).
+    A step faster than ``max_speed`` (and longer than ``min_jump``), or a heading step of more than
+    0.35 rad + 8 rad/s * dt, is a VIO reset: the frame jumped. It is not motion: the jump is absorbed
+    into the anchor (position and heading), so later displacements stay consistent, and variance is added.
+    """
+
+    def __init__(
+        self,
+        *,
+        max_speed: float,
+        min_jump: float,
+        loss_speed: float,
+        extrapolation_max_s: float,
+    ) -> None:
+        self.max_speed = max_speed
+        self.min_jump = min_jump
+        self.loss_speed = loss_speed
+        self.extrapolation_max_s = extrapolation_max_s
+        self.anchor_yaw: float | None = None
+        self.t_last = -math.inf
+        self.p_last = np.zeros(3)
+        self.yaw_last = 0.0
+        self.rotation_last = np.eye(3)
+        self.velocity = np.zeros(3)
+        self.p_consumed = np.zeros(3)
+        self.t_consumed = -math.inf
+        self.path_since = 0.0
+        self.extrapolated_len = 0.0
+        self.extra_pos_var = 0.0
+        self.extra_yaw_var = 0.0
+        self.reset_pending = False
+        self.tracking = True
+        self.resets = 0
+        self.tracking_losses = 0
+        self.samples = 0
+
+    @property
+    def started(self) -> bool:
+        return self.anchor_yaw is not None
+
+    def add(self, t: float, position: np.ndarray, orientation: np.ndarray, tracking: bool) -> None:
+        """One VIO sample: t (s), position (3,) m and orientation (4,) quaternion in the node's VIO frame."""
+        self.samples += 1
+        if not tracking:
+            if self.tracking and self.started:
+                self.tracking_losses += 1
+            self.tracking = False
+            return
+        rotation = quaternion_to_matrix(orientation)
+        yaw = yaw_of_matrix(rotation)
+        p = np.asarray(position, dtype=np.float64)
+        if not self.started:
+            self.anchor_yaw = yaw
+            self.t_last, self.p_last, self.yaw_last, self.rotation_last = t, p.copy(), yaw, rotation
+            self.p_consumed = p.copy()
+            self.t_consumed = t
+            self.tracking = True
+            return
+        dt = max(t - self.t_last, 0.0)
+        step = p - self.p_last
+        step_len = float(np.linalg.norm(step))
+        dyaw = wrap_angle(yaw - self.yaw_last)
+        regained = not self.tracking
+        implausible = step_len > max(self.min_jump, self.max_speed * dt) or abs(dyaw) > 0.35 + 8.0 * dt
+        if implausible:
+            # The frame jumped: new = R(dyaw) old + offset, with the node itself (almost) still.
+            expected = self.velocity * min(dt, self.extrapolation_max_s)
+            r = rot_y(dyaw)
+            offset = p - r @ (self.p_last + expected)
+            self.p_consumed = r @ self.p_consumed + offset
+            self.anchor_yaw = wrap_angle(self.anchor_yaw + dyaw)
+            self.extra_pos_var += (0.3 * step_len) ** 2 + (self.loss_speed * dt if regained else 0.0) ** 2
+            self.extra_yaw_var += 0.05**2 + (0.2 * abs(dyaw)) ** 2
+            self.reset_pending = True
+            self.resets += 1
+            self.velocity = np.zeros(3)
+            self.path_since += float(np.linalg.norm(expected))
+        else:
+            if regained:
+                self.extra_pos_var += (self.loss_speed * dt) ** 2
+                self.extra_yaw_var += (0.02 * dt) ** 2
+                self.reset_pending = self.reset_pending or dt > 1.0
+            self.path_since += step_len
+            if 0.0 < dt <= 0.5:
+                self.velocity = step / dt
+            else:
+                self.velocity = np.zeros(3)
+        self.tracking = True
+        self.t_last, self.p_last, self.yaw_last, self.rotation_last = t, p.copy(), yaw, rotation
+
+    def _position_at(self, t: float) -> np.ndarray:
+        ahead = min(max(t - self.t_last, 0.0), self.extrapolation_max_s)
+        if not self.tracking:
+            ahead = 0.0
+        return self.p_last + self.velocity * ahead
+
+    def peek(self, t: float) -> np.ndarray:
+        """(3,) displacement (anchored frame, m) since the last :meth:`take`, without consuming it."""
+        if not self.started:
+            return np.zeros(3)
+        return rot_y(-self.anchor_yaw) @ (self._position_at(t) - self.p_consumed)
+
+    def take(self, t: float) -> Displacement:
+        """Consume the displacement up to time ``t`` (s)."""
+        p_est = self._position_at(t)
+        d = rot_y(-self.anchor_yaw) @ (p_est - self.p_consumed) if self.started else np.zeros(3)
+        ahead = float(np.linalg.norm(p_est - self.p_last))
+        path = max(self.path_since + ahead - self.extrapolated_len, float(np.linalg.norm(d)))
+        out = Displacement(
+            d=d,
+            path_m=path,
+            dt_s=max(t - self.t_consumed, 0.0) if math.isfinite(self.t_consumed) else 0.0,
+            extra_pos_var=self.extra_pos_var,
+            extra_yaw_var=self.extra_yaw_var,
+            reset=self.reset_pending,
+        )
+        self.p_consumed = p_est
+        self.t_consumed = max(t, self.t_consumed)
+        self.path_since = 0.0
+        self.extrapolated_len = ahead
+        self.extra_pos_var = 0.0
+        self.extra_yaw_var = 0.0
+        self.reset_pending = False
+        return out
+
+    def snapshot(self) -> tuple:
+        return (
+            self.anchor_yaw, self.t_last, self.p_last.copy(), self.yaw_last, self.rotation_last.copy(),
+            self.velocity.copy(), self.p_consumed.copy(), self.t_consumed, self.path_since,
+            self.extrapolated_len, self.extra_pos_var, self.extra_yaw_var, self.reset_pending,
+            self.tracking, self.resets, self.tracking_losses, self.samples,
+        )

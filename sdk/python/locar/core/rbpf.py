@@ -1,0 +1,431 @@
+"""The collaborative Rao-Blackwellized particle filter (paper 4.2, design.md 3.2) and its kernels.
+
+State, internal frame (the display's VIO frame re-anchored at its first heading, see ``motion``):
+
+- display particles: ``display_pos`` (M, 3) float64, log-weights ``display_logw`` (M,), normalised;
+- per target i: ``parts`` (M, K_i, 5) float32 (x, y, z, theta, bias), log-weights ``logw`` (M, K_i)
+  float64, normalised per display particle (row).
+
+A range z to target i at time t: move the display particles by the display's VIO since the previous range
+(any target), move target i's particles by its VIO since *its* previous range (lazy motion: other targets
+wait, which is exact because, given the display, they are independent of it), then inside every display
+particle m update the target weights w_mk *= p(z | V_mk, D_m)^alpha and multiply the display weight
+W_m *= sum_k w_mk p(z | V_mk, D_m)^alpha (the set's marginal likelihood). Sets and display particles are
+resampled when their ESS/N drops below the threshold; display resampling copies the target sets.
+
+The ``independent`` baseline is this class with M = 1 and no display noise: the display is its VIO, and
+each target set is then an ordinary, independent particle filter with K particles.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+from numba import njit
+
+from locar.core.config import FilterConfig
+from locar.core.initialization import build_height_prior, sample_shell
+from locar.core.motion import STATE_DIM, Displacement, motion_noise, move_target_particles
+from locar.core.range_models import MODEL_TABLE, PairTempering, build_range_likelihood, range_loglik
+from locar.core.resampling import (
+    normalize_logweights,
+    resample_rows,
+    resampling_scheme,
+    roughen_rows,
+    uniforms_needed,
+)
+
+
+@njit(cache=True)
+def range_update_kernel(
+    parts, logw, display_pos, z, model_id, params, table, alpha, h_params, h_table, h_weight, marginal, ess
+):
+    """Weight update of one target's sets for one range (in place).
+
+    parts (M, K, 5) float32; logw (M, K) float64 normalised per row; display_pos (M, 3) float64;
+    z: range (m) minus the configured constant bias; alpha: tempering exponent; h_*: height prior table
+    and its exponent. Writes marginal (M,) = log sum_k w_mk p(z|mk)^alpha (+ height term) and ess (M,).
+    """
+    m_count, k_count = parts.shape[0], parts.shape[1]
+    for m in range(m_count):
+        d0 = display_pos[m, 0]
+        d1 = display_pos[m, 1]
+        d2 = display_pos[m, 2]
+        mx = -np.inf
+        for k in range(k_count):
+            dx = parts[m, k, 0] - d0
+            dy = parts[m, k, 1] - d1
+            dz = parts[m, k, 2] - d2
+            predicted = math.sqrt(dx * dx + dy * dy + dz * dz)
+            ll = alpha * range_loglik(model_id, params, table, z - predicted - parts[m, k, 4])
+            if h_weight > 0.0:
+                ll += h_weight * range_loglik(MODEL_TABLE, h_params, h_table, dy)
+            v = logw[m, k] + ll
+            logw[m, k] = v
+            if v > mx:
+                mx = v
+        s = 0.0
+        for k in range(k_count):
+            s += math.exp(logw[m, k] - mx)
+        lse = mx + math.log(s)
+        marginal[m] = lse
+        s2 = 0.0
+        for k in range(k_count):
+            v = logw[m, k] - lse
+            logw[m, k] = v
+            w = math.exp(v)
+            s2 += w * w
+        ess[m] = 1.0 / s2
+
+
+@njit(cache=True)
+def estimate_kernel(parts, logw, display_logw, display_pos, d_target, d_display, moving, out):
+    """Weighted moments of the display-to-target vector.
+
+    The pending (not yet applied) displacements are added without noise: d_target (3,) in the target's
+    anchored frame, rotated by each particle's theta when ``moving``; d_display (3,) internal frame.
+    out (15,): [0:3] mean, [3:12] second moments E[r r^T] row-major, [12] E[cos theta], [13] E[sin theta],
+    [14] E[bias].
+    """
+    for i in range(out.shape[0]):
+        out[i] = 0.0
+    m_count, k_count = parts.shape[0], parts.shape[1]
+    for m in range(m_count):
+        wm = math.exp(display_logw[m])
+        if wm == 0.0:
+            continue
+        e0 = display_pos[m, 0] + d_display[0]
+        e1 = display_pos[m, 1] + d_display[1]
+        e2 = display_pos[m, 2] + d_display[2]
+        for k in range(k_count):
+            w = wm * math.exp(logw[m, k])
+            th = parts[m, k, 3]
+            c = math.cos(th)
+            s = math.sin(th)
+            x = parts[m, k, 0] - e0
+            y = parts[m, k, 1] - e1
+            z = parts[m, k, 2] - e2
+            if moving:
+                x += d_target[0] * c + d_target[2] * s
+                y += d_target[1]
+                z += d_target[2] * c - d_target[0] * s
+            out[0] += w * x
+            out[1] += w * y
+            out[2] += w * z
+            out[3] += w * x * x
+            out[4] += w * x * y
+            out[5] += w * x * z
+            out[7] += w * y * y
+            out[8] += w * y * z
+            out[11] += w * z * z
+            out[12] += w * c
+            out[13] += w * s
+            out[14] += w * parts[m, k, 4]
+    out[6] = out[4]
+    out[9] = out[5]
+    out[10] = out[8]
+
+
+@dataclass
+class TargetSet:
+    """One target's particle sets (one per display particle) and its bookkeeping."""
+
+    parts: np.ndarray
+    logw: np.ndarray
+    static: bool
+    tempering: PairTempering
+    w_slow: float = 0.0
+    w_fast: float = 0.0
+    updates: int = 0
+    last_t: float = -math.inf
+    resamples: int = 0
+    injected: int = 0
+
+    @property
+    def particles_per_set(self) -> int:
+        return int(self.parts.shape[1])
+
+    @property
+    def nbytes(self) -> int:
+        return int(self.parts.nbytes + self.logw.nbytes)
+
+
+@dataclass(frozen=True)
+class TargetMoments:
+    """Estimate of one target in the internal frame: mean (3,) and covariance (3, 3) of the
+    display-to-target vector, circular mean ``theta`` and spread ``yaw_spread`` (rad), mean ``bias`` (m)."""
+
+    mean: np.ndarray
+    covariance: np.ndarray
+    theta: float
+    yaw_spread: float
+    bias: float
+
+
+@dataclass
+class FilterCounters:
+    ranges_applied: int = 0
+    targets_initialized: int = 0
+    display_resamples: int = 0
+    target_resamples: int = 0
+    particles_injected: int = 0
+    particle_updates: int = 0
+    shrinks: int = 0
+    grows: int = 0
+    extra: dict = field(default_factory=dict)
+
+
+class CollaborativeRBPF:
+    """M display particles, each carrying a K-particle set per target.
+
+    rng: the only random source. display_noise=False with display_particles=1 gives the independent
+    baseline (display = its VIO). target_particles / target_particles_min: set size while uncertain /
+    once converged (adaptive particle count; equal when adaptation is off).
+    """
+
+    def __init__(
+        self,
+        config: FilterConfig,
+        rng: np.random.Generator,
+        *,
+        display_particles: int,
+        target_particles: int,
+        target_particles_min: int,
+        display_noise: bool,
+    ) -> None:
+        self.config = config
+        self.rng = rng
+        self.m_count = display_particles
+        self.k_max = target_particles
+        self.k_min = min(target_particles_min, target_particles) if config.adaptive_particles else target_particles
+        self.display_noise = display_noise
+        self.display_pos = np.zeros((display_particles, 3))
+        self.display_logw = np.full(display_particles, -math.log(display_particles))
+        self.likelihood = build_range_likelihood(config)
+        self.height = build_height_prior(config)
+        self.scheme = resampling_scheme(config.resampling)
+        self.targets: dict[str, TargetSet] = {}
+        self.counters = FilterCounters()
+        self._marginal = np.empty(display_particles)
+        self._ess = np.empty(display_particles)
+
+    # -- motion ---------------------------------------------------------------------------------------
+
+    def move_display(self, disp: Displacement) -> None:
+        """Move every display particle by the display's displacement (internal frame), with VIO noise."""
+        self.display_pos += disp.d[None, :]
+        if self.display_noise:
+            sigma, _ = self._noise(disp)
+            if sigma > 0.0:
+                scale = np.array([sigma, sigma * self.config.vio_vertical_noise_ratio, sigma])
+                self.display_pos += scale * self.rng.standard_normal((self.m_count, 3))
+
+    def _noise(self, disp: Displacement) -> tuple[float, float]:
+        c = self.config
+        return motion_noise(
+            disp.path_m,
+            disp.dt_s,
+            sigma_per_sqrt_m=c.vio_sigma_per_sqrt_m,
+            sigma_per_sqrt_s=c.vio_sigma_per_sqrt_s,
+            yaw_sigma_per_sqrt_s=c.vio_yaw_sigma_per_sqrt_s,
+            yaw_sigma_per_sqrt_m=c.vio_yaw_sigma_per_sqrt_m,
+            extra_pos_var=disp.extra_pos_var,
+            extra_yaw_var=disp.extra_yaw_var,
+        )
+
+    # -- measurement ----------------------------------------------------------------------------------
+
+    def update(
+        self,
+        target_id: str,
+        t: float,
+        z: float,
+        target_disp: Displacement | None,
+        display_path_m: float,
+    ) -> None:
+        """Apply one range z (m) between the display and ``target_id`` at time t (s).
+
+        target_disp: the target's displacement since its previous range (None for a static target).
+        The display particles must already have been moved to time t (:meth:`move_display`).
+        """
+        c = self.config
+        z_eff = z - self.likelihood.offset_m
+        ts = self.targets.get(target_id)
+        static = target_disp is None
+        if ts is None:
+            self._initialize(target_id, t, z_eff, static)
+            return
+        k_count = ts.particles_per_set
+        moved = display_path_m
+        force_inject = False
+        if not static:
+            sigma_pos, sigma_theta = self._noise(target_disp)
+            sigma_bias = c.range_bias_sigma_per_sqrt_s * math.sqrt(target_disp.dt_s) if c.estimate_range_bias else 0.0
+            noise = self.rng.standard_normal(ts.parts.shape, dtype=np.float32)
+            move_target_particles(
+                ts.parts, target_disp.d, sigma_pos, sigma_pos * c.vio_vertical_noise_ratio, sigma_theta, sigma_bias, noise
+            )
+            moved += target_disp.path_m
+            force_inject = target_disp.reset
+        alpha = ts.tempering.exponent(t, moved)
+        marginal, ess = self._marginal, self._ess
+        range_update_kernel(
+            ts.parts, ts.logw, self.display_pos, z_eff, self.likelihood.model_id, self.likelihood.params,
+            self.likelihood.table, alpha, self.height.params, self.height.table, self.height.weight, marginal, ess,
+        )
+        ts.updates += 1
+        ts.last_t = t
+        self.counters.ranges_applied += 1
+        self.counters.particle_updates += self.m_count * k_count
+
+        # Augmented MCL: slow and fast averages of the predictive density of this range.
+        predictive = float(np.exp(self.display_logw + marginal).sum())
+        if ts.updates == 1:
+            ts.w_slow = ts.w_fast = predictive
+        else:
+            ts.w_slow += c.recovery_alpha_slow * (predictive - ts.w_slow)
+            ts.w_fast += c.recovery_alpha_fast * (predictive - ts.w_fast)
+        inject_fraction = 0.0
+        if ts.w_slow > 0.0 and ts.updates > 20:
+            ratio = ts.w_fast / ts.w_slow
+            inject_fraction = c.recovery_max_fraction * min(1.0, max(0.0, 1.0 - ratio / c.recovery_ratio))
+        if force_inject:
+            inject_fraction = max(inject_fraction, c.recovery_max_fraction)
+
+        # Target-level resampling, per display particle.
+        rows = np.flatnonzero(ess < c.resample_threshold * k_count).astype(np.int64)
+        if rows.size:
+            self._resample_target_rows(ts, rows, k_count)
+            self.counters.target_resamples += int(rows.size)
+            ts.resamples += int(rows.size)
+
+        if inject_fraction > 0.0:
+            self._inject(ts, z_eff, inject_fraction, static)
+
+        # Display level: W_m *= marginal likelihood of the set.
+        if self.m_count > 1:
+            self.display_logw += marginal
+            normalize_logweights(self.display_logw)
+            w = np.exp(self.display_logw)
+            if 1.0 / float(np.dot(w, w)) < c.resample_threshold * self.m_count:
+                self._resample_display(w)
+
+        if c.adaptive_particles and self.k_min < self.k_max and ts.updates % 8 == 0:
+            self._adapt(ts, inject_fraction > 0.01 or force_inject)
+
+    def _initialize(self, target_id: str, t: float, z_eff: float, static: bool) -> None:
+        c = self.config
+        bias = None
+        if c.estimate_range_bias:
+            bias = self.rng.uniform(0.0, c.range_bias_prior_max_m, size=(self.m_count, self.k_max))
+        parts = sample_shell(self.rng, self.display_pos, self.k_max, z_eff, c, bias=bias, static=static)
+        logw = np.full((self.m_count, self.k_max), -math.log(self.k_max))
+        tempering = PairTempering(c.range_correlation_s, c.range_decorrelation_m, c.tempering_min_exponent, c.range_tempering)
+        tempering.exponent(t, 0.0)
+        self.targets[target_id] = TargetSet(parts=parts, logw=logw, static=static, tempering=tempering, last_t=t)
+        self.counters.targets_initialized += 1
+
+    def _resample_target_rows(self, ts: TargetSet, rows: np.ndarray, k_out: int) -> None:
+        c = self.config
+        n_u = uniforms_needed(self.scheme, k_out)
+        uniforms = self.rng.random((rows.size, n_u))
+        if k_out == ts.particles_per_set:
+            resample_rows(ts.parts, ts.logw, rows, self.scheme, uniforms, ts.parts, ts.logw)
+        else:
+            new_parts = np.empty((self.m_count, k_out, STATE_DIM), dtype=np.float32)
+            new_logw = np.empty((self.m_count, k_out))
+            resample_rows(ts.parts, ts.logw, rows, self.scheme, uniforms, new_parts, new_logw)
+            ts.parts, ts.logw = new_parts, new_logw
+        if c.roughening > 0.0:
+            noise = self.rng.standard_normal((rows.size, k_out, STATE_DIM), dtype=np.float32)
+            roughen_rows(
+                ts.parts, rows, c.roughening, c.roughening_min_m, 0.0 if ts.static else c.roughening_min_rad,
+                0.001, c.estimate_range_bias, noise,
+            )
+            if ts.static:
+                ts.parts[rows, :, 3] = 0.0
+
+    def _inject(self, ts: TargetSet, z_eff: float, fraction: float, static: bool) -> None:
+        k_count = ts.particles_per_set
+        n_inject = int(round(fraction * k_count))
+        if n_inject < 1:
+            return
+        c = self.config
+        idx = self.rng.choice(k_count, size=n_inject, replace=False)
+        bias = None
+        if c.estimate_range_bias:
+            bias = self.rng.uniform(0.0, c.range_bias_prior_max_m, size=(self.m_count, n_inject))
+        fresh = sample_shell(self.rng, self.display_pos, n_inject, z_eff, c, bias=bias, static=static)
+        ts.parts[:, idx, :] = fresh
+        # Injected particles get the mean weight of their set, then the rows are renormalised.
+        ts.logw[:, idx] = -math.log(k_count)
+        lse = np.logaddexp.reduce(ts.logw, axis=1)
+        ts.logw -= lse[:, None]
+        ts.injected += n_inject
+        self.counters.particles_injected += n_inject * self.m_count
+
+    def _resample_display(self, weights: np.ndarray) -> None:
+        n_u = uniforms_needed(self.scheme, self.m_count)
+        idx = np.empty(self.m_count, dtype=np.int64)
+        from locar.core.resampling import resample_indices
+
+        resample_indices(weights / weights.sum(), self.scheme, self.rng.random(n_u), self.m_count, idx)
+        self.display_pos = self.display_pos[idx]
+        for ts in self.targets.values():
+            ts.parts = ts.parts[idx]
+            ts.logw = ts.logw[idx]
+        self.display_logw = np.full(self.m_count, -math.log(self.m_count))
+        self.counters.display_resamples += 1
+
+    def _adapt(self, ts: TargetSet, uncertain_event: bool) -> None:
+        c = self.config
+        moments = self.moments(ts, np.zeros(3), np.zeros(3))
+        spread = math.sqrt(max(float(np.trace(moments.covariance)), 0.0))
+        yaw_ok = ts.static or moments.yaw_spread < 0.5 * c.converged_yaw_rad
+        k = ts.particles_per_set
+        all_rows = np.arange(self.m_count, dtype=np.int64)
+        if k > self.k_min and spread < 0.5 * c.converged_position_m and yaw_ok and not uncertain_event:
+            self._resample_target_rows(ts, all_rows, self.k_min)
+            self.counters.shrinks += 1
+        elif k < self.k_max and (spread > 1.5 * c.converged_position_m or uncertain_event):
+            self._resample_target_rows(ts, all_rows, self.k_max)
+            self.counters.grows += 1
+
+    # -- outputs --------------------------------------------------------------------------------------
+
+    def moments(self, ts: TargetSet, d_target: np.ndarray, d_display: np.ndarray) -> TargetMoments:
+        out = np.empty(15)
+        estimate_kernel(ts.parts, ts.logw, self.display_logw, self.display_pos, d_target, d_display, not ts.static, out)
+        mean = out[0:3].copy()
+        second = out[3:12].reshape(3, 3)
+        cov = second - np.outer(mean, mean)
+        cov = 0.5 * (cov + cov.T)
+        resultant = math.hypot(out[12], out[13])
+        theta = math.atan2(out[13], out[12]) if not ts.static else 0.0
+        yaw_spread = 0.0 if ts.static else math.sqrt(-2.0 * math.log(min(max(resultant, 1e-12), 1.0)))
+        return TargetMoments(mean=mean, covariance=cov, theta=theta, yaw_spread=yaw_spread, bias=float(out[14]))
+
+    def target_moments(self, target_id: str, d_target: np.ndarray, d_display: np.ndarray) -> TargetMoments | None:
+        ts = self.targets.get(target_id)
+        if ts is None:
+            return None
+        return self.moments(ts, d_target, d_display)
+
+    @property
+    def nbytes(self) -> int:
+        """Bytes held by the filter's arrays (particles, weights, model tables)."""
+        total = self.display_pos.nbytes + self.display_logw.nbytes + self._marginal.nbytes + self._ess.nbytes
+        total += self.likelihood.nbytes + self.height.table.nbytes
+        for ts in self.targets.values():
+            total += ts.nbytes
+        return int(total)
+
+    def state_arrays(self) -> list[np.ndarray]:
+        """Every array of the filter state (for snapshots in tests)."""
+        arrays = [self.display_pos, self.display_logw]
+        for key in sorted(self.targets):
+            ts = self.targets[key]
+            arrays += [ts.parts, ts.logw, np.array([ts.w_slow, ts.w_fast, ts.updates, ts.tempering.count])]
+        return arrays

@@ -1,0 +1,372 @@
+"""RelativeLocalizer: the embeddable estimator API (what integrators and the server use).
+
+One instance runs on (or for) one display. Feed it every node's VIO and the display's ranges; ask it
+where each peer is relative to the display::
+
+    loc = RelativeLocalizer("alice", config=FilterConfig(), seed=0)
+    loc.add_vio("alice", t, position, orientation)      # the display's own VIO (60 Hz)
+    loc.add_vio("bob", t, position, orientation)        # shared by bob (10 Hz, ~100 ms late)
+    loc.add_range("bob", t, 4.2)                        # a range between alice and bob
+    est = loc.estimate("bob")                           # PeerEstimate | None
+
+Events may arrive out of order: they wait in a reorder buffer and are processed in timestamp order once
+older than (newest time seen - reorder_window_s). An event older than what was already processed is
+dropped and counted (``stats()["late_dropped"]``). Bad input raises LocarInputError naming the field and
+leaves the state untouched (every check happens before anything is stored).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import heapq
+import logging
+import math
+from typing import Any
+
+import numpy as np
+
+from locar.core.config import FilterConfig
+from locar.core.estimate import PeerEstimate
+from locar.core.frames import rot_y, wrap_angle
+from locar.core.motion import NodeTrack
+from locar.core.rbpf import CollaborativeRBPF
+from locar.errors import ConfigError, LocarInputError
+
+log = logging.getLogger(__name__)
+
+METHODS: tuple[str, ...] = ("locar", "independent")
+MAX_RANGE_M = 300.0
+QUATERNION_NORM_TOLERANCE = 1e-3
+MIN_UPDATES_FOR_CONVERGED = 10
+
+_VIO, _RANGE = 0, 1  # processing order for equal timestamps: VIO first, then ranges
+
+
+def _check_node(field: str, node: Any) -> str:
+    if not isinstance(node, str) or not node:
+        raise LocarInputError(field, f"node ids are non-empty strings, got {node!r}")
+    return node
+
+
+def _check_time(t: Any) -> float:
+    if isinstance(t, bool):
+        raise LocarInputError("t", f"time must be a number of seconds, got {t!r}")
+    try:
+        value = float(t)
+    except (TypeError, ValueError):
+        raise LocarInputError("t", f"time must be a number of seconds, got {t!r}") from None
+    if not math.isfinite(value):
+        raise LocarInputError("t", f"time must be finite, got {value}")
+    return value
+
+
+def _check_vector(field: str, value: Any, length: int) -> np.ndarray:
+    try:
+        arr = np.array(value, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise LocarInputError(field, f"expected {length} numbers, got {value!r}") from None
+    if arr.shape != (length,):
+        raise LocarInputError(field, f"expected shape ({length},), got {arr.shape}")
+    if not np.all(np.isfinite(arr)):
+        raise LocarInputError(field, f"values must be finite, got {arr.tolist()}")
+    return arr
+
+
+class RelativeLocalizer:
+    """Estimates every peer relative to the display ``self_id``.
+
+    method: "locar" (collaborative RBPF) or "independent" (one PF per target, display = its VIO, with
+    the same particle budget per target). seed: seeds the filter's only ``numpy.random.Generator``.
+    """
+
+    def __init__(
+        self,
+        self_id: str,
+        config: FilterConfig | None = None,
+        seed: int | np.random.Generator | None = 0,
+        method: str = "locar",
+    ) -> None:
+        _check_node("self_id", self_id)
+        if config is None:
+            config = FilterConfig()
+        if not isinstance(config, FilterConfig):
+            raise ConfigError("config", f"expected a FilterConfig, got {type(config).__name__}")
+        if method not in METHODS:
+            raise ConfigError("method", f"unknown method {method!r}; choose one of {', '.join(METHODS)}")
+        self.self_id = self_id
+        self.config = config
+        self.method = method
+        rng = seed if isinstance(seed, np.random.Generator) else np.random.default_rng(seed)
+        if method == "locar":
+            self.filter = CollaborativeRBPF(
+                config, rng, display_particles=config.display_particles, target_particles=config.target_particles,
+                target_particles_min=config.target_particles_min, display_noise=True,
+            )
+        else:
+            # Same particle budget per target as the RBPF (M * K), shrinking in the same proportion.
+            budget = config.independent_particles or config.display_particles * config.target_particles
+            ratio = config.target_particles_min / config.target_particles
+            self.filter = CollaborativeRBPF(
+                config, rng, display_particles=1, target_particles=budget,
+                target_particles_min=max(1, int(round(budget * ratio))), display_noise=False,
+            )
+        self._tracks: dict[str, NodeTrack] = {}
+        self._mobile: set[str] = set()  # nodes that sent VIO (queued or processed)
+        self._static: set[str] = set()
+        self._queue: list[tuple] = []
+        self._seq = 0
+        self._newest = -math.inf
+        self._processed_until = -math.inf
+        self._display_baseline = 0.0
+        self._counts = {
+            "vio_received": 0, "ranges_received": 0, "events_processed": 0, "late_dropped": 0,
+            "ranges_before_vio": 0, "ranges_ignored": 0,
+        }
+
+    # -- input ----------------------------------------------------------------------------------------
+
+    def add_vio(self, node: str, t: float, position: Any, orientation: Any, tracking: bool = True) -> None:
+        """One VIO sample of ``node`` (the display itself or a peer), in that node's own VIO frame.
+
+        t: s; position: (3,) m; orientation: (4,) unit quaternion (qx, qy, qz, qw), y up.
+        tracking=False marks a sample taken while VIO tracking was lost (its pose is not used).
+        """
+        _check_node("node", node)
+        t = _check_time(t)
+        p = _check_vector("position", position, 3)
+        q = _check_vector("orientation", orientation, 4)
+        norm = float(np.linalg.norm(q))
+        if abs(norm - 1.0) > QUATERNION_NORM_TOLERANCE:
+            raise LocarInputError("orientation", f"quaternion must have unit norm (got {norm:.6f}); normalise it")
+        if not isinstance(tracking, (bool, np.bool_)):
+            raise LocarInputError("tracking", f"must be True or False, got {tracking!r}")
+        if node in self._static:
+            raise LocarInputError("node", f"{node!r} was declared a static peer and cannot send VIO")
+        self._counts["vio_received"] += 1
+        if node != self.self_id:
+            self._mobile.add(node)
+        self._push(t, _VIO, node, (p, q / norm, bool(tracking)))
+
+    def add_range(self, peer: str, t: float, distance_m: float, **quality: Any) -> None:
+        """A range (m) measured at time t (s) between the display and ``peer``.
+
+        Optional quality fields (rssi_dbm, quality, nlos_hint) are validated when given; other keywords
+        are accepted and ignored (recordings may carry extra columns).
+        """
+        _check_node("peer", peer)
+        if peer == self.self_id:
+            raise LocarInputError("peer", f"a range from {peer!r} to itself is meaningless")
+        if peer not in self._mobile and peer not in self._static:
+            raise LocarInputError(
+                "peer", f"unknown peer {peer!r}: send its VIO first or declare it with add_static_peer()"
+            )
+        t = _check_time(t)
+        if isinstance(distance_m, bool):
+            raise LocarInputError("distance_m", f"must be a number of metres, got {distance_m!r}")
+        try:
+            d = float(distance_m)
+        except (TypeError, ValueError):
+            raise LocarInputError("distance_m", f"must be a number of metres, got {distance_m!r}") from None
+        if not math.isfinite(d) or d < 0.0 or d > MAX_RANGE_M:
+            raise LocarInputError("distance_m", f"must be within [0, {MAX_RANGE_M:g}] m, got {d}")
+        for key in ("rssi_dbm", "quality"):
+            if key in quality and quality[key] is not None:
+                value = quality[key]
+                if isinstance(value, bool) or not isinstance(value, (int, float, np.floating, np.integer)) or not math.isfinite(float(value)):
+                    raise LocarInputError(key, f"must be a finite number, got {value!r}")
+        self._counts["ranges_received"] += 1
+        self._push(t, _RANGE, peer, d)
+
+    def add_range_between(self, initiator: str, responder: str, t: float, distance_m: float, **quality: Any) -> bool:
+        """A range sample as streamed (initiator, responder). Ranges the display did not take part in are
+        ignored (ranges are display-target only) and counted; returns True when queued."""
+        _check_node("initiator", initiator)
+        _check_node("responder", responder)
+        if initiator == self.self_id:
+            peer = responder
+        elif responder == self.self_id:
+            peer = initiator
+        else:
+            self._counts["ranges_ignored"] += 1
+            return False
+        self.add_range(peer, t, distance_m, **quality)
+        return True
+
+    def add_static_peer(self, node: str) -> None:
+        """Declare ``node`` a static peer (a UWB tag at an unknown, fixed position: zero motion)."""
+        _check_node("node", node)
+        if node == self.self_id:
+            raise LocarInputError("node", "the display cannot be its own static peer")
+        if node in self._mobile:
+            raise LocarInputError("node", f"{node!r} already sent VIO; a static peer has none")
+        self._static.add(node)
+
+    def flush(self, until_t: float | None = None) -> None:
+        """Process every queued event with time <= until_t (all of them when None), ignoring the window."""
+        limit = math.inf if until_t is None else _check_time(until_t)
+        self._drain(limit)
+
+    def _push(self, t: float, kind: int, node: str, payload: Any) -> None:
+        if t < self._processed_until:
+            self._counts["late_dropped"] += 1
+            return
+        self._seq += 1
+        heapq.heappush(self._queue, (t, kind, node, self._seq, payload))
+        if t > self._newest:
+            self._newest = t
+        self._drain(self._newest - self.config.reorder_window_s)
+
+    def _drain(self, limit: float) -> None:
+        queue = self._queue
+        while queue and queue[0][0] <= limit:
+            t, kind, node, _, payload = heapq.heappop(queue)
+            self._processed_until = t
+            self._counts["events_processed"] += 1
+            if kind == _VIO:
+                self._process_vio(node, t, *payload)
+            else:
+                self._process_range(node, t, payload)
+
+    # -- processing -----------------------------------------------------------------------------------
+
+    def _track(self, node: str) -> NodeTrack:
+        track = self._tracks.get(node)
+        if track is None:
+            c = self.config
+            track = NodeTrack(
+                max_speed=c.vio_max_speed_mps, min_jump=c.vio_reset_min_jump_m, loss_speed=c.tracking_loss_speed_mps,
+                extrapolation_max_s=c.extrapolation_max_s,
+            )
+            self._tracks[node] = track
+        return track
+
+    def _process_vio(self, node: str, t: float, p: np.ndarray, q: np.ndarray, tracking: bool) -> None:
+        track = self._track(node)
+        track.add(t, p, q, tracking)
+        if node == self.self_id and track.started and tracking:
+            self._update_baseline(track)
+
+    def _update_baseline(self, track: NodeTrack) -> None:
+        # The display particles' mean position is the travelled displacement (internal frame) plus the
+        # pending part; its horizontal norm is invariant to the VIO frame's yaw and origin.
+        pos = self.filter.display_pos.mean(axis=0) + track.peek(track.t_last)
+        self._display_baseline = max(self._display_baseline, math.hypot(pos[0], pos[2]))
+
+    def _process_range(self, peer: str, t: float, distance: float) -> None:
+        static = peer in self._static
+        target_track = self._tracks.get(peer)
+        if not static and (target_track is None or not target_track.started):
+            self._counts["ranges_before_vio"] += 1
+            return
+        display_track = self._tracks.get(self.self_id)
+        display_path = 0.0
+        if display_track is not None and display_track.started:
+            disp = display_track.take(t)
+            self.filter.move_display(disp)
+            display_path = disp.path_m
+        target_disp = None if static else target_track.take(t)
+        self.filter.update(peer, t, distance, target_disp, display_path)
+
+    # -- output ---------------------------------------------------------------------------------------
+
+    def _estimate_time(self) -> float:
+        return self._processed_until
+
+    def estimate(self, peer: str) -> PeerEstimate | None:
+        """The current estimate of ``peer`` (None before its first processed range)."""
+        ts = self.filter.targets.get(peer)
+        if ts is None:
+            return None
+        t = self._estimate_time()
+        display_track = self._tracks.get(self.self_id)
+        display_started = display_track is not None and display_track.started
+        d_display = display_track.peek(t) if display_started else np.zeros(3)
+        target_track = self._tracks.get(peer)
+        d_target = target_track.peek(t) if (target_track is not None and not ts.static) else np.zeros(3)
+        moments = self.filter.moments(ts, d_target, d_display)
+        c = self.config
+        anchor = display_track.anchor_yaw if display_started else 0.0
+        to_vio = rot_y(anchor)
+        relative_vio = to_vio @ moments.mean
+        display_vio = display_track._position_at(t) if display_started else np.zeros(3)
+        position = display_vio + relative_vio
+        covariance = to_vio @ moments.covariance @ to_vio.T
+        if ts.static:
+            yaw_offset = 0.0
+        else:
+            yaw_offset = wrap_angle(anchor + moments.theta - target_track.anchor_yaw)
+        camera = None
+        if display_started:
+            camera = display_track.rotation_last.T @ relative_vio
+        spread = math.sqrt(max(float(np.trace(moments.covariance)), 0.0))
+        converged = (
+            ts.updates >= MIN_UPDATES_FOR_CONVERGED
+            and self._display_baseline >= c.min_display_baseline_m
+            and spread < c.converged_position_m
+            and (ts.static or moments.yaw_spread < c.converged_yaw_rad)
+        )
+        return PeerEstimate(
+            target=peer,
+            t=t,
+            position=position,
+            yaw_offset=yaw_offset,
+            covariance=covariance,
+            yaw_spread=moments.yaw_spread,
+            converged=bool(converged),
+            position_camera=camera,
+            range_bias=moments.bias + c.range_bias_m if c.estimate_range_bias else None,
+        )
+
+    def estimates(self) -> dict[str, PeerEstimate]:
+        """Estimates of every peer that has one, by id."""
+        out = {}
+        for peer in sorted(self.filter.targets):
+            est = self.estimate(peer)
+            if est is not None:
+                out[peer] = est
+        return out
+
+    def relative_to_display(self, peer: str) -> np.ndarray | None:
+        """(3,) m, ``peer`` in the display's camera frame (x right, y up, looking along -z), or None."""
+        est = self.estimate(peer)
+        return None if est is None else est.position_camera
+
+    def stats(self) -> dict[str, Any]:
+        """Counters (events, drops, resamples, resets) and the filter's memory."""
+        f = self.filter.counters
+        out: dict[str, Any] = dict(self._counts)
+        out.update(
+            method=self.method,
+            queued=len(self._queue),
+            processed_until=self._processed_until,
+            ranges_applied=f.ranges_applied,
+            targets=len(self.filter.targets),
+            display_resamples=f.display_resamples,
+            target_resamples=f.target_resamples,
+            particles_injected=f.particles_injected,
+            particle_updates=f.particle_updates,
+            adaptive_shrinks=f.shrinks,
+            adaptive_grows=f.grows,
+            vio_resets=sum(tr.resets for tr in self._tracks.values()),
+            tracking_losses=sum(tr.tracking_losses for tr in self._tracks.values()),
+            display_baseline_m=self._display_baseline,
+            particles_per_target={k: ts.particles_per_set * self.filter.m_count for k, ts in self.filter.targets.items()},
+            memory_bytes=self.filter.nbytes,
+        )
+        return out
+
+    def state_fingerprint(self) -> str:
+        """A digest of the whole mutable state (filter arrays, tracks, queue, counters); equal digests mean
+        equal states. For tests that check bad input leaves the state untouched."""
+        h = hashlib.sha256()
+        for arr in self.filter.state_arrays():
+            h.update(np.ascontiguousarray(arr).tobytes())
+        for node in sorted(self._tracks):
+            h.update(node.encode())
+            h.update(repr(self._tracks[node].snapshot()).encode())
+        h.update(repr(sorted(self._mobile)).encode())
+        h.update(repr(sorted(self._static)).encode())
+        h.update(repr([(e[0], e[1], e[2], e[3]) for e in sorted(self._queue, key=lambda e: e[:4])]).encode())
+        h.update(repr((self._seq, self._newest, self._processed_until, sorted(self._counts.items()))).encode())
+        h.update(repr(self.filter.rng.bit_generator.state).encode())
+        return h.hexdigest()

@@ -1,0 +1,125 @@
+"""Statistical acceptance tests of the estimator on small synthetic worlds (seeded, deterministic)."""
+
+import math
+
+import numpy as np
+import pytest
+
+from locar.core.config import FilterConfig
+from locar.core.frames import wrap_angle
+from locar.core.motion import Displacement
+from locar.core.rbpf import CollaborativeRBPF
+from locar.localizer import RelativeLocalizer
+from synthetic_world import World, feed, mobile_loop, random_walk_drift, static_node
+
+SMALL = dict(display_particles=8, target_particles=128, target_particles_min=64)
+
+
+def _camera_error(loc, world, peer):
+    est = loc.estimate(peer)
+    return float(np.linalg.norm(est.position_camera - world.truth_camera(peer, est.t)))
+
+
+@pytest.mark.parametrize("method", ["locar", "independent"])
+def test_display_walking_a_loop_locates_a_static_tag(method):
+    t = np.arange(0.0, 60.0, 1 / 60)
+    errors = []
+    for seed in range(3):
+        display = mobile_loop("D", t, (0.0, 0.0), 3.0, 30.0, wobble=0.1, frame_yaw=0.3 * seed)
+        tag = static_node("T", t, (4.0 - seed, 1.25, 2.0 + seed))
+        world = World("D", {"D": display, "T": tag}, duration=60.0)
+        loc = RelativeLocalizer("D", FilterConfig(**SMALL), seed=seed, method=method)
+        loc.add_static_peer("T")
+        feed(loc, world.events(np.random.default_rng(seed)))
+        loc.flush()
+        assert loc.estimate("T").converged
+        errors.append(_camera_error(loc, world, "T"))
+    assert max(errors) < 0.3, errors
+
+
+def test_unknown_yaw_offset_of_a_moving_target_converges():
+    t = np.arange(0.0, 60.0, 1 / 60)
+    for seed in range(3):
+        display = mobile_loop("D", t, (0.0, 0.0), 3.0, 25.0, wobble=0.1)
+        target = mobile_loop("B", t, (5.0, 3.0), 2.5, 20.0, phase=1.0, frame_yaw=2.0 + seed, frame_offset=(3, 0, -7))
+        world = World("D", {"D": display, "B": target}, duration=60.0)
+        loc = RelativeLocalizer("D", FilterConfig(display_particles=16, target_particles=128, target_particles_min=64), seed=seed)
+        feed(loc, world.events(np.random.default_rng(200 + seed), vio_every=6))  # peer VIO shared at 10 Hz
+        loc.flush()
+        est = loc.estimate("B")
+        true_offset = (target.yaw[0] + target.frame_yaw) - (display.yaw[0] + display.frame_yaw)
+        assert abs(math.degrees(wrap_angle(est.yaw_offset - true_offset))) < 5.0
+        assert est.converged and est.yaw_spread < math.radians(10)
+        assert _camera_error(loc, world, "B") < 0.3
+
+
+def test_collaborative_beats_independent_with_drifting_display_vio_and_four_tags():
+    duration = 90.0
+    t = np.arange(0.0, duration, 1 / 60)
+    mean_error = {"locar": [], "independent": []}
+    for seed in range(3):
+        rng = np.random.default_rng(100 + seed)
+        display = mobile_loop("D", t, (0.0, 0.0), 4.0, 40.0, wobble=0.2)
+        display.drift_pos = random_walk_drift(rng, len(t), 1 / 60, 0.08)
+        tags = {
+            f"T{j}": static_node(f"T{j}", t, (6 * math.cos(1.6 * j + 0.3), 1.0 + 0.2 * j, 6 * math.sin(1.6 * j + 0.3)))
+            for j in range(4)
+        }
+        world = World("D", {"D": display, **tags}, duration=duration, range_rate_hz=2.5)
+        events = world.events(rng)
+        for method in mean_error:
+            loc = RelativeLocalizer("D", FilterConfig(display_particles=16, target_particles=128, target_particles_min=64),
+                                    seed=seed, method=method)
+            for tag in tags:
+                loc.add_static_peer(tag)
+            errors = []
+            for k, event in enumerate(events):
+                feed(loc, [event])
+                if event[0] == "range" and event[1] > 30.0 and k % 37 == 0:
+                    errors.append(_camera_error(loc, world, event[2]))
+            mean_error[method].append(float(np.mean(errors)))
+    assert np.mean(mean_error["locar"]) < 0.8 * np.mean(mean_error["independent"]), mean_error
+
+
+def test_a_display_that_never_moves_reports_not_converged():
+    t = np.arange(0.0, 40.0, 1 / 60)
+    display = static_node("D", t, (0.0, 1.3, 0.0))
+    display.static = False
+    target = mobile_loop("B", t, (5.0, 0.0), 2.0, 15.0)
+    world = World("D", {"D": display, "B": target}, duration=40.0)
+    loc = RelativeLocalizer("D", FilterConfig(**SMALL), seed=1)
+    feed(loc, world.events(np.random.default_rng(1), vio_every=6))
+    loc.flush()
+    est = loc.estimate("B")
+    assert est is not None and not est.converged
+    assert loc.stats()["display_baseline_m"] < 0.1
+
+
+def _apply_ranges(filt, n_targets, rng):
+    for i in range(n_targets):
+        filt.update(f"T{i}", 0.0, 5.0 + i, None, 0.0)
+    for step in range(1, 20):
+        filt.move_display(Displacement(np.array([0.1, 0.0, 0.0]), 0.1, 0.1, 0.0, 0.0, False))
+        for i in range(n_targets):
+            filt.update(f"T{i}", 0.1 * step, 5.0 + i + rng.normal(0, 0.1), None, 0.1)
+
+
+def test_memory_is_linear_in_targets_and_adaptive_counts_shrink():
+    cfg = FilterConfig(display_particles=8, target_particles=128, target_particles_min=32)
+    sizes = []
+    for n in (1, 2, 4):
+        filt = CollaborativeRBPF(cfg, np.random.default_rng(0), display_particles=8, target_particles=128,
+                                 target_particles_min=32, display_noise=True)
+        base = filt.nbytes
+        _apply_ranges(filt, n, np.random.default_rng(1))
+        sizes.append(sum(ts.nbytes for ts in filt.targets.values()))
+        assert filt.nbytes >= base
+    per_target = [s / n for s, n in zip(sizes, (1, 2, 4))]
+    assert max(per_target) <= 128 * 8 * (5 * 4 + 8)
+    assert np.ptp(per_target) <= 0.5 * max(per_target)
+
+
+def test_independent_is_the_same_filter_with_one_display_particle():
+    loc = RelativeLocalizer("D", FilterConfig(**SMALL), method="independent")
+    assert loc.filter.m_count == 1 and not loc.filter.display_noise
+    assert loc.filter.k_max == SMALL["display_particles"] * SMALL["target_particles"]

@@ -1,0 +1,249 @@
+"""RelativeLocalizer: input validation, reorder buffer, frame invariance, VIO faults."""
+
+import math
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from locar.core.config import FilterConfig
+from locar.errors import ConfigError, LocarInputError
+from locar.localizer import RelativeLocalizer
+
+sys.path.insert(0, str(Path(__file__).parent / "core"))
+from synthetic_world import World, feed, mobile_loop, rot_y, static_node  # noqa: E402
+
+SMALL = FilterConfig(display_particles=12, target_particles=128, target_particles_min=64)
+UNIT_Q = [0.0, 0.0, 0.0, 1.0]
+
+
+def _world(duration=30.0, frame_yaws=(0.0, 0.0), offsets=((0, 0, 0), (0, 0, 0))):
+    t = np.arange(0.0, duration, 1 / 60)
+    display = mobile_loop("D", t, (0.0, 0.0), 3.0, 20.0, wobble=0.1, frame_yaw=frame_yaws[0], frame_offset=offsets[0])
+    target = mobile_loop("B", t, (4.0, 2.0), 2.0, 15.0, phase=0.5, frame_yaw=frame_yaws[1], frame_offset=offsets[1])
+    tag = static_node("T", t, (-3.0, 1.0, 4.0))
+    return World("D", {"D": display, "B": target, "T": tag}, duration=duration)
+
+
+def _run(events, *, seed=0, method="locar", config=SMALL):
+    loc = RelativeLocalizer("D", config=config, seed=seed, method=method)
+    loc.add_static_peer("T")
+    feed(loc, events)
+    loc.flush()
+    return loc
+
+
+@pytest.fixture(scope="module")
+def primed():
+    """A localizer that has processed a few seconds (so the state is non-trivial) and its remaining events."""
+    world = _world(duration=12.0)
+    events = world.events(np.random.default_rng(0), vio_every=2)
+    loc = RelativeLocalizer("D", config=SMALL, seed=0)
+    loc.add_static_peer("T")
+    feed(loc, events[: len(events) // 2])
+    return loc
+
+
+def test_basic_api_and_outputs():
+    world = _world()
+    loc = _run(world.events(np.random.default_rng(1), vio_every=2))
+    ests = loc.estimates()
+    assert set(ests) == {"B", "T"}
+    for peer, est in ests.items():
+        assert est.position.shape == (3,) and est.covariance.shape == (3, 3)
+        assert np.allclose(est.covariance, est.covariance.T)
+        np.testing.assert_array_equal(loc.relative_to_display(peer), est.position_camera)
+        assert np.linalg.norm(est.position_camera - world.truth_camera(peer, est.t)) < 0.6
+    assert ests["T"].yaw_offset == 0.0
+    assert loc.estimate("nobody") is None and loc.relative_to_display("nobody") is None
+    s = loc.stats()
+    assert s["late_dropped"] == 0 and s["queued"] == 0 and s["ranges_applied"] > 100
+    assert s["memory_bytes"] > 0
+
+
+def test_constructor_rejects_bad_method_and_config():
+    with pytest.raises(ConfigError):
+        RelativeLocalizer("D", method="magic")
+    with pytest.raises(ConfigError):
+        RelativeLocalizer("D", config={"range_sigma_m": 0.1})  # type: ignore[arg-type]
+    with pytest.raises(LocarInputError):
+        RelativeLocalizer("")
+
+
+def test_reordered_events_inside_the_window_give_exactly_the_sorted_result():
+    world = _world(duration=20.0)
+    events = world.events(np.random.default_rng(2), vio_every=2)
+    sorted_loc = _run(events, seed=5)
+    # Deliver each event with a random delay below the window: arrival order changes, nothing is late.
+    rng = np.random.default_rng(9)
+    delays = rng.uniform(0.0, 0.24, size=len(events))
+    arrival = sorted(range(len(events)), key=lambda i: events[i][1] + delays[i])
+    shuffled = [events[i] for i in arrival]
+    assert shuffled != events
+    loc = _run(shuffled, seed=5)
+    assert loc.stats()["late_dropped"] == 0
+    for peer in ("B", "T"):
+        a, b = sorted_loc.estimate(peer), loc.estimate(peer)
+        np.testing.assert_array_equal(a.position, b.position)
+        np.testing.assert_array_equal(a.covariance, b.covariance)
+        assert a.yaw_offset == b.yaw_offset
+    assert sorted_loc.state_fingerprint() == loc.state_fingerprint()
+
+
+def test_late_events_are_counted_not_applied():
+    world = _world(duration=10.0)
+    events = world.events(np.random.default_rng(3), vio_every=2)
+    loc = _run(events, seed=1)
+    before = loc.state_fingerprint()
+    late_range = [e for e in events if e[0] == "range" and e[2] == "B"][5]
+    loc.add_range("B", late_range[1], late_range[3] + 3.0)
+    loc.add_vio("B", 1.0, [9.0, 9.0, 9.0], UNIT_Q)
+    s = loc.stats()
+    assert s["late_dropped"] == 2 and s["queued"] == 0
+    # Only counters changed: the filter state is identical.
+    np.testing.assert_array_equal(loc.filter.display_pos, _run(events, seed=1).filter.display_pos)
+    assert before != loc.state_fingerprint()  # counters are part of the fingerprint
+    loc.flush()
+    assert loc.stats()["ranges_applied"] == _run(events, seed=1).stats()["ranges_applied"]
+
+
+def test_flush_until_processes_only_up_to_that_time():
+    loc = RelativeLocalizer("D", config=SMALL)
+    for i in range(30):
+        loc.add_vio("D", i * 0.01, [0.0, 0.0, 0.0], UNIT_Q)
+    assert loc.stats()["queued"] > 0
+    loc.flush(until_t=0.1)
+    assert loc.stats()["processed_until"] == pytest.approx(0.1)
+    loc.flush()
+    assert loc.stats()["queued"] == 0
+
+
+def test_frame_invariance_rotating_and_translating_every_vio_frame():
+    """Each node's VIO frame gets a different yaw and origin: camera-frame estimates are unchanged, the
+    VIO-frame outputs transform with the display's frame."""
+    base = _world(duration=25.0)
+    moved = _world(duration=25.0, frame_yaws=(1.1, -2.3), offsets=((5.0, -1.0, 3.0), (-7.0, 2.0, 11.0)))
+    a = _run(base.events(np.random.default_rng(4), vio_every=2), seed=3)
+    b = _run(moved.events(np.random.default_rng(4), vio_every=2), seed=3)
+    for peer in ("B", "T"):
+        ea, eb = a.estimate(peer), b.estimate(peer)
+        np.testing.assert_allclose(eb.position_camera, ea.position_camera, atol=1e-6)
+        r = rot_y(-1.1)  # the display's VIO frame was rotated by -1.1 relative to the base world's
+        np.testing.assert_allclose(eb.position, r @ ea.position + np.array([5.0, -1.0, 3.0]), atol=1e-6)
+        np.testing.assert_allclose(eb.covariance, r @ ea.covariance @ r.T, atol=1e-8)
+    # yaw offset = heading of B's VIO frame minus the display's: both frames moved (-2.3 and +1.1 rad).
+    d_yaw = math.remainder(b.estimate("B").yaw_offset - a.estimate("B").yaw_offset - (-2.3 - 1.1), 2 * math.pi)
+    assert abs(d_yaw) < 1e-6
+
+
+def test_vio_reset_and_tracking_loss_are_survived():
+    world = _world(duration=40.0)
+    events = world.events(np.random.default_rng(5), vio_every=2)
+    faulty = []
+    for e in events:
+        if e[0] == "vio" and e[2] == "B" and e[1] > 20.0:
+            # B's VIO relocalizes at t = 20 s: its frame jumps by 1.5 m and 0.4 rad.
+            p = rot_y(0.4) @ e[3] + np.array([1.5, 0.0, -0.5])
+            yaw = 0.4
+            q = _rotate_quat(e[4], yaw)
+            e = ("vio", e[1], e[2], p, q)
+        if e[0] == "vio" and e[2] == "D" and 25.0 < e[1] < 26.5:
+            faulty.append(("lost", e[1], e[2], e[3], e[4]))
+            continue
+        faulty.append(e)
+    loc = RelativeLocalizer("D", config=SMALL, seed=2)
+    loc.add_static_peer("T")
+    for e in faulty:
+        if e[0] == "lost":
+            loc.add_vio(e[2], e[1], [1e3, 1e3, 1e3], UNIT_Q, tracking=False)
+        elif e[0] == "vio":
+            loc.add_vio(e[2], e[1], e[3], e[4])
+        else:
+            loc.add_range(e[2], e[1], e[3])
+    loc.flush()
+    s = loc.stats()
+    assert s["vio_resets"] >= 1 and s["tracking_losses"] == 1
+    for peer in ("B", "T"):
+        est = loc.estimate(peer)
+        assert np.linalg.norm(est.position_camera - world.truth_camera(peer, est.t)) < 0.6
+
+
+def _rotate_quat(q, yaw):
+    a = np.array([0.0, math.sin(yaw / 2), 0.0, math.cos(yaw / 2)])
+    ax, ay, az, aw = a
+    bx, by, bz, bw = q
+    return np.array([aw * bx + ax * bw + ay * bz - az * by, aw * by - ax * bz + ay * bw + az * bx,
+                     aw * bz + ax * by - ay * bx + az * bw, aw * bw - ax * bx - ay * by - az * bz])
+
+
+def test_ranges_not_involving_the_display_are_ignored():
+    loc = RelativeLocalizer("D", config=SMALL)
+    loc.add_static_peer("T")
+    assert loc.add_range_between("X", "Y", 0.0, 3.0) is False
+    assert loc.add_range_between("T", "D", 0.0, 3.0) is True
+    assert loc.stats()["ranges_ignored"] == 1 and loc.stats()["ranges_received"] == 1
+
+
+BAD_CALLS = [
+    ("add_vio", ("D", float("nan"), [0, 0, 0], UNIT_Q), {}, "t"),
+    ("add_vio", ("D", 1.0, [0, float("inf"), 0], UNIT_Q), {}, "position"),
+    ("add_vio", ("D", 1.0, [0, 0], UNIT_Q), {}, "position"),
+    ("add_vio", ("D", 1.0, [[0, 0, 0]], UNIT_Q), {}, "position"),
+    ("add_vio", ("D", 1.0, [0, 0, 0], [0, 0, 0, 2.0]), {}, "orientation"),
+    ("add_vio", ("D", 1.0, [0, 0, 0], [0, 0, 1.0]), {}, "orientation"),
+    ("add_vio", ("D", 1.0, [0, 0, 0], ["a", 0, 0, 1]), {}, "orientation"),
+    ("add_vio", ("D", 1.0, [0, 0, 0], UNIT_Q), {"tracking": "yes"}, "tracking"),
+    ("add_vio", (3, 1.0, [0, 0, 0], UNIT_Q), {}, "node"),
+    ("add_vio", ("T", 1.0, [0, 0, 0], UNIT_Q), {}, "node"),
+    ("add_range", ("B", 1.0, -0.1), {}, "distance_m"),
+    ("add_range", ("B", 1.0, 300.5), {}, "distance_m"),
+    ("add_range", ("B", 1.0, float("nan")), {}, "distance_m"),
+    ("add_range", ("B", 1.0, "far"), {}, "distance_m"),
+    ("add_range", ("B", float("inf"), 3.0), {}, "t"),
+    ("add_range", ("B", 1.0, 3.0), {"rssi_dbm": float("nan")}, "rssi_dbm"),
+    ("add_range", ("nobody", 1.0, 3.0), {}, "peer"),
+    ("add_range", ("D", 1.0, 3.0), {}, "peer"),
+    ("add_static_peer", ("D",), {}, "node"),
+    ("add_static_peer", ("B",), {}, "node"),
+    ("flush", (float("nan"),), {}, "t"),
+]
+
+
+@pytest.mark.parametrize("method,args,kwargs,field", BAD_CALLS)
+def test_bad_input_raises_naming_the_field_and_leaves_state_untouched(primed, method, args, kwargs, field):
+    before = primed.state_fingerprint()
+    with pytest.raises(LocarInputError) as err:
+        getattr(primed, method)(*args, **kwargs)
+    assert err.value.field == field
+    assert primed.state_fingerprint() == before
+
+
+finite = st.floats(-1e3, 1e3, allow_nan=False)
+anything = st.one_of(
+    st.floats(allow_nan=True, allow_infinity=True), st.text(max_size=3), st.none(),
+    st.lists(st.floats(allow_nan=True, allow_infinity=True), max_size=5),
+)
+
+
+@settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(
+    node=st.sampled_from(["D", "B", "T", "", "nobody"]),
+    t=st.one_of(finite, anything),
+    position=st.one_of(st.lists(finite, min_size=3, max_size=3), anything),
+    orientation=st.one_of(st.lists(st.floats(-1.5, 1.5), min_size=4, max_size=4), anything),
+    distance=st.one_of(st.floats(-10, 400), st.sampled_from([math.nan, math.inf, -math.inf]), anything),
+)
+def test_property_any_rejected_input_leaves_the_state_untouched(primed, node, t, position, orientation, distance):
+    for call in (
+        lambda: primed.add_vio(node, t, position, orientation),
+        lambda: primed.add_range(node, t, distance),
+    ):
+        before = primed.state_fingerprint()
+        try:
+            call()
+        except LocarInputError:
+            assert primed.state_fingerprint() == before
+        # Accepted input may change the state; either way nothing else may escape.
