@@ -9,3 +9,21 @@ foreach(t ${LOCAR_UNIT_TESTS})
   add_test(NAME ${t} COMMAND ${t})
   set_tests_properties(${t} PROPERTIES TIMEOUT 30)
 endforeach()
+
+# Multi-node host simulation scenarios (simulated time: each runs well under a second).
+add_executable(test_sim test_sim.c)
+target_link_libraries(test_sim PRIVATE locar_air ${CMOCKA_LIBRARY})
+target_compile_options(test_sim PRIVATE -Wall -Wextra -Wno-unused-parameter)
+foreach(scenario five_nodes_discover_within_2s_and_range_within_10cm silent_neighbour_is_evicted_after_the_timeout
+        ten_nodes_rate_matches_the_tuwb_table collision_heavy_network_keeps_ranging_without_outliers
+        ranging_wish_wakes_idle_neighbours_and_they_fall_back_to_idle reboot_is_announced_and_the_network_recovers
+        ss_twr_mode_also_ranges_with_matched_clocks)
+  add_test(NAME sim_${scenario} COMMAND test_sim ${scenario})
+  set_tests_properties(sim_${scenario} PROPERTIES TIMEOUT 60)
+endforeach()
+
+# Bounded fuzz of the AT parser and every other input parser, under ASan + UBSan.
+add_executable(fuzz_at fuzz_at.c)
+target_link_libraries(fuzz_at PRIVATE locar_air_san)
+add_test(NAME fuzz_at COMMAND fuzz_at 300000)
+set_tests_properties(fuzz_at PROPERTIES TIMEOUT 60)

@@ -143,16 +143,10 @@ static void record_range(locar_node_t *n, uint16_t peer, int32_t mm, bool initia
                        .rssi = rssi,
                        .flags = (uint8_t)((initiator ? RANGE_FLAG_INITIATOR : 0) | (mode ? RANGE_FLAG_DSTWR : 0)),
                        .t_ms = t};
-    uint8_t i = 0;
-    while (i < n->npending && n->pending[i].peer != peer) i++;
-    if (i == n->npending) {
-        if (n->npending >= NT_CAPACITY) { /* full: report now rather than lose a range */
-            flush_reports(n);
-            i = 0;
-        }
-        n->npending++;
-    }
-    n->pending[i] = e;
+    /* every range is reported (no coalescing per peer): the queue is flushed on the report tick or
+     * when it fills up */
+    if (n->npending >= NT_CAPACITY) flush_reports(n);
+    n->pending[n->npending++] = e;
     n->any_update = true;
     if (initiator) n->stats.ranges_initiator++;
     else n->stats.ranges_responder++;

@@ -35,7 +35,7 @@ uint32_t sched_defer_us(uint32_t rnd);
 typedef struct {
     uint8_t max_nodes;
     uint16_t t_uwb_ms;
-    uint16_t neighbor_rate_mhz; /* expected per-neighbour range rate at that density, milli-Hertz */
+    uint32_t neighbor_rate_mhz; /* expected per-neighbour range rate at that density, milli-Hertz */
 } tuwb_entry_t;
 extern const tuwb_entry_t TUWB_TABLE[];
 extern const uint8_t TUWB_TABLE_LEN;
