@@ -143,8 +143,9 @@ class _CsvFile:
             return None
         raw = np.frombuffer(text.encode("utf-8"), dtype=np.uint8)
         newlines = np.flatnonzero(raw == 10)
-        commas = np.flatnonzero(raw == 44)
-        per_line = np.bincount(np.searchsorted(newlines, commas), minlength=newlines.size + 1)
+        starts = np.concatenate([[0], newlines + 1])
+        # Commas per line; each segment [start_k, start_k+1) holds line k and its newline, never empty.
+        per_line = np.add.reduceat((raw == 44).view(np.uint8), starts, dtype=np.int64)
         if np.any(per_line != len(self.header) - 1):
             return None  # the slow path names the offending line
         return int(newlines.size)
@@ -508,12 +509,22 @@ def _repr_column(values: np.ndarray) -> list[str]:
     return [repr(v) for v in np.asarray(values, dtype=np.float64).tolist()]
 
 
-def _write_csv(path: Path, header: Sequence[str], columns: Sequence[Sequence[str]]) -> None:
-    buffer = io.StringIO()
-    writer = csv.writer(buffer, lineterminator="\n")
-    writer.writerow(header)
-    writer.writerows(zip(*columns))
-    path.write_text(buffer.getvalue(), encoding="utf-8")
+_NEEDS_QUOTING = re.compile(r'[",\r\n]')
+
+
+def _write_csv(path: Path, header: Sequence[str], columns: Sequence[Sequence[str]], text_columns: Sequence[int]) -> None:
+    """``columns`` of strings; only ``text_columns`` (node ids) can need quoting, numbers never do."""
+    cells = [*header, *(c for k in text_columns for c in set(columns[k]))]
+    if not any(_NEEDS_QUOTING.search(cell) for cell in cells):
+        # Nothing to quote: plain joins are several times faster than csv.writer for 300k rows.
+        text = "\n".join([",".join(header), *map(",".join, zip(*columns))]) + "\n"
+    else:
+        buffer = io.StringIO()
+        writer = csv.writer(buffer, lineterminator="\n")
+        writer.writerow(header)
+        writer.writerows(zip(*columns))
+        text = buffer.getvalue()
+    path.write_text(text, encoding="utf-8")
 
 
 def _write_poses(path: Path, table: PoseTable, z_up: bool) -> None:
@@ -524,7 +535,7 @@ def _write_poses(path: Path, table: PoseTable, z_up: bool) -> None:
     columns = [_repr_column(table.t), [str(n) for n in table.node.tolist()]]
     columns += [_repr_column(position[:, k]) for k in range(3)] if len(table) else [[]] * 3
     columns += [_repr_column(orientation[:, k]) for k in range(4)] if len(table) else [[]] * 4
-    _write_csv(path, POSE_COLUMNS, columns)
+    _write_csv(path, POSE_COLUMNS, columns, (1,))
 
 
 def _write_ranges(path: Path, table: RangeTable) -> None:
@@ -537,7 +548,7 @@ def _write_ranges(path: Path, table: RangeTable) -> None:
     for values in table.extras.values():
         # NaN = "not reported": written as an empty cell.
         columns.append(["" if math.isnan(v) else repr(v) for v in np.asarray(values, dtype=np.float64).tolist()])
-    _write_csv(path, [*RANGE_COLUMNS, *table.extras], columns)
+    _write_csv(path, [*RANGE_COLUMNS, *table.extras], columns, (1, 2))
 
 
 # ----------------------------------------------------------------------------- TOML writing
