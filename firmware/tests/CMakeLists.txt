@@ -27,3 +27,10 @@ add_executable(fuzz_at fuzz_at.c)
 target_link_libraries(fuzz_at PRIVATE locar_air_san)
 add_test(NAME fuzz_at COMMAND fuzz_at 300000)
 set_tests_properties(fuzz_at PROPERTIES TIMEOUT 60)
+
+# Real-time node processes over pseudo-terminals, started by tools/run_nodes.py (needs python3).
+find_program(PYTHON3 python3)
+if(PYTHON3)
+  add_test(NAME pty_nodes COMMAND ${PYTHON3} ${CMAKE_CURRENT_SOURCE_DIR}/test_pty_nodes.py ${CMAKE_BINARY_DIR})
+  set_tests_properties(pty_nodes PROPERTIES TIMEOUT 60)
+endif()
