@@ -17,6 +17,7 @@ from locar.groundtruth.solve import (
     REASON_TOO_SMALL,
     Intrinsics,
     PosePrior,
+    Thresholds,
     solve_check_in,
     solve_from_camera_pose,
 )
@@ -82,19 +83,22 @@ def test_frontal_small_tag_is_ambiguous_unless_vio_gravity_resolves_it(wall_tag_
     position = tag.position + np.array([0.3, 0.25, 2.5])
     rotation = look_at_arkit(position, tag.position)
     corners = project_points(tag.corners, position, rotation, camera) + rng.normal(0, 0.15, (4, 2))
-    plain = solve_check_in(corners, camera, tag)
+    # The tag is ~48 px wide, below the default accuracy bound; this test is about ambiguity only.
+    small_ok = Thresholds(min_tag_side_px=20.0)
+    plain = solve_check_in(corners, camera, tag, thresholds=small_ok)
     assert plain.ambiguous and not plain.accepted and plain.reason == REASON_AMBIGUOUS
     assert len(plain.candidates) == 2
-    resolved = solve_check_in(corners, camera, tag, prior=PosePrior(vio_rotation=rotation))
+    resolved = solve_check_in(corners, camera, tag, prior=PosePrior(vio_rotation=rotation), thresholds=small_ok)
     assert resolved.accepted and resolved.resolved_by == "vio_gravity"
     # 2.5 m from a 55 px tag the tilt is weakly observed: ~0.1 m is what 0.15 px of noise allows.
     assert np.linalg.norm(resolved.position - position) < 0.2
     # The VIO frame has an arbitrary yaw: only gravity matters, so a yawed VIO rotation works too.
     yaw = quat_to_matrix([0, math.sin(1.0), 0, math.cos(1.0)])
-    also = solve_check_in(corners, camera, tag, prior=PosePrior(vio_rotation=yaw @ rotation))
+    also = solve_check_in(corners, camera, tag, prior=PosePrior(vio_rotation=yaw @ rotation), thresholds=small_ok)
     assert also.accepted and also.resolved_by == "vio_gravity"
     # A predicted position near the truth resolves it as well.
-    by_position = solve_check_in(corners, camera, tag, prior=PosePrior(predicted_position=position, position_sigma_m=0.1))
+    by_position = solve_check_in(corners, camera, tag, prior=PosePrior(predicted_position=position, position_sigma_m=0.1),
+                                 thresholds=small_ok)
     assert by_position.accepted and by_position.resolved_by == "predicted_position"
 
 
@@ -126,7 +130,9 @@ def test_low_confidence_detections_are_rejected_with_a_reason(wall_tag_map, came
     assert solve_check_in(corners[::-1], camera, tag).reason == REASON_DEGENERATE
     # Grazing view.
     side = tag.position + np.array([0.7, 0.0, 0.12])
-    oblique = solve_check_in(project_points(tag.corners, side, look_at_arkit(side, tag.position), camera), camera, tag)
+    # (foreshortened to ~29 px, so the size bound is lowered to reach the angle check)
+    oblique = solve_check_in(project_points(tag.corners, side, look_at_arkit(side, tag.position), camera), camera, tag,
+                             thresholds=Thresholds(min_tag_side_px=20.0))
     assert oblique.reason == REASON_OBLIQUE
 
 

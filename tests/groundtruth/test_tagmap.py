@@ -101,3 +101,15 @@ def test_nearest_tag():
     )
     assert tm.nearest(np.array([8.0, 1.0, 2.0])).id == 2
     assert tm.nearest(np.array([1.0, 5.0, 0.0])).id == 1
+
+
+def test_the_shipped_example_map_loads():
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parents[2] / "server" / "examples" / "tagmap-office.toml"
+    tm = load_tag_map(path)
+    assert sorted(tm.tags) == [0, 1, 2, 3]
+    np.testing.assert_allclose(tm.tags[0].normal, [0, 0, 1], atol=0.01)
+    np.testing.assert_allclose(tm.tags[1].normal, [-1, 0, 0], atol=1e-9)
+    np.testing.assert_allclose(tm.tags[2].normal, [1, 0, 0], atol=1e-6)
+    np.testing.assert_allclose(tm.tags[3].normal, [0, 0, -1], atol=1e-9)

@@ -84,7 +84,9 @@ class Thresholds:
     # occlusion) still fits a tilted pose to ~1 px while moving the camera by 0.2-0.4 m at 1 m
     # (tests/groundtruth/test_solve.py), hence a tight bound.
     max_reprojection_error_px: float = 0.6
-    min_tag_side_px: float = 20.0
+    # Accuracy follows the tag's size in the image: with 60+ px per side the camera position is good
+    # to ~2 cm (p90), below 40 px to ~10 cm (`python3 -m locar.groundtruth.bench`, docs/servers.md).
+    min_tag_side_px: float = 60.0
     # Corner noise below this is indistinguishable from zero when comparing the two IPPE solutions.
     reprojection_noise_floor_px: float = 0.3
     # Ambiguous when max(best error, floor) / second-best error exceeds this.

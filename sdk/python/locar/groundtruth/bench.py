@@ -1,0 +1,92 @@
+"""Accuracy of the check-in pipeline on rendered images: render -> detect -> IPPE, vs the true pose.
+
+    python3 -m locar.groundtruth.bench [--views 200] [--seed 0] [--json FILE]
+
+Each view puts an iPhone-like 960x540 camera (f = 725 px, ~67 deg horizontal field of view) at a
+random distance (0.5 .. 3 m) and angle (0 .. 60 deg off the tag's normal) from a 0.1651 m tag36h11,
+looking at it with a few degrees of jitter and roll, renders the image with 2 grey levels of noise,
+detects and solves it with only VIO gravity as a prior (a first check-in), and scores accepted
+solutions against the truth. Seeded: the same arguments give the same numbers.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+from collections import Counter
+
+import numpy as np
+
+from locar.groundtruth.detect import detect_tags
+from locar.groundtruth.geometry import look_at_arkit, quat_to_matrix, rotation_angle
+from locar.groundtruth.render import render_tag_view
+from locar.groundtruth.solve import Intrinsics, PosePrior, solve_check_in
+from locar.groundtruth.tagmap import parse_tag_map
+
+CAMERA = Intrinsics(fx=725.0, fy=725.0, cx=480.0, cy=270.0, width=960, height=540)
+
+
+def rendered_accuracy(views: int = 200, seed: int = 0, distance_range_m=(0.5, 3.0), max_angle_deg: float = 60.0) -> dict:
+    """Run ``views`` rendered check-ins; returns counts by outcome and error percentiles (m, deg)."""
+    rng = np.random.default_rng(seed)
+    tag = parse_tag_map({"tags": [{"id": 0, "size_m": 0.1651, "position": [0, 1.5, 0], "orientation": [0, 0, 0, 1]}]}).tags[0]
+    outcomes: Counter = Counter()
+    rows = []
+    for _ in range(views):
+        distance = rng.uniform(*distance_range_m)
+        angle = math.radians(rng.uniform(0.0, max_angle_deg))
+        azimuth = rng.uniform(0.0, 2 * math.pi)
+        direction = np.array([math.sin(angle) * math.cos(azimuth), math.sin(angle) * math.sin(azimuth), math.cos(angle)])
+        position = tag.position + distance * direction
+        rotation = look_at_arkit(position, tag.position + rng.normal(0.0, 0.03 * distance, 3))
+        roll = rng.normal(0.0, math.radians(5.0))
+        rotation = rotation @ quat_to_matrix([0.0, 0.0, math.sin(roll / 2), math.cos(roll / 2)])
+        try:
+            view = render_tag_view(tag, position, rotation, CAMERA, rng=rng)
+        except ValueError:
+            outcomes["out_of_view"] += 1
+            continue
+        detections = [d for d in detect_tags(view.image) if d.tag_id == tag.id]
+        if not detections:
+            outcomes["no_tag_detected"] += 1
+            continue
+        solution = solve_check_in(detections[0].corners_px, CAMERA, tag, prior=PosePrior(vio_rotation=rotation))
+        outcomes[solution.reason] += 1
+        if solution.accepted:
+            rows.append((solution.tag_side_px, float(np.linalg.norm(solution.position - position)),
+                         math.degrees(rotation_angle(solution.rotation, rotation))))
+    result: dict = {"views": views, "seed": seed, "outcomes": dict(sorted(outcomes.items()))}
+    if rows:
+        arr = np.array(rows)
+        result["accepted"] = len(rows)
+        result["position_error_m"] = {k: float(np.percentile(arr[:, 1], q)) for k, q in (("median", 50), ("p90", 90), ("max", 100))}
+        result["rotation_error_deg"] = {k: float(np.percentile(arr[:, 2], q)) for k, q in (("median", 50), ("p90", 90), ("max", 100))}
+        bins = {}
+        for lo, hi in ((0, 40), (40, 60), (60, 100), (100, 10_000)):
+            sel = arr[(arr[:, 0] >= lo) & (arr[:, 0] < hi)]
+            if len(sel):
+                bins[f"{lo}-{hi} px"] = {"n": len(sel), "median_m": float(np.median(sel[:, 1])), "p90_m": float(np.percentile(sel[:, 1], 90)),
+                                         "max_m": float(sel[:, 1].max())}
+        # Shortest side of the tag in the image: what the accuracy depends on, whatever the resolution.
+        result["position_error_by_tag_side"] = bins
+    return result
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--views", type=int, default=200)
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--json", help="also write the result to this file")
+    args = parser.parse_args(argv)
+    result = rendered_accuracy(args.views, args.seed)
+    text = json.dumps(result, indent=2)
+    print(text)
+    if args.json:
+        with open(args.json, "w") as f:
+            f.write(text + "\n")
+    return 0
+
+
+if __name__ == "__main__":  # pragma: no cover
+    raise SystemExit(main())

@@ -1,0 +1,162 @@
+"""MQTT side of the ground-truth server (uses :class:`locar.transport.mqtt.MqttTransport`).
+
+Subscribed (per configured team, or every team ``+`` when the server runs without tokens):
+
+- ``locar/v1/{team}/{node}/checkin`` (QoS 1): solved and stored like a gRPC ``CheckIn``; the outcome
+  goes back on ``locar/v1/{team}/{node}/groundtruth`` (QoS 1) as an Envelope carrying
+  ``ground_truth`` (accepted) or a ``notice`` whose message starts with ``rejected: <reason>``.
+- ``.../vio``, ``.../range``, ``.../estimate``: logged into the session recording.
+- ``.../status``: a node's retained online/offline status makes it active / inactive for rounds.
+
+Published: every change of a round as an Envelope carrying ``check_in_round``, retained, QoS 1, on
+``locar/v1/{team}/{server_id}/round``, so a phone that connects late still gets the open round.
+
+A message whose topic names one node but whose payload names another is dropped (a device may only
+speak for itself; the broker ACL already confines it to its team). The broker acknowledges a QoS 1
+check-in when it reaches this server's client, before the check-in is committed: a device learns that
+its check-in is durable from the ``groundtruth`` reply (or the round update), which is sent only after
+the commit.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import logging
+import math
+import time
+from typing import Any
+
+from locar.errors import LocarError, LocarInputError
+from locar.transport.codec import is_online
+from locar.transport.mqtt import MqttMessage, MqttTransport
+from locar.transport.topics import QOS, TOPIC_ROOT, check_topic_level, subscription
+from locar.v1 import envelope_pb2, types_pb2
+from locar_server.groundtruth_rounds import Round
+
+log = logging.getLogger(__name__)
+
+ROUND_KIND = "round"
+RESULT_KIND = "groundtruth"
+_SUBSCRIBED = ("checkin", "vio", "range", "estimate", "status")
+MAX_PENDING = 10_000
+
+
+def round_topic(team: str, server_id: str) -> str:
+    return f"{TOPIC_ROOT}/{check_topic_level(team, 'team')}/{check_topic_level(server_id, 'server_id')}/{ROUND_KIND}"
+
+
+def result_topic(team: str, node: str) -> str:
+    return f"{TOPIC_ROOT}/{check_topic_level(team, 'team')}/{check_topic_level(node, 'node')}/{RESULT_KIND}"
+
+
+class GroundTruthMqttBridge:
+    """Connects a :class:`~locar_server.groundtruth.GroundTruthCore` to a broker.
+
+    ``start()``/``stop()`` block (call them from a worker thread); messages are handed to the core's
+    event loop ``loop``.
+    """
+
+    def __init__(self, core: Any, loop: asyncio.AbstractEventLoop) -> None:
+        self.core = core
+        self.loop = loop
+        cfg = core.config
+        self.server_id = check_topic_level(cfg.server_id, "server_id")
+        self.teams = sorted(cfg.tokens)
+        self.stats = {"received": 0, "dropped_team": 0, "dropped_node_mismatch": 0, "dropped_backlog": 0,
+                      "check_ins": 0, "check_in_errors": 0, "rounds_published": 0}
+        self._pending = 0
+        self.transport = MqttTransport(
+            cfg.broker_url,
+            client_id=f"locar-groundtruth-{self.server_id}",
+            username=cfg.broker_username or None,
+            password=cfg.broker_password or None,
+            ca_file=cfg.broker_ca_file or None,
+            on_message=self._on_message,
+            on_connect=self._republish_rounds,
+            max_queued_messages=10_000,
+        )
+        for kind in _SUBSCRIBED:
+            for team in self.teams or ["+"]:
+                topic_filter = subscription(team, kind) if team != "+" else f"{TOPIC_ROOT}/+/+/{kind}"
+                self.transport.subscribe(topic_filter, QOS[kind])
+        core.add_round_listener(self._publish_round)
+
+    def start(self) -> None:
+        self.transport.connect()
+        log.info("ground-truth MQTT bridge connected to %s", self.core.config.broker_url)
+
+    def stop(self) -> None:
+        self.transport.close()
+
+    # -- inbound (paho network thread) -------------------------------------------------------------
+
+    def _on_message(self, message: MqttMessage) -> None:
+        self.stats["received"] += 1
+        if self._pending >= MAX_PENDING:
+            self.stats["dropped_backlog"] += 1
+            return
+        self._pending += 1
+        self.loop.call_soon_threadsafe(self._dispatch, message)
+
+    # -- on the event loop --------------------------------------------------------------------------
+
+    def _dispatch(self, message: MqttMessage) -> None:
+        self._pending -= 1
+        if self.teams and message.team not in self.teams:
+            self.stats["dropped_team"] += 1
+            return
+        env = message.envelope
+        case = env.WhichOneof("payload")
+        speaker = {
+            "vio": lambda: env.vio.node_id,
+            "range": lambda: env.range.initiator_id,
+            "estimate": lambda: env.estimate.display_id,
+            "estimate_batch": lambda: env.estimate_batch.display_id,
+            "check_in": lambda: env.check_in.node_id,
+            "notice": lambda: env.notice.node_id,
+        }.get(case)
+        if speaker is None or speaker() != message.node:
+            self.stats["dropped_node_mismatch"] += 1
+            return
+        if case == "check_in":
+            asyncio.ensure_future(self._check_in(message.team, env.check_in))
+        elif case == "notice":
+            track = self.core.tracks[(message.team, message.node)]
+            track.last_seen_s = self.core.clock() if is_online(env) else -math.inf
+        else:
+            self.core.observe(message.team, env)
+
+    async def _check_in(self, team: str, check_in: types_pb2.CheckIn) -> None:
+        self.stats["check_ins"] += 1
+        reply = envelope_pb2.Envelope(team_id=team, sender_id=self.server_id, sent_time_s=time.time())
+        try:
+            response = await self.core.check_in(team, check_in)
+        except LocarError as err:
+            self.stats["check_in_errors"] += 1
+            reply.notice.CopyFrom(types_pb2.SessionNotice(
+                kind=types_pb2.NOTICE_KIND_INFO, message=f"rejected: invalid: {err}", node_id=check_in.node_id, time_s=time.time()))
+        else:
+            if response.status == types_pb2.CHECK_IN_STATUS_ACCEPTED:
+                reply.ground_truth.CopyFrom(response.ground_truth)
+            else:
+                reply.notice.CopyFrom(types_pb2.SessionNotice(
+                    kind=types_pb2.NOTICE_KIND_INFO, message=f"rejected: {response.reason}: {response.detail}",
+                    node_id=check_in.node_id, time_s=time.time()))
+        try:
+            self.transport.publish_raw(result_topic(team, check_in.node_id), reply.SerializeToString(), qos=1)
+        except LocarInputError:
+            pass  # the node id cannot be a topic level; validation already answered it
+
+    def _publish_round(self, r: Round) -> None:
+        env = envelope_pb2.Envelope(team_id=r.team, sender_id=self.server_id, sent_time_s=time.time(), check_in_round=r.to_proto())
+        self.transport.publish_raw(round_topic(r.team, self.server_id), env.SerializeToString(), qos=1, retain=True)
+        self.stats["rounds_published"] += 1
+
+    def _republish_rounds(self) -> None:
+        """On (re)connect: the latest round of every team again (a restarted broker lost its retained copy)."""
+        latest: dict[str, Round] = {}
+        for r in list(self.core.rounds.values()):
+            if r.team not in latest or r.opened_s > latest[r.team].opened_s:
+                latest[r.team] = r
+        for r in latest.values():
+            self._publish_round(r)
