@@ -692,10 +692,28 @@ class LocalizationServer:
         if self.config.broker_url:
             self.mqtt = MqttBridge(self, asyncio.get_running_loop())
             await asyncio.get_running_loop().run_in_executor(None, self.mqtt.connect)
+        # Compile the filter kernels (numba) before the first phone joins, not while it waits.
+        await asyncio.get_running_loop().run_in_executor(self.executor, self._warm_up)
         await self.grpc_server.start()
         await self.health.set("", health_pb2.HealthCheckResponse.SERVING)
         await self.health.set(SERVICE_NAME, health_pb2.HealthCheckResponse.SERVING)
         log.info("locar serve listening on port %d (%s)", self.port, "TLS" if self.config.tls_cert else "plaintext")
+
+    def _warm_up(self) -> None:
+        """Run a throw-away filter through a few VIO samples and ranges (JIT compilation, caches)."""
+        from locar.localizer import RelativeLocalizer
+
+        start = time.perf_counter()
+        loc = RelativeLocalizer("warm-up-display", config=self.filter_config, seed=0, method=self.config.method)
+        for k in range(40):
+            t = k * 0.05
+            loc.add_vio("warm-up-display", t, (0.5 * t, 0.0, 0.0), (0.0, 0.0, 0.0, 1.0))
+            loc.add_vio("warm-up-peer", t, (3.0, 0.0, 0.3 * t), (0.0, 0.0, 0.0, 1.0))
+            if k % 2:
+                loc.add_range("warm-up-peer", t, 3.0)
+        loc.flush()
+        loc.estimates()
+        log.info("filter warm-up took %.2f s", time.perf_counter() - start)
 
     async def stop(self, grace: float | None = None) -> None:
         """Graceful shutdown: NOT_SERVING, refuse new joins, let streams end within ``grace`` s."""

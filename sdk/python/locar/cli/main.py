@@ -25,6 +25,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "dashboard": ("locar.cli.dashboard", "serve the live field dashboard of one team (fed from MQTT)"),
     "groundtruth": ("locar.cli.groundtruth", "ground-truth server (AprilTag check-ins, rounds, logging) and its export to a recording"),
     "import": ("locar.cli.import_", "import a ROS 2 bag (TIERS UWB layout) or CSV range tables"),
+    "serve": ("locar.cli.serve", "gRPC localization server for phones (per-phone filters, MQTT bridge)"),
     "simulate": ("locar.cli.simulate", "simulate a scenario (TOML) into a recording directory"),
 }
 

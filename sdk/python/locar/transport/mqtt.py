@@ -195,6 +195,10 @@ class MqttTransport:
         with self._lock:
             return dict(self._stats)
 
+    def set_message_handler(self, on_message: Callable[[MqttMessage], None] | None) -> None:
+        """Replace the callback that receives decoded messages (runs on paho's network thread)."""
+        self._on_message_cb = on_message
+
     # -- subscribe / publish -----------------------------------------------------------------------
 
     def subscribe(self, topic_filter: str, qos: int = 0) -> None:

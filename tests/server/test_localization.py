@@ -1,0 +1,326 @@
+"""``locar serve`` over real gRPC: auth, hostile input, back-pressure, unary queries, health/reflection,
+TLS, graceful shutdown. Every hostile case runs next to a healthy pair of teammates that must keep
+receiving estimates."""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import math
+import subprocess
+import sys
+from pathlib import Path
+
+import grpc
+import pytest
+
+sys.path.insert(0, str(Path(__file__).parent))
+from phones import PhoneClient, team_streams  # noqa: E402
+
+from locar.v1 import localization_service_pb2 as svc_pb2  # noqa: E402
+from locar.v1 import localization_service_pb2_grpc as svc_grpc  # noqa: E402
+from locar.v1 import types_pb2  # noqa: E402
+from locar_server.localization import create_server  # noqa: E402
+
+TOKENS = {"team-a": ("token-a",), "team-b": ("token-b",)}
+
+
+def run(coro, timeout: float = 60.0):
+    return asyncio.run(asyncio.wait_for(coro, timeout))
+
+
+@contextlib.asynccontextmanager
+async def serving(**overrides):
+    overrides.setdefault("tokens", TOKENS)
+    server, port = create_server("127.0.0.1:0", **overrides)
+    await server.start()
+    try:
+        yield server, port
+    finally:
+        await server.stop(0.2)
+
+
+class HealthyPair:
+    """alice and bob of team-a streaming a synthetic walk at 4x real time, reading everything."""
+
+    def __init__(self, port: int, speedup: float = 4.0, duration_s: float = 30.0) -> None:
+        self.clients = [PhoneClient(f"127.0.0.1:{port}", "team-a", n, "token-a") for n in ("alice", "bob")]
+        self.stream = team_streams(["alice", "bob"], duration_s, seed=5)
+        self.speedup = speedup
+        self.task = None
+
+    async def start(self) -> "HealthyPair":
+        for c in self.clients:
+            await c.join()
+        self.task = asyncio.get_running_loop().create_task(self._pump())
+        await self.progress()
+        return self
+
+    async def _pump(self) -> None:
+        loop = asyncio.get_running_loop()
+        start, t0 = loop.time(), self.stream[0][1].vio.time_s
+        by_node = {c.node: c for c in self.clients}
+        for node, request in self.stream:
+            sample = request.vio if request.HasField("vio") else request.range
+            wait = start + (sample.time_s - t0) / self.speedup - loop.time()
+            if wait > 0:
+                await asyncio.sleep(wait)
+            await by_node[node].send(request)
+
+    async def progress(self, batches: int = 3, timeout: float = 15.0) -> None:
+        """Both phones receive ``batches`` more estimate batches with teammates in them."""
+        loop = asyncio.get_running_loop()
+        before = [len(c.batches) for c in self.clients]
+        deadline = loop.time() + timeout
+        while any(len(c.batches) < b + batches for c, b in zip(self.clients, before)):
+            assert loop.time() < deadline, "healthy teammates stopped receiving estimates"
+            for c in self.clients:
+                assert not c.call.done(), f"{c.node}'s session ended: {await c.call.code()}"
+            await asyncio.sleep(0.02)
+        assert all(c.batches[-1].estimates for c in self.clients)
+
+    async def stop(self) -> None:
+        if self.task is not None:
+            self.task.cancel()
+            with contextlib.suppress(asyncio.CancelledError, grpc.aio.AioRpcError):
+                await self.task
+        for c in self.clients:
+            await c.close()
+
+
+async def session_error(port: int, token: str | None, requests: list, *, team: str = "team-a", node: str = "mallory"):
+    """Open a Session, send ``requests`` (join first when given), return (code, details) of its end."""
+    channel = grpc.aio.insecure_channel(f"127.0.0.1:{port}")
+    metadata = [("authorization", f"Bearer {token}")] if token is not None else []
+    call = svc_grpc.LocalizationServiceStub(channel).Session(metadata=metadata)
+    try:
+        for request in requests:
+            await call.write(request)
+        while (await call.read()) is not grpc.aio.EOF:
+            pass
+    except grpc.aio.AioRpcError:
+        pass
+    code, details = await call.code(), await call.details()
+    await channel.close()
+    return code, details
+
+
+def join(team="team-a", node="mallory", **kw):
+    return svc_pb2.SessionRequest(join=svc_pb2.SessionJoin(team_id=team, node_id=node, **kw))
+
+
+def vio(node, t, x=0.0, w=1.0):
+    return svc_pb2.SessionRequest(vio=types_pb2.VioSample(node_id=node, time_s=t, position_m=types_pb2.Vec3(x=x, y=1.3, z=0.0),
+                                                          orientation=types_pb2.Quaternion(w=w)))
+
+
+def test_auth_and_protocol_errors_end_only_the_offending_session():
+    async def main():
+        async with serving() as (_server, port):
+            pair = await HealthyPair(port).start()
+            cases = [
+                (None, [join()], grpc.StatusCode.UNAUTHENTICATED, "authorization"),
+                ("wrong", [join()], grpc.StatusCode.UNAUTHENTICATED, "token"),
+                ("token-b", [join(team="team-a")], grpc.StatusCode.PERMISSION_DENIED, "join.team_id"),
+                ("token-a", [vio("mallory", 100.0)], grpc.StatusCode.FAILED_PRECONDITION, "join"),
+                ("token-a", [join(), join()], grpc.StatusCode.FAILED_PRECONDITION, "join"),
+                ("token-a", [join(node="alice")], grpc.StatusCode.ALREADY_EXISTS, "join.node_id"),
+                ("token-a", [join(node="a/b")], grpc.StatusCode.INVALID_ARGUMENT, "join.node_id"),
+                ("token-a", [join(estimate_rate_hz=math.nan)], grpc.StatusCode.INVALID_ARGUMENT, "join.estimate_rate_hz"),
+                # Injecting a teammate's VIO, or a range the session's board did not take part in.
+                ("token-a", [join(), vio("alice", 100.0)], grpc.StatusCode.PERMISSION_DENIED, "vio.node_id"),
+                ("token-a", [join(), svc_pb2.SessionRequest(range=types_pb2.RangeSample(
+                    initiator_id="alice", responder_id="bob", time_s=100.0, distance_m=2.0))],
+                 grpc.StatusCode.PERMISSION_DENIED, "range.initiator_id"),
+            ]
+            for token, requests, code, needle in cases:
+                got_code, details = await session_error(port, token, requests)
+                assert got_code == code, (token, requests[0], details)
+                assert needle in details, details
+                await pair.progress(batches=1)
+            await pair.progress()
+            await pair.stop()
+
+    run(main())
+
+
+def test_nan_is_dropped_and_named_by_default_and_rejected_in_strict_mode():
+    async def main():
+        async with serving() as (_server, port):
+            pair = await HealthyPair(port).start()
+            mallory = PhoneClient(f"127.0.0.1:{port}", "team-a", "mallory", "token-a")
+            await mallory.join()
+            await mallory.send(vio("mallory", 101.0, x=math.nan))
+            for _ in range(200):
+                if mallory.notices:
+                    break
+                await asyncio.sleep(0.02)
+            (notice,) = [n for n in mallory.notices if n.kind == types_pb2.NOTICE_KIND_DROPPED]
+            assert "vio.position_m.x" in notice.message and notice.dropped_count == 1
+            assert not mallory.call.done()
+            await pair.progress()
+            await mallory.close()
+            await pair.stop()
+        async with serving(invalid_sample_policy="reject") as (_server, port):
+            pair = await HealthyPair(port).start()
+            code, details = await session_error(port, "token-a", [join(), vio("mallory", 101.0, x=math.nan)])
+            assert code == grpc.StatusCode.INVALID_ARGUMENT and "vio.position_m.x" in details
+            code, details = await session_error(port, "token-a", [join(), vio("mallory", 101.0, w=0.7)])
+            assert code == grpc.StatusCode.INVALID_ARGUMENT and "vio.orientation" in details
+            await pair.progress()
+            await pair.stop()
+
+    run(main())
+
+
+def test_huge_message_is_resource_exhausted():
+    async def main():
+        async with serving(max_message_bytes=16 * 1024) as (_server, port):
+            pair = await HealthyPair(port).start()
+            huge = svc_pb2.SessionRequest(announcement=types_pb2.NodeAnnouncement(node_id="tag", display_name="x" * 100_000))
+            code, details = await session_error(port, "token-a", [join(), huge])
+            assert code == grpc.StatusCode.RESOURCE_EXHAUSTED, details
+            await pair.progress()
+            await pair.stop()
+
+    run(main())
+
+
+def test_out_of_order_and_off_clock_samples_are_dropped_and_counted():
+    async def main():
+        async with serving() as (_server, port):
+            pair = await HealthyPair(port).start()
+            dave = PhoneClient(f"127.0.0.1:{port}", "team-a", "dave", "token-a")
+            await dave.join()
+            now = pair.clients[0].latest_time()
+            await dave.send(vio("dave", now + 0.5))
+            await dave.send(vio("dave", now - 2.0))  # 2.5 s back: beyond the 0.25 s reorder window
+            await dave.send(vio("dave", now + 1e6))  # another clock altogether
+            stub = svc_grpc.LocalizationServiceStub(dave.channel)
+            for _ in range(200):
+                stats = await stub.GetSessionStats(svc_pb2.GetSessionStatsRequest(team_id="team-a"),
+                                                   metadata=[("authorization", "Bearer token-a")])
+                node = {n.node_id: n for n in stats.nodes}["dave"]
+                if node.dropped >= 2:
+                    break
+                await asyncio.sleep(0.02)
+            assert node.dropped == 2 and node.vio_received == 3 and node.connected
+            assert any("vio.time_s" in n.message for n in dave.notices)
+            assert not dave.call.done()
+            await pair.progress()
+            await dave.close()
+            await pair.stop()
+
+    run(main())
+
+
+def test_a_client_that_stops_reading_loses_its_oldest_batches_and_blocks_nobody():
+    async def main():
+        async with serving(outbox_batches=2, max_estimate_rate_hz=60.0) as (server, port):
+            pair = await HealthyPair(port).start()
+            # A tiny HTTP/2 window so the unread stream fills in a second, not in minutes.
+            slow = PhoneClient(f"127.0.0.1:{port}", "team-a", "slowpoke", "token-a", rate_hz=60.0, read=False)
+            await slow.channel.close()
+            slow.channel = grpc.aio.insecure_channel(
+                f"127.0.0.1:{port}", options=[("grpc.http2.lookahead_bytes", 1024), ("grpc.http2.bdp_probe", 0)]
+            )
+            slow.call = svc_grpc.LocalizationServiceStub(slow.channel).Session(metadata=[("authorization", "Bearer token-a")])
+            await slow.join()
+            loop = asyncio.get_running_loop()
+            t = pair.clients[0].latest_time()
+            dropped = 0
+            deadline = loop.time() + 20
+            while dropped == 0:
+                assert loop.time() < deadline, "the unread session never dropped a batch"
+                t = max(t + 1 / 60, pair.clients[0].latest_time())
+                await slow.send(vio("slowpoke", t, x=0.01 * t))
+                await asyncio.sleep(1 / 60)
+                dropped = server.teams["team-a"].counters["slowpoke"].estimates_dropped
+            await pair.progress(batches=5)
+            assert len(server.teams["team-a"].sessions["slowpoke"].outbox) <= 2 + 8
+            await slow.channel.close()
+            await pair.stop()
+
+    run(main())
+
+
+def test_unary_queries_respect_teams():
+    async def main():
+        async with serving() as (_server, port):
+            pair = await HealthyPair(port).start()
+            channel = grpc.aio.insecure_channel(f"127.0.0.1:{port}")
+            stub = svc_grpc.LocalizationServiceStub(channel)
+            auth_a = [("authorization", "Bearer token-a")]
+            auth_b = [("authorization", "Bearer token-b")]
+            response = await stub.GetEstimates(svc_pb2.GetEstimatesRequest(team_id="team-a", display_id="alice"), metadata=auth_a, timeout=5)
+            assert [e.target_id for e in response.batch.estimates] == ["bob"]
+            for call, code in [
+                (stub.GetEstimates(svc_pb2.GetEstimatesRequest(team_id="team-a", display_id="alice"), metadata=auth_b, timeout=5), grpc.StatusCode.PERMISSION_DENIED),
+                (stub.GetSessionStats(svc_pb2.GetSessionStatsRequest(team_id="team-a"), metadata=auth_b, timeout=5), grpc.StatusCode.PERMISSION_DENIED),
+                (stub.GetEstimates(svc_pb2.GetEstimatesRequest(team_id="team-a", display_id="nobody"), metadata=auth_a, timeout=5), grpc.StatusCode.NOT_FOUND),
+                (stub.GetSessionStats(svc_pb2.GetSessionStatsRequest(team_id="team-a"), timeout=5), grpc.StatusCode.UNAUTHENTICATED),
+            ]:
+                with pytest.raises(grpc.aio.AioRpcError) as info:
+                    await call
+                assert info.value.code() == code
+            stats = await stub.GetSessionStats(svc_pb2.GetSessionStatsRequest(team_id="team-a"), metadata=auth_a, timeout=5)
+            nodes = {n.node_id: n for n in stats.nodes}
+            assert nodes["alice"].connected and nodes["alice"].vio_received > 0 and nodes["alice"].estimates_sent > 0
+            assert stats.filter_cpu_s > 0
+            await channel.close()
+            await pair.stop()
+
+    run(main())
+
+
+def test_health_reflection_and_graceful_shutdown():
+    from grpc_health.v1 import health_pb2, health_pb2_grpc
+    from grpc_reflection.v1alpha import reflection_pb2, reflection_pb2_grpc
+
+    async def main():
+        server, port = create_server("127.0.0.1:0", tokens=TOKENS)
+        await server.start()
+        channel = grpc.aio.insecure_channel(f"127.0.0.1:{port}")
+        health = health_pb2_grpc.HealthStub(channel)
+        reply = await health.Check(health_pb2.HealthCheckRequest(service="locar.v1.LocalizationService"), timeout=5)
+        assert reply.status == health_pb2.HealthCheckResponse.SERVING
+        refl = reflection_pb2_grpc.ServerReflectionStub(channel)
+        async for answer in refl.ServerReflectionInfo(iter([reflection_pb2.ServerReflectionRequest(list_services="")])):
+            names = {s.name for s in answer.list_services_response.service}
+            break
+        assert {"locar.v1.LocalizationService", "grpc.health.v1.Health"} <= names
+        phone = PhoneClient(f"127.0.0.1:{port}", "team-a", "alice", "token-a")
+        await phone.join()
+        loop = asyncio.get_running_loop()
+        start = loop.time()
+        await server.stop(0.5)
+        # The open stream ends (no hang) within the grace period.
+        code = await asyncio.wait_for(phone.status(), 5)
+        assert code in (grpc.StatusCode.UNAVAILABLE, grpc.StatusCode.CANCELLED, grpc.StatusCode.OK)
+        assert loop.time() - start < 5
+        await phone.close()
+        await channel.close()
+
+    run(main())
+
+
+def test_tls_with_bearer_token(tmp_path):
+    key, cert = tmp_path / "server.key", tmp_path / "server.crt"
+    subprocess.run(
+        ["openssl", "req", "-x509", "-newkey", "rsa:2048", "-nodes", "-keyout", str(key), "-out", str(cert),
+         "-days", "1", "-subj", "/CN=localhost", "-addext", "subjectAltName=DNS:localhost,IP:127.0.0.1"],
+        check=True, capture_output=True,
+    )
+
+    async def main():
+        async with serving(tls_cert=str(cert), tls_key=str(key)) as (_server, port):
+            credentials = grpc.ssl_channel_credentials(root_certificates=cert.read_bytes())
+            phone = PhoneClient(f"localhost:{port}", "team-a", "alice", "token-a", credentials=credentials)
+            reply = await phone.join()
+            assert reply.joined.node_id == "alice" and reply.joined.estimate_rate_hz == 10.0
+            await phone.close()
+            # Plaintext to a TLS port fails.
+            code, _ = await session_error(port, "token-a", [join()])
+            assert code == grpc.StatusCode.UNAVAILABLE
+
+    run(main())

@@ -1,0 +1,120 @@
+"""End to end: phones stream to a real ``locar serve`` over gRPC; what they receive equals an offline
+RelativeLocalizer run on the same events (same seed, same order, same estimate grid), bit for bit."""
+
+from __future__ import annotations
+
+import asyncio
+import math
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+sys.path.insert(0, str(Path(__file__).parent))
+from phones import PhoneClient, team_streams  # noqa: E402
+
+from locar.core.config import FilterConfig  # noqa: E402
+from locar.localizer import RelativeLocalizer  # noqa: E402
+from locar_server.localization import create_server  # noqa: E402
+from locar_server.localization_team import phone_seed  # noqa: E402
+
+TEAM, TOKEN = "team-a", "token-a"
+NODES = ["alice", "bob", "carol"]
+RATE_HZ = 10.0
+
+
+def offline_ticks(display: str, stream, *, seed_base: int, rate_hz: float) -> dict[float, dict]:
+    """The reference: one RelativeLocalizer fed the team's events sorted by (time, source, send order),
+    flushed on the grid k / rate_hz; returns tick time -> {target: PeerEstimate}."""
+    sequence: dict[str, int] = {}
+    keyed = []
+    for node, request in stream:
+        sequence[node] = sequence.get(node, 0) + 1
+        sample = request.vio if request.HasField("vio") else request.range
+        keyed.append((sample.time_s, node, sequence[node], request))
+    keyed.sort(key=lambda item: item[:3])
+    loc = RelativeLocalizer(display, config=FilterConfig(), seed=phone_seed(seed_base, TEAM, display))
+    ticks: dict[float, dict] = {}
+    k = None
+    for t, _node, _seq, request in keyed:
+        if request.HasField("range") and display not in (request.range.initiator_id, request.range.responder_id):
+            continue
+        if k is None:
+            k = math.ceil(t * rate_hz)
+        while k / rate_hz < t:
+            loc.flush(until_t=k / rate_hz)
+            ticks[k / rate_hz] = loc.estimates()
+            k += 1
+        if request.HasField("vio"):
+            v = request.vio
+            loc.add_vio(v.node_id, v.time_s, (v.position_m.x, v.position_m.y, v.position_m.z),
+                        (v.orientation.x, v.orientation.y, v.orientation.z, v.orientation.w))
+        else:
+            r = request.range
+            try:
+                loc.add_range_between(r.initiator_id, r.responder_id, r.time_s, r.distance_m)
+            except Exception:  # noqa: BLE001 - the server drops the same refused ranges (peer not seen yet)
+                pass
+    return ticks
+
+
+async def stream_team(port: int, stream, *, until_tick: float) -> dict[str, list]:
+    clients = {n: PhoneClient(f"127.0.0.1:{port}", TEAM, n, TOKEN, rate_hz=RATE_HZ) for n in NODES}
+    for client in clients.values():
+        await client.join()
+    # Interleave the phones' sends in real concurrency: each phone is its own task.
+    async def send_all(node):
+        for i, (who, request) in enumerate(r for r in stream if r[0] == node):
+            await clients[node].send(request)
+            if i % 50 == 0:
+                await asyncio.sleep(0)
+    await asyncio.gather(*(send_all(n) for n in NODES))
+    loop = asyncio.get_running_loop()
+    deadline = loop.time() + 60
+    while min(c.latest_time() for c in clients.values()) < until_tick and loop.time() < deadline:
+        await asyncio.sleep(0.02)
+    for client in clients.values():
+        await client.close()
+    return {n: c.batches for n, c in clients.items()}
+
+
+@pytest.mark.slow
+def test_server_estimates_equal_an_offline_localizer_bit_for_bit():
+    duration = 6.0
+    stream = team_streams(NODES, duration, seed=3)
+    last_tick = math.floor((100.0 + duration - 0.1) * RATE_HZ) / RATE_HZ - 0.2
+
+    async def main():
+        server, port = create_server("127.0.0.1:0", tokens={TEAM: (TOKEN,)}, outbox_batches=10_000, seed=7)
+        await server.start()
+        try:
+            return await stream_team(port, stream, until_tick=last_tick)
+        finally:
+            await server.stop(0.5)
+
+    received = asyncio.run(main())
+    compared = 0
+    for display in NODES:
+        reference = offline_ticks(display, stream, seed_base=7, rate_hz=RATE_HZ)
+        batches = received[display]
+        assert batches, display
+        times = [b.time_s for b in batches]
+        assert times == sorted(times) and len(set(times)) == len(times)
+        # Every tick from the first to the end arrives, none skipped (outbox large enough here).
+        assert np.allclose(np.diff(times), 1.0 / RATE_HZ)
+        assert times[-1] >= last_tick
+        for batch in batches:
+            expected = reference[batch.time_s]
+            assert sorted(e.target_id for e in batch.estimates) == sorted(expected)
+            for est in batch.estimates:
+                ref = expected[est.target_id]
+                assert (est.position_m.x, est.position_m.y, est.position_m.z) == tuple(float(v) for v in ref.position)
+                assert est.yaw_spread_rad == float(ref.yaw_spread)
+                assert est.converged == ref.converged
+                assert list(est.position_covariance_m2) == [float(v) for v in ref.covariance.reshape(-1)]
+                if ref.position_camera is not None:
+                    cam = est.position_in_camera_m
+                    assert (cam.x, cam.y, cam.z) == tuple(float(v) for v in ref.position_camera)
+                compared += 1
+    assert compared > 3 * 2 * 40

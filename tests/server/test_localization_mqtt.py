@@ -1,0 +1,91 @@
+"""Two ``locar serve`` instances on one mosquitto serve the same team: phones on either instance get
+estimates of the phones on the other (VIO and ranges cross over MQTT)."""
+
+from __future__ import annotations
+
+import asyncio
+import math
+import sys
+from pathlib import Path
+
+import pytest
+
+sys.path.insert(0, str(Path(__file__).parent))
+from phones import PhoneClient, team_streams  # noqa: E402
+
+from locar.transport.mqtt import MqttTransport  # noqa: E402
+from locar.transport.topics import subscription  # noqa: E402
+from locar_server.localization import create_server  # noqa: E402
+
+TOKENS = {"team-a": ("token-a",)}
+
+
+@pytest.mark.slow
+def test_second_instance_on_the_same_broker_serves_the_same_team(make_mosquitto_broker):
+    broker = make_mosquitto_broker(users={"locar-server": "server-pw", "team-a": "token-a"}, admin_users=("locar-server",))
+    nodes = ["alice", "bob", "carol"]
+    stream = team_streams(nodes, 12.0, seed=11)
+    home = {"alice": "A", "bob": "A", "carol": "B"}
+    seen_estimates: list = []
+
+    async def main():
+        common = dict(tokens=TOKENS, broker_url=broker.url, broker_username="locar-server", broker_password="server-pw")
+        server_a, port_a = create_server("127.0.0.1:0", instance_id="serve-a", **common)
+        server_b, port_b = create_server("127.0.0.1:0", instance_id="serve-b", **common)
+        await server_a.start()
+        await server_b.start()
+        # A field dashboard with the team's own MQTT credentials sees the servers' estimates.
+        watcher = MqttTransport(broker.url, username="team-a", password="token-a", on_message=seen_estimates.append).connect()
+        watcher.subscribe(subscription("team-a", "estimate"))
+        ports = {"A": port_a, "B": port_b}
+        clients = {n: PhoneClient(f"127.0.0.1:{ports[home[n]]}", "team-a", n, "token-a") for n in nodes}
+        try:
+            for c in clients.values():
+                await c.join()
+            loop = asyncio.get_running_loop()
+            start, t0, speedup = loop.time(), stream[0][1].vio.time_s, 4.0
+            last_range: dict[tuple[str, str], float] = {}
+            for node, request in stream:
+                sample = request.vio if request.HasField("vio") else request.range
+                wait = start + (sample.time_s - t0) / speedup - loop.time()
+                if wait > 0:
+                    await asyncio.sleep(wait)
+                await clients[node].send(request)
+                if request.HasField("range"):
+                    pair = tuple(sorted((request.range.initiator_id, request.range.responder_id)))
+                    last_range[pair] = request.range.distance_m
+            await asyncio.sleep(0.5)
+            batches = {n: list(c.batches) for n, c in clients.items()}
+            remote_b = server_b.teams["team-a"].remote_events
+            remote_a = server_a.teams["team-a"].remote_events
+        finally:
+            for c in clients.values():
+                await c.close()
+            watcher.close()
+            await server_a.stop(0.2)
+            await server_b.stop(0.2)
+        return batches, last_range, remote_a, remote_b
+
+    batches, last_range, remote_a, remote_b = asyncio.run(asyncio.wait_for(main(), 90))
+    assert remote_a > 0 and remote_b > 0
+    # carol (instance B) estimates alice and bob (instance A), and they estimate her.
+    final = {n: {e.target_id: e for e in batches[n][-1].estimates} for n in nodes}
+    assert set(final["carol"]) == {"alice", "bob"}
+    assert "carol" in final["alice"] and "carol" in final["bob"]
+    # Converged cross-instance estimates agree with the measured range (the filter really used the
+    # other instance's VIO and ranges); at least one pair converges within 12 s of data.
+    converged = 0
+    for display, target in [("carol", "alice"), ("carol", "bob"), ("alice", "carol"), ("bob", "carol")]:
+        estimate = final[display][target]
+        cam = estimate.position_in_camera_m
+        assert all(math.isfinite(v) for v in (cam.x, cam.y, cam.z))
+        if estimate.converged:
+            converged += 1
+            distance = math.sqrt(cam.x**2 + cam.y**2 + cam.z**2)
+            measured = last_range[tuple(sorted((display, target)))]
+            assert abs(distance - measured) < 0.75, (display, target, distance, measured)
+    assert converged >= 1
+    # Estimates were also published on MQTT, readable with the team's own broker credentials.
+    displays = {m.node for m in seen_estimates}
+    assert displays == set(nodes)
+    assert all(m.envelope.HasField("estimate_batch") for m in seen_estimates)

@@ -1,0 +1,85 @@
+"""PeerExchange between two devices over a real mosquitto with team credentials: each device's
+localizer gets its neighbour's VIO (10 Hz) and ranges; hostile messages are dropped and counted; one
+neighbour link stays under the paper's 16 kbit/s."""
+
+from __future__ import annotations
+
+import math
+import time
+
+import numpy as np
+import pytest
+
+from locar.localizer import RelativeLocalizer
+from locar.transport.mqtt import MqttTransport
+from locar.transport.peer import PeerExchange
+from locar.v1 import envelope_pb2, types_pb2
+
+
+def walk(i: int, t: float) -> np.ndarray:
+    """Device i's position in its own VIO frame (its frame origin and yaw are arbitrary)."""
+    a = 0.5 * t + i
+    return np.array([2.0 * math.cos(a) + 3.0 * i, 1.3, 2.0 * math.sin(a)])
+
+
+@pytest.mark.slow
+def test_two_devices_exchange_vio_and_ranges(make_mosquitto_broker):
+    broker = make_mosquitto_broker(users={"team-a": "token-a", "team-b": "token-b"})
+    nodes = ("alice", "bob")
+    exchanges = {
+        n: PeerExchange.connect(broker.url, "team-a", n, RelativeLocalizer(n, seed=i), token="token-a")
+        for i, n in enumerate(nodes)
+    }
+    rogue = MqttTransport(broker.url, username="team-a", password="token-a").connect()
+    outsider = MqttTransport(broker.url, username="team-b", password="token-b").connect()
+    rng = np.random.default_rng(0)
+    duration, hz = 4.0, 60.0
+    start = time.monotonic()
+    try:
+        time.sleep(0.3)  # subscriptions settle
+        assert exchanges["alice"].peers().get("bob") is True
+        # Same world frame for simplicity of the truth; the filters do not know that.
+        for k in range(int(duration * hz)):
+            t = 100.0 + k / hz
+            while time.monotonic() - start < k / hz:
+                time.sleep(0.001)
+            for i, n in enumerate(nodes):
+                exchanges[n].add_own_vio(t, walk(i, t), (0.0, 0.0, 0.0, 1.0))
+            if k % 6 == 3:  # 10 Hz ranges, alternating initiators
+                initiator = k // 6 % 2
+                d = float(np.linalg.norm(walk(0, t) - walk(1, t)) + rng.normal(0, 0.05))
+                exchanges[nodes[initiator]].add_own_range(nodes[1 - initiator], t, d)
+            if k == 30:
+                bad = types_pb2.VioSample(node_id="bob", time_s=t, position_m=types_pb2.Vec3(x=math.nan),
+                                          orientation=types_pb2.Quaternion(w=1.0))
+                rogue.publish("team-a", "bob", "vio", envelope_pb2.Envelope(vio=bad))
+                rogue.publish_raw("locar/v1/team-a/bob/vio", b"\x52\x03abc")
+                spoof = types_pb2.VioSample(node_id="alice", time_s=t, position_m=types_pb2.Vec3(x=50.0),
+                                            orientation=types_pb2.Quaternion(w=1.0))
+                rogue.publish("team-a", "mallory", "vio", envelope_pb2.Envelope(vio=spoof))
+                # Another team cannot inject: the broker's ACL refuses the publish.
+                outsider.publish("team-a", "bob", "vio", envelope_pb2.Envelope(vio=spoof))
+        time.sleep(0.5)
+        elapsed = duration
+        stats = {n: exchanges[n].stats() for n in nodes}
+        estimates = {n: exchanges[n].estimates() for n in nodes}
+    finally:
+        rogue.close()
+        outsider.close()
+        for exchange in exchanges.values():
+            exchange.close()
+
+    for n, other in (("alice", "bob"), ("bob", "alice")):
+        s = stats[n]
+        assert s["own_vio"] == int(duration * hz)
+        assert s["vio_published"] == pytest.approx(duration * 10, abs=2)
+        # Everything the neighbour published at 10 Hz arrived (loopback, QoS 0).
+        assert s["peer_vio"] >= stats[other]["vio_published"] - 1
+        assert s["peer_ranges"] >= stats[other]["ranges_published"] - 1 > 0
+        assert other in estimates[n]
+    assert stats["alice"]["invalid"] == 2  # the NaN on bob's topic and mallory's spoof of alice
+    assert stats["bob"]["invalid"] == 1  # the spoof (bob ignores samples on his own topic)
+    assert stats["alice"]["malformed"] == 1 and stats["bob"]["malformed"] == 1  # undecodable, on both
+    # One neighbour link (alice -> bob: VIO at 10 Hz + alice's ranges), payload bytes per second.
+    link_bytes_per_s = stats["alice"]["published_bytes"] / elapsed
+    assert link_bytes_per_s * 8 < 16_000
