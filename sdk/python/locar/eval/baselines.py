@@ -115,9 +115,20 @@ ORACLE_LOST_UPDATES = 8
 # last ORACLE_CHECK_RANGES ranges (a wrong-heading mode that NLOS tolerance would otherwise keep alive).
 ORACLE_LOST_MEDIAN_M = 0.75
 ORACLE_CHECK_RANGES = 30
-# Initialization: a least-squares fix from ranges to this many distinct anchors within the window (s).
-ORACLE_INIT_ANCHORS = 4
-ORACLE_INIT_WINDOW_S = 3.0
+# Initialization: a motion-compensated least-squares fix of (x, y, z, theta) from the ranges of the last
+# ORACLE_INIT_WINDOW_S seconds, once there are ORACLE_INIT_RANGES of them to ORACLE_INIT_ANCHORS distinct
+# anchors (static nodes: ORACLE_STATIC_ANCHORS, no motion), accepted when its median residual is small.
+ORACLE_INIT_WINDOW_S = 20.0
+ORACLE_INIT_RANGES = 12
+ORACLE_INIT_ANCHORS = 2
+ORACLE_INIT_MIN_PATH_M = 5.0  # with only two anchors, the node's own motion must fill in the geometry
+ORACLE_STATIC_ANCHORS = 4
+ORACLE_FIT_PATIENCE_S = 20.0  # after this long without a least-squares fix, initialize on the range shell
+ORACLE_SHELL_FACTOR = 10
+ORACLE_INIT_PER_ANCHOR = 3
+ORACLE_INIT_MAX_MEDIAN_M = 0.3
+# Ranges longer than the anchors' extent plus this are gross outliers (DW1000 jumps to 45-254 m).
+ORACLE_RANGE_MARGIN_M = 35.0
 
 
 def trilaterate(anchors: np.ndarray, ranges: np.ndarray, iterations: int = 15) -> np.ndarray:
@@ -154,6 +165,51 @@ def _gauss_newton(anchors: np.ndarray, ranges: np.ndarray, iterations: int) -> n
     return x
 
 
+def fit_pose(anchors: np.ndarray, ranges: np.ndarray, offsets: np.ndarray, iterations: int = 20):
+    """Motion-compensated fix: position p (3,) and heading theta of a node at the reference time from ranges
+    (R,) m to anchors (R, 3) m taken when the node was at ``p + R_y(theta) offsets[i]`` (offsets (R, 3): the
+    node's VIO displacement from the reference time to each range, in its anchored frame).
+
+    Gauss-Newton from 8 headings; robust (residuals beyond 0.5 m down-weighted). Returns
+    ``(p, theta, median |residual|)`` of the best start."""
+    anchors = np.asarray(anchors, dtype=float)
+    ranges = np.asarray(ranges, dtype=float)
+    offsets = np.asarray(offsets, dtype=float)
+    best = (None, 0.0, np.inf)
+    moved = float(np.max(np.linalg.norm(offsets, axis=1))) if offsets.size else 0.0
+    headings = [0.0] if moved < 0.3 else list(np.linspace(-np.pi, np.pi, 8, endpoint=False))
+    # Start below each anchor and below their centroid (devices are held below ceiling-mounted anchors).
+    below = np.array([0.0, 1.0, 0.0])
+    centers = [anchors.mean(axis=0) - below] + [a - below for a in np.unique(anchors, axis=0)]
+    for center, theta0 in ((c, h) for c in centers for h in headings):
+        x = np.append(center, theta0)
+        for _ in range(iterations):
+            c, s = np.cos(x[3]), np.sin(x[3])
+            ox, oy, oz = offsets[:, 0], offsets[:, 1], offsets[:, 2]
+            pos = np.stack([x[0] + ox * c + oz * s, x[1] + oy, x[2] + oz * c - ox * s], axis=1)
+            diff = pos - anchors
+            dist = np.maximum(np.linalg.norm(diff, axis=1), 1e-6)
+            res = dist - ranges
+            u = diff / dist[:, None]
+            dtheta = u[:, 0] * (-ox * s + oz * c) + u[:, 2] * (-oz * s - ox * c)
+            jac = np.column_stack([u, dtheta if moved >= 0.3 else np.zeros_like(dtheta)])
+            w = np.where(np.abs(res) <= 0.5, 1.0, 0.5 / np.abs(res))
+            jw = jac * w[:, None]
+            step = np.linalg.solve(jw.T @ jac + 1e-6 * np.eye(4), jw.T @ res)
+            x = x - step
+            if np.linalg.norm(step) < 1e-4:
+                break
+        c, s = np.cos(x[3]), np.sin(x[3])
+        ox, oy, oz = offsets[:, 0], offsets[:, 1], offsets[:, 2]
+        pos = np.stack([x[0] + ox * c + oz * s, x[1] + oy, x[2] + oz * c - ox * s], axis=1)
+        abs_res = np.abs(np.linalg.norm(pos - anchors, axis=1) - ranges)
+        # Score: median residual, but a fit that explains few ranges well is not a fit at all.
+        med = float(np.median(abs_res)) if np.mean(abs_res < 0.5) >= 0.6 else np.inf
+        if med < best[2]:
+            best = (x[:3].copy(), float(np.arctan2(np.sin(x[3]), np.cos(x[3]))), med)
+    return best
+
+
 class _WorldPoseFilter:
     """Particle filter over one node's world pose ``(x, y, z, theta, bias)`` from the estimator's models:
     :class:`locar.core.motion.NodeTrack` accumulates the node's VIO, ``move_target_particles`` moves the
@@ -177,7 +233,8 @@ class _WorldPoseFilter:
             max_speed=config.vio_max_speed_mps, min_jump=config.vio_reset_min_jump_m,
             loss_speed=config.tracking_loss_speed_mps, extrapolation_max_s=config.extrapolation_max_s,
         )
-        self.buffer: list[tuple[float, np.ndarray, float]] = []
+        self.buffer: list[tuple[float, np.ndarray, float, np.ndarray]] = []  # t, anchor, z, VIO position
+        self.waiting_since: float | None = None
         self.parts: np.ndarray | None = None
         self.logw = np.full((1, n), -np.log(n))
         self.lost = 0
@@ -194,23 +251,53 @@ class _WorldPoseFilter:
         if self.track is not None:
             self.track.add(t, np.asarray(position, dtype=float), np.asarray(orientation, dtype=float), True)
 
+    def _anchored_position(self) -> np.ndarray:
+        """The node's latest VIO position in its anchored frame (m); zeros for static nodes."""
+        if self.track is None:
+            return np.zeros(3)
+        return yaw_matrix(-self.track.anchor_yaw) @ self.track.p_last
+
+    def _initialize_shell(self, anchor: np.ndarray, z: float) -> None:
+        """Global initialization from one range: ORACLE_SHELL_FACTOR * n particles on the range shell
+        around the anchor (uniform elevation, theta uniform); the first resampling shrinks the set to n."""
+        from locar.core.initialization import sample_shell
+
+        n_init = self.n * ORACLE_SHELL_FACTOR
+        self.parts = sample_shell(self.rng, anchor[None, :].astype(float), n_init, z - self.likelihood.offset_m,
+                                  self.config.replace(height_prior="none"), static=self.static)
+        self.logw = np.full((1, n_init), -np.log(n_init))
+        if self.track is not None:
+            self.track.take(self.track.t_last)
+
     def _initialize(self, t: float) -> bool:
-        """Place the particles from the buffered ranges: a least-squares fix from ranges to at least
-        ``ORACLE_INIT_ANCHORS`` distinct anchors inside the buffer window (theta uniform), else nothing yet.
-        Returns True when initialized."""
-        buf = [(tb, a, z) for tb, a, z in self.buffer if t - tb <= (np.inf if self.static else ORACLE_INIT_WINDOW_S)]
-        self.buffer = buf
-        anchors = np.array([a for _, a, _ in buf]).reshape(-1, 3)
-        if len({tuple(np.round(a, 3)) for a in anchors}) < ORACLE_INIT_ANCHORS:
+        """Place the particles from the buffered ranges (see ``fit_pose``); False while not possible yet."""
+        window = np.inf if self.static else ORACLE_INIT_WINDOW_S
+        self.buffer = [b for b in self.buffer if t - b[0] <= window]
+        if len(self.buffer) < ORACLE_INIT_RANGES:
             return False
-        z = np.array([zz for _, _, zz in buf]) - self.likelihood.offset_m
-        fix = trilaterate(anchors, z)
-        spread = max(1.0, 3.0 * self.config.range_sigma_m)
+        anchors = np.array([b[1] for b in self.buffer])
+        need = ORACLE_STATIC_ANCHORS if self.static else ORACLE_INIT_ANCHORS
+        # Count only anchors seen at least ORACLE_INIT_PER_ANCHOR times: one stray range to a second anchor
+        # does not make a geometry.
+        _, counts = np.unique(np.round(anchors, 3), axis=0, return_counts=True)
+        distinct = int(np.sum(counts >= ORACLE_INIT_PER_ANCHOR))
+        if distinct < need:
+            return False
+        z = np.array([b[2] for b in self.buffer]) - self.likelihood.offset_m
+        here = self._anchored_position()
+        offsets = np.array([b[3] for b in self.buffer]) - here
+        path = float(np.sum(np.linalg.norm(np.diff(offsets, axis=0), axis=1))) if len(offsets) > 1 else 0.0
+        if not self.static and distinct < 3 and path < ORACLE_INIT_MIN_PATH_M:
+            return False
+        p, theta, med = fit_pose(anchors, z, offsets)
+        if p is None or med > ORACLE_INIT_MAX_MEDIAN_M:
+            return False
+        spread = max(0.3, 2.0 * self.config.range_sigma_m)
         parts = np.zeros((1, self.n, 5), dtype=np.float32)
-        parts[0, :, :3] = fix + self.rng.normal(0.0, spread, (self.n, 3))
-        parts[0, :, 3] = 0.0 if self.static else self.rng.uniform(-np.pi, np.pi, self.n)
+        parts[0, :, :3] = p + self.rng.normal(0.0, spread, (self.n, 3))
+        parts[0, :, 3] = 0.0 if self.static else theta + self.rng.normal(0.0, 0.3, self.n)
         self.parts = parts
-        self.logw[:] = -np.log(self.n)
+        self.logw = np.full((1, self.n), -np.log(self.n))
         self.buffer = []
         if self.track is not None:
             self.track.take(self.track.t_last)  # motion before the fix is not needed
@@ -223,8 +310,17 @@ class _WorldPoseFilter:
 
         if self.parts is None:
             if self.track is None or self.track.started:
-                self.buffer.append((t, np.asarray(anchor, dtype=float), float(z)))
-                self._initialize(t)
+                if self.waiting_since is None:
+                    self.waiting_since = t
+                self.buffer.append((t, np.asarray(anchor, dtype=float), float(z), self._anchored_position()))
+                if self._initialize(t):
+                    self.waiting_since = None
+                elif t - self.waiting_since > ORACLE_FIT_PATIENCE_S:
+                    # The geometry never allowed a fix (one anchor in reach): fall back to a global
+                    # shell initialization and let the filter sort the modes out.
+                    self._initialize_shell(np.asarray(anchor, dtype=float), float(z))
+                    self.buffer = []
+                    self.waiting_since = None
             return
         cfg = self.config
         if self.track is not None and self.track.started:
@@ -236,7 +332,9 @@ class _WorldPoseFilter:
                 extra_yaw_var=disp.extra_yaw_var,
             )
             noise = self.rng.standard_normal(self.parts.shape).astype(np.float32)
-            move_target_particles(self.parts, disp.d.astype(np.float64), sp, st, 0.0, noise)
+            move_target_particles(
+                self.parts, disp.d.astype(np.float64), sp, sp * cfg.vio_vertical_noise_ratio, st, 0.0, noise
+            )
             for key in self.path_since_anchor:
                 self.path_since_anchor[key] += disp.path_m
         predicted = np.linalg.norm(self.parts[0, :, :3].astype(np.float64) - anchor[None, :], axis=1)
@@ -249,7 +347,7 @@ class _WorldPoseFilter:
                 self.resets += 1
                 self.lost = 0
                 self.parts = None
-                self.buffer = [(t, np.asarray(anchor, dtype=float), float(z))]
+                self.buffer = []
             return
         self.lost = 0
         w = np.exp(self.logw[0] - self.logw[0].max())
@@ -261,7 +359,7 @@ class _WorldPoseFilter:
             if bad:
                 self.resets += 1
                 self.parts = None
-                self.buffer = [(t, np.asarray(anchor, dtype=float), float(z))]
+                self.buffer = []
                 return
         key = tuple(np.round(anchor, 3))
         tempering = self.tempering.get(key)
@@ -276,10 +374,17 @@ class _WorldPoseFilter:
         row = self.logw[0]
         row += alpha * loglik
         normalize_logweights(row)
-        if ess_of_logweights(row) < cfg.resample_threshold * self.n:
+        n_now = self.parts.shape[1]
+        if ess_of_logweights(row) < cfg.resample_threshold * min(n_now, self.n):
             rows = np.zeros(1, dtype=np.int64)
             uniforms = self.rng.random((1, self.n_uniforms))
-            resample_rows(self.parts, self.logw, rows, self.scheme, uniforms, self.parts, self.logw)
+            if n_now != self.n:
+                out_parts = np.empty((1, self.n, self.parts.shape[2]), dtype=self.parts.dtype)
+                out_logw = np.empty((1, self.n))
+                resample_rows(self.parts, self.logw, rows, self.scheme, uniforms, out_parts, out_logw)
+                self.parts, self.logw = out_parts, out_logw
+            else:
+                resample_rows(self.parts, self.logw, rows, self.scheme, uniforms, self.parts, self.logw)
             noise = self.rng.standard_normal(self.parts.shape).astype(np.float32)
             roughen_rows(self.parts, rows, cfg.roughening, cfg.roughening_min_m,
                          0.0 if self.static else cfg.roughening_min_rad, 0.0, False, noise)
@@ -305,11 +410,12 @@ class _WorldPoseFilter:
         return w @ moved, rot
 
 
-def _node_ranges(recording: Recording, node: str, anchors: dict[str, np.ndarray]):
-    """Ranges between ``node`` and any of ``anchors``: times (R,), anchor ids (R,), ranges (R,)."""
+def _node_ranges(recording: Recording, node: str, anchors: dict[str, np.ndarray], max_range: float = np.inf):
+    """Ranges (at most ``max_range``) between ``node`` and any of ``anchors``: times (R,), anchor ids (R,),
+    ranges (R,)."""
     r = recording.ranges
     peer = np.where(r.initiator == node, r.responder, r.initiator)
-    mask = ((r.initiator == node) | (r.responder == node)) & np.isin(peer, list(anchors))
+    mask = ((r.initiator == node) | (r.responder == node)) & np.isin(peer, list(anchors)) & (r.range_m <= max_range)
     return r.t[mask], peer[mask], r.range_m[mask]
 
 
@@ -352,6 +458,11 @@ def run_oracle(recording: Recording, plan: EvalPlan, context: EvalContext) -> Me
     beacons = {n.id: np.asarray(n.position, dtype=float) for n in recording.nodes
                if n.kind == "beacon" and n.position is not None}
     kinds = {n.id: n.kind for n in recording.nodes}
+    if beacons:
+        pts = np.array(list(beacons.values()))
+        max_range = float(np.linalg.norm(pts.max(axis=0) - pts.min(axis=0))) + ORACLE_RANGE_MARGIN_M
+    else:
+        max_range = np.inf
     vio = trajectories(recording.vio)
     needed = sorted(set(plan.display.tolist()) | set(plan.target.tolist()))
     mobile = [n for n in needed if kinds.get(n) == "mobile"]
@@ -367,7 +478,7 @@ def run_oracle(recording: Recording, plan: EvalPlan, context: EvalContext) -> Me
         started = time.process_time()
         rows = (plan.display == node) | (plan.target == node)
         queries = np.unique(plan.t[rows])
-        r_t, r_peer, r_z = _node_ranges(recording, node, beacons)
+        r_t, r_peer, r_z = _node_ranges(recording, node, beacons, max_range)
         # Also estimate on a 1 s grid, so static tags can use this node as a moving anchor.
         grid = np.arange(np.floor(recording.start_time), recording.start_time + recording.duration_s + 1.0, 1.0)
         all_q = np.unique(np.concatenate([queries, grid]))
@@ -385,12 +496,12 @@ def run_oracle(recording: Recording, plan: EvalPlan, context: EvalContext) -> Me
         resets[node] = filt.resets
     for index, node in enumerate(static):
         started = time.process_time()
-        r_t, r_peer, r_z = _node_ranges(recording, node, beacons)
+        r_t, r_peer, r_z = _node_ranges(recording, node, beacons, max_range)
         if r_t.size >= 10:
             anchor_pos = np.array([beacons[p] for p in r_peer]).reshape(-1, 3)
         else:
             movers = {m: np.zeros(3) for m in history}
-            r_t, r_peer, r_z = _node_ranges(recording, node, movers)
+            r_t, r_peer, r_z = _node_ranges(recording, node, movers, max_range)
             anchor_pos = np.full((r_t.size, 3), np.nan)
             for m, traj in history.items():
                 sel = r_peer == m

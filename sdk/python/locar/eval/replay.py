@@ -3,7 +3,8 @@
 What a display's filter sees, in arrival order (design.md 5, "network between devices"):
 
 - its own VIO at the recorded rate (60 Hz), local, no delay;
-- every teammate's VIO shared at 10 Hz through the network model (latency, jitter, loss);
+- every teammate's VIO shared at the network's rate (10 Hz) through the simulator's network model
+  (latency, jitter, loss: :mod:`locar.eval.network`);
 - every range it took part in (as initiator or responder), local, no delay;
 - static tags (kind ``static``) announced with ``add_static_peer`` at the start. Beacons are
   infrastructure (known positions): only the oracle uses them, so their ranges are not replayed here.
@@ -23,30 +24,16 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from locar.errors import LocarInputError
 from locar.eval.methods import EvalContext, MethodRun
 from locar.eval.plan import EvalPlan
 from locar.io.model import Recording
 
 log = logging.getLogger(__name__)
 
-SHARED_VIO_RATE_HZ = 10.0
-
-
 def stream_seed(seed: int, *keys: int) -> int:
     """A 32-bit seed for one stream, derived from the evaluation seed and integer keys."""
     return int(np.random.SeedSequence([int(seed) & 0xFFFFFFFF, *keys]).generate_state(1)[0])
-
-
-def decimate(t: np.ndarray, rate_hz: float) -> np.ndarray:
-    """Indices of samples of a time-sorted stream ``t`` (N,) kept when resending it at ``rate_hz``: the first
-    sample at or after each 1/rate tick since the stream's start."""
-    if t.size == 0:
-        return np.zeros(0, dtype=int)
-    period = 1.0 / rate_hz
-    tick = np.floor((t - t[0]) / period + 1e-9).astype(np.int64)
-    keep = np.ones(t.size, dtype=bool)
-    keep[1:] = tick[1:] != tick[:-1]
-    return np.flatnonzero(keep)
 
 
 @dataclass(frozen=True)
@@ -67,8 +54,11 @@ class _DisplayStreams:
 
 def build_streams(recording: Recording, display: str, network, rng: np.random.Generator) -> _DisplayStreams:
     """Everything display ``display`` receives, in arrival order (see the module docstring)."""
-    from locar.eval.network import deliver
+    from locar.eval.network import default_network
+    from locar.sim import deliver, share_indices
 
+    if network is None:
+        network = default_network()
     kinds = {n.id: n.kind for n in recording.nodes}
     vio = recording.vio
     parts_arrival, parts_kind, parts_node, parts_t, parts_a, parts_q = [], [], [], [], [], []
@@ -81,10 +71,9 @@ def build_streams(recording: Recording, display: str, network, rng: np.random.Ge
         if node == display:
             arrival = t.copy()
         elif kinds.get(node) == "mobile":
-            keep = decimate(t, SHARED_VIO_RATE_HZ)
-            t, pos, quat = t[keep], pos[keep], quat[keep]
-            arrival = deliver(network, t, rng)
-            ok = np.isfinite(arrival)
+            shared_idx = share_indices(t, network.vio_rate_hz)
+            t, pos, quat = t[shared_idx], pos[shared_idx], quat[shared_idx]
+            arrival, ok = deliver(network, t, rng)
             shared += int(t.size)
             dropped += int((~ok).sum())
             t, pos, quat, arrival = t[ok], pos[ok], quat[ok], arrival[ok]
@@ -168,14 +157,29 @@ def replay_display(
     started = time.process_time()
     for peer in sorted(n for n, k in kinds.items() if k == "static"):
         loc.add_static_peer(peer)
+    # The localizer refuses a range to a peer it has never heard of (no VIO yet, not static); a device
+    # would drop it too, so the replay drops and counts it.
+    known = {peer for peer, k in kinds.items() if k == "static"}
+    early_ranges = 0
+    rejected = 0
     i = 0
     for qi, tq in enumerate(uniq_t):
         stop = int(np.searchsorted(arrival, tq, side="right"))
         while i < stop:
-            if kind[i] == 0:
-                loc.add_vio(node[i], float(ts[i]), a_list[i], q_list[i])
-            else:
-                loc.add_range(node[i], float(ts[i]), a_list[i][0])
+            try:
+                if kind[i] == 0:
+                    loc.add_vio(node[i], float(ts[i]), a_list[i], q_list[i])
+                    known.add(node[i])
+                elif node[i] in known:
+                    loc.add_range(node[i], float(ts[i]), a_list[i][0])
+                else:
+                    early_ranges += 1
+            except LocarInputError as err:
+                # What the localizer refuses (a negative range, a non-unit quaternion) a device would
+                # drop too: count it and carry on.
+                rejected += 1
+                if rejected <= 3:
+                    log.info("display %s: rejected input: %s", display, err)
             i += 1
         loc.flush(float(tq))
         for j in range(bounds[qi], bounds[qi + 1]):
@@ -185,7 +189,8 @@ def replay_display(
         if progress is not None:
             progress(i / max(n_events, 1))
     cpu = time.process_time() - started
-    stats = {"shared_vio": streams.shared_vio, "dropped_vio": streams.dropped_vio}
+    stats = {"shared_vio": streams.shared_vio, "dropped_vio": streams.dropped_vio,
+             "ranges_before_peer_vio": early_ranges, "rejected_inputs": rejected}
     try:
         stats.update({k: v for k, v in dict(loc.stats()).items() if isinstance(v, (int, float, str, bool))})
     except Exception:  # stats() is diagnostic only; never let it break an evaluation
@@ -260,11 +265,18 @@ def _warm_up(recording: Recording, plan: EvalPlan, context: EvalContext, method:
     loc = RelativeLocalizer(display, seed=0, method=method, **kwargs)
     t_end = float(r.t[0]) + 5.0
     streams = build_streams(recording, display, context.network, np.random.default_rng(0))
+    known = {n.id for n in recording.nodes if n.kind == "static"}
+    for peer in sorted(known):
+        loc.add_static_peer(peer)
     for i in range(int(np.searchsorted(streams.arrival, t_end))):
-        if streams.kind[i] == 0:
-            loc.add_vio(streams.node[i], float(streams.t[i]), streams.a[i].tolist(), streams.q[i].tolist())
-        else:
-            loc.add_range(streams.node[i], float(streams.t[i]), float(streams.a[i][0]))
+        try:
+            if streams.kind[i] == 0:
+                loc.add_vio(streams.node[i], float(streams.t[i]), streams.a[i].tolist(), streams.q[i].tolist())
+                known.add(streams.node[i])
+            elif streams.node[i] in known:
+                loc.add_range(streams.node[i], float(streams.t[i]), float(streams.a[i][0]))
+        except LocarInputError:
+            pass
     loc.flush(t_end)
     for peer in loc.estimates():
         loc.relative_to_display(peer)

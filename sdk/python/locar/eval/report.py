@@ -110,8 +110,15 @@ def _binned_line(ax, b: BinnedErrors, label: str, color: str | None, x=None) -> 
     if not ok.any():
         return
     x = b.centers if x is None else x
-    ax.plot(x[ok], b.median[ok], marker="o", label=f"{label} median", color=color)
-    ax.fill_between(x[ok], b.median[ok], b.p90[ok], alpha=0.15, color=color, label=f"{label} median-p90")
+    ax.plot(x[ok], b.median[ok], marker="o", label=label, color=color)
+    ax.fill_between(x[ok], b.median[ok], b.p90[ok], alpha=0.12, color=color)
+
+
+def _cap_ylim(ax, binned_list, floor: float) -> None:
+    """Keep the medians readable: the axis stops at twice the largest median (p90 bands are clipped)."""
+    medians = [np.nanmax(b.median[b.count > 0]) for b in binned_list if (b.count > 0).any()]
+    top = max([floor] + [2.0 * m for m in medians if np.isfinite(m)])
+    ax.set_ylim(0.0, top)
 
 
 def plot_vs_distance(result: EvalResult, out: Path) -> Path:
@@ -122,13 +129,14 @@ def plot_vs_distance(result: EvalResult, out: Path) -> Path:
         _binned_line(ax2, res.metrics.by_distance_dpe, name, _color(name))
     ax1.set_xlabel("true display-target distance (m)")
     ax1.set_ylabel("3D relative error (m)")
-    ax1.set_title("3D error vs distance")
+    ax1.set_title("3D error vs distance (line: median, band: to p90)")
     ax2.set_xlabel("true display-target distance (m)")
     ax2.set_ylabel("DPE (fraction of screen width)")
-    ax2.set_title("DPE vs distance")
+    ax2.set_title("DPE vs distance (line: median, band: to p90)")
+    _cap_ylim(ax1, [r.metrics.by_distance_error for r in result.methods.values()], 1.0)
+    _cap_ylim(ax2, [r.metrics.by_distance_dpe for r in result.methods.values()], 0.2)
     for ax in (ax1, ax2):
         ax.grid(True, alpha=0.3)
-        ax.set_ylim(bottom=0.0)
         ax.legend(fontsize="small")
     fig.suptitle(result.recording.name)
     fig.tight_layout()
@@ -146,8 +154,8 @@ def plot_over_time(result: EvalResult, out: Path) -> Path:
         _binned_line(ax, b, name, _color(name), x=b.centers / 60.0)
     ax.set_xlabel("time since session start (min)")
     ax.set_ylabel("3D relative error (m)")
-    ax.set_title(f"3D error over time (median and p90 per minute) - {result.recording.name}")
-    ax.set_ylim(bottom=0.0)
+    ax.set_title(f"3D error over time (median, band to p90, per minute) - {result.recording.name}")
+    _cap_ylim(ax, [r.metrics.by_time_error for r in result.methods.values()], 1.0)
     ax.grid(True, alpha=0.3)
     ax.legend(fontsize="small")
     fig.tight_layout()

@@ -120,13 +120,16 @@ class LoadedSource:
     seed: int
 
 
-def load_source(source: str | Path | Recording, seed: int | None, duration_s: float | None) -> LoadedSource:
-    """Resolve ``source`` to a recording (simulating a scenario file) and the network model to replay it."""
+def load_source(
+    source: str | Path | Recording, seed: int | None, duration_s: float | None, network: Any = None
+) -> LoadedSource:
+    """Resolve ``source`` to a recording (simulating a scenario file) and the network model to replay it
+    (``network`` overrides it)."""
     from locar.eval import network as net
 
     if isinstance(source, Recording):
         rec = source if duration_s is None else truncate(source, duration_s)
-        return LoadedSource(source.name, rec, net.NetworkParams(), 0 if seed is None else int(seed))
+        return LoadedSource(source.name, rec, network or net.default_network(), 0 if seed is None else int(seed))
     path = Path(source)
     if path.is_file() and path.suffix == ".toml":
         from locar.sim import load_scenario, simulate
@@ -134,14 +137,14 @@ def load_source(source: str | Path | Recording, seed: int | None, duration_s: fl
         scenario = load_scenario(path)
         sim_seed = int(seed) if seed is not None else int(getattr(scenario, "seed", 0))
         rec = simulate(scenario, seed=sim_seed, duration_s=duration_s)
-        return LoadedSource(str(source), rec, net.network_of_scenario(scenario), sim_seed)
+        return LoadedSource(str(source), rec, network or net.network_of_scenario(scenario), sim_seed)
     if path.is_dir():
         from locar.io.recording import read_recording
 
         rec = read_recording(path)
         if duration_s is not None:
             rec = truncate(rec, duration_s)
-        return LoadedSource(str(source), rec, net.NetworkParams(), 0 if seed is None else int(seed))
+        return LoadedSource(str(source), rec, network or net.default_network(), 0 if seed is None else int(seed))
     raise ConfigError(
         "source", f"{source}: not a scenario file (*.toml) nor a recording directory; check the path"
     )
@@ -158,6 +161,7 @@ def evaluate(
     camera: CameraModel = CameraModel(),
     workers: int = 1,
     oracle_particles: int = 2000,
+    network: Any = None,
     progress=None,
 ) -> EvalResult:
     """Evaluate ``methods`` (default: all four) on ``source``; see the module docstring.
@@ -166,10 +170,12 @@ def evaluate(
     and network stream; ``duration_s`` shortens the run; ``filter_config`` a ``FilterConfig`` or a dict
     of overrides for the ``locar``/``independent`` filters (the oracle uses its range and motion
     settings too); ``workers`` processes for per-display replays; ``oracle_particles`` per oracle node;
+    ``network`` a :class:`locar.sim.NetworkModel` for shared VIO (default: the scenario's, or the design
+    defaults for recordings);
     ``progress(method, fraction)`` is called as methods advance.
     """
     names = parse_methods(methods)
-    loaded = load_source(source, seed, duration_s)
+    loaded = load_source(source, seed, duration_s, network)
     rec = loaded.recording
     plan = build_plan(rec, interval_s)
     if filter_config is not None and isinstance(filter_config, dict):

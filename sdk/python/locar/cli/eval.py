@@ -1,0 +1,122 @@
+"""``locar eval (SCENARIO.toml | RECORDING_DIR)``: evaluate methods on a simulated scenario or a recording
+(design.md 7), or ``locar eval --sweep collab|mobility|nlos`` over the shipped scenario families."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("source", nargs="?", help="scenario file (*.toml, simulated on the fly) or recording directory")
+    parser.add_argument("--methods", default="locar,independent,vio-only,oracle",
+                        help="comma-separated methods (default: %(default)s)")
+    parser.add_argument("--json", metavar="FILE", help="write the stable results JSON here ('-' = stdout)")
+    parser.add_argument("--report", metavar="DIR", help="write plots, results.json and summary.md here")
+    parser.add_argument("--tum", metavar="DIR", help="export estimated and true per-pair relative trajectories (TUM)")
+    parser.add_argument("--seed", type=int, default=None,
+                        help="seed of the simulation and every filter (default: the scenario's seed, 0 for recordings)")
+    parser.add_argument("--duration", type=float, default=None, metavar="S", help="evaluate only the first S seconds")
+    parser.add_argument("--interval", type=float, default=5.0, metavar="S",
+                        help="ground-truth sampling interval for dense ground truth (default: %(default)s s)")
+    parser.add_argument("--workers", type=int, default=1, help="processes for per-display replays (default: 1)")
+    parser.add_argument("--filter-config", metavar="FILE", help="TOML file of FilterConfig overrides")
+    parser.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
+                        help="one FilterConfig override, TOML value syntax (repeatable), e.g. --set target_particles=64")
+    parser.add_argument("--sweep", choices=("collab", "mobility", "nlos", "all"),
+                        help="run a scenario family instead of one source and plot it into --report DIR")
+    parser.add_argument("--scenarios", default="scenarios", metavar="DIR",
+                        help="where the scenario files of --sweep live (default: %(default)s)")
+
+
+def filter_overrides(config_file: str | None, overrides: list[str]) -> dict | None:
+    """Merge a TOML file and ``KEY=VALUE`` pairs into one dict of FilterConfig overrides (None if empty)."""
+    import tomllib
+
+    from locar.errors import ConfigError
+
+    merged: dict = {}
+    if config_file:
+        try:
+            with open(config_file, "rb") as fh:
+                merged.update(tomllib.load(fh))
+        except OSError as err:
+            raise ConfigError("--filter-config", f"cannot read {config_file}: {err.strerror}") from err
+        except tomllib.TOMLDecodeError as err:
+            raise ConfigError("--filter-config", f"{config_file} is not valid TOML: {err}") from err
+    for item in overrides:
+        key, sep, value = item.partition("=")
+        if not sep or not key.strip():
+            raise ConfigError("--set", f"expected KEY=VALUE, got {item!r}")
+        try:
+            merged.update(tomllib.loads(f"{key.strip()} = {value.strip()}"))
+        except tomllib.TOMLDecodeError as err:
+            raise ConfigError(key.strip(), f"value {value!r} is not a TOML value (quote strings)") from err
+    return merged or None
+
+
+def command_line(args: argparse.Namespace) -> str:
+    """The ``locar eval`` command that reproduces this run (written into summary.md)."""
+    parts = ["locar eval", str(args.source), f"--methods {args.methods}"]
+    if args.seed is not None:
+        parts.append(f"--seed {args.seed}")
+    if args.duration is not None:
+        parts.append(f"--duration {args.duration:g}")
+    if args.interval != 5.0:
+        parts.append(f"--interval {args.interval:g}")
+    if args.filter_config:
+        parts.append(f"--filter-config {args.filter_config}")
+    parts += [f"--set {o}" for o in args.overrides]
+    return " ".join(parts)
+
+
+def run(args: argparse.Namespace) -> int:
+    from locar.errors import ConfigError
+    from locar.eval.progress import ProgressBar
+
+    config = filter_overrides(args.filter_config, args.overrides)
+    if args.sweep:
+        from locar.eval.sweeps import run_sweeps
+
+        if not args.report:
+            raise ConfigError("--report", "--sweep needs --report DIR for its plots and tables")
+        bar = ProgressBar()
+        try:
+            paths = run_sweeps(args.sweep, Path(args.scenarios), Path(args.report), seed=args.seed,
+                               duration_s=args.duration, filter_config=config, workers=args.workers,
+                               progress=bar)
+        finally:
+            bar.close()
+        print(f"sweep written to {args.report} ({len(paths)} files)")
+        return 0
+    if not args.source:
+        raise ConfigError("source", "give a scenario file or a recording directory (or --sweep NAME)")
+
+    from locar.eval.report import format_table, write_report
+    from locar.eval.runner import evaluate
+
+    bar = ProgressBar()
+    try:
+        result = evaluate(args.source, args.methods, args.seed, args.duration, filter_config=config,
+                          interval_s=args.interval, workers=args.workers, progress=bar)
+    finally:
+        bar.close()
+    if args.json == "-":
+        json.dump(result.to_json(), sys.stdout, indent=2)
+        sys.stdout.write("\n")
+    else:
+        print(format_table(result))
+        if args.json:
+            Path(args.json).write_text(json.dumps(result.to_json(), indent=2) + "\n")
+            print(f"results written to {args.json}")
+    if args.report:
+        write_report(result, args.report, command=command_line(args))
+        print(f"report written to {args.report}", file=sys.stderr if args.json == "-" else sys.stdout)
+    if args.tum:
+        from locar.eval.export import export_tum
+
+        files = export_tum(result, args.tum)
+        print(f"{len(files)} TUM trajectories written to {args.tum}", file=sys.stderr if args.json == "-" else sys.stdout)
+    return 0

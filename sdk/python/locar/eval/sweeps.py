@@ -1,0 +1,159 @@
+"""Scenario sweeps of the paper's section 6.5 and 7: collaborative impact and sensitivity.
+
+- ``collab``: 1 mobile user + N static tags (the ``collab-*`` scenarios), ``locar`` vs ``independent``:
+  median 3D error vs N (paper Fig. 11: independent stays near 0.9 m, the RBPF falls to 0.22 m at 9 tags).
+- ``mobility``: walking in pairs / random / fast (``mobility-*`` scenarios).
+- ``nlos``: mostly-LOS single floor / mixed / 3 floors heavy NLOS (``nlos-*`` scenarios).
+
+Run with ``locar eval --sweep collab|mobility|nlos|all --report DIR [--duration S]``: each family writes a
+plot, a JSON table and a Markdown table into DIR.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from locar.errors import ConfigError
+
+log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class Family:
+    name: str
+    pattern: str
+    methods: tuple[str, ...]
+    title: str
+
+
+FAMILIES: dict[str, Family] = {
+    "collab": Family("collab", "collab-*.toml", ("locar", "independent"),
+                     "Collaborative impact: 1 mobile user + N static tags"),
+    "mobility": Family("mobility", "mobility-*.toml", ("locar", "independent", "vio-only"),
+                       "Sensitivity to the mobility pattern"),
+    "nlos": Family("nlos", "nlos-*.toml", ("locar", "independent", "vio-only"), "Sensitivity to NLOS conditions"),
+}
+
+
+def family_scenarios(family: Family, scenarios_dir: Path) -> list[Path]:
+    files = sorted(Path(scenarios_dir).glob(family.pattern))
+    if not files:
+        raise ConfigError(
+            "--scenarios", f"no {family.pattern} scenario files in {scenarios_dir}; pass --scenarios DIR"
+        )
+    return files
+
+
+def _static_tag_count(path: Path) -> int:
+    import tomllib
+
+    with open(path, "rb") as fh:
+        data = tomllib.load(fh)
+    return int(data.get("static_tags", {}).get("count", 0))
+
+
+def _row(path: Path, result) -> dict[str, Any]:
+    js = result.to_json()
+    return {"scenario": path.stem, "source": str(path), "duration_s": js["duration_s"],
+            "static_tags": js["static"], "methods": js["methods"]}
+
+
+def run_family(family: Family, scenarios_dir: Path, out_dir: Path, *, seed=None, duration_s=None,
+               filter_config=None, workers: int = 1, progress=None) -> list[Path]:
+    """Evaluate every scenario of ``family``; write ``<family>.json``, ``<family>.md`` and a PNG plot."""
+    from locar.eval.runner import evaluate
+
+    files = family_scenarios(family, scenarios_dir)
+    if family.name == "collab":
+        files = sorted(files, key=_static_tag_count)
+    rows = []
+    for path in files:
+        log.info("sweep %s: %s", family.name, path)
+        result = evaluate(path, family.methods, seed, duration_s, filter_config=filter_config, workers=workers,
+                          progress=(lambda m, f, p=path.stem: progress(f"{p}:{m}", f)) if progress else None)
+        rows.append(_row(path, result))
+    out_dir.mkdir(parents=True, exist_ok=True)
+    js = out_dir / f"{family.name}.json"
+    js.write_text(json.dumps({"family": family.name, "rows": rows}, indent=2) + "\n")
+    md = out_dir / f"{family.name}.md"
+    md.write_text(_markdown(family, rows, duration_s))
+    png = out_dir / f"{family.name}.png"
+    _plot(family, rows, png)
+    return [js, md, png]
+
+
+def _median(row: dict, method: str) -> float:
+    m = row["methods"].get(method)
+    v = None if m is None else m["error_3d_m"]["median"]
+    return float("nan") if v is None else float(v)
+
+
+def _p90(row: dict, method: str) -> float:
+    m = row["methods"].get(method)
+    v = None if m is None else m["error_3d_m"]["p90"]
+    return float("nan") if v is None else float(v)
+
+
+def _markdown(family: Family, rows: list[dict], duration_s) -> str:
+    head = ["scenario", "duration s"] + [f"{m} median m (p90)" for m in family.methods]
+    lines = [f"# {family.title}", "", "| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for r in rows:
+        cells = [r["scenario"], f"{r['duration_s']:.0f}"]
+        for m in family.methods:
+            cells.append(f"{_median(r, m):.2f} ({_p90(r, m):.2f})")
+        lines.append("| " + " | ".join(cells) + " |")
+    cmd = f"locar eval --sweep {family.name} --report DIR" + (f" --duration {duration_s:g}" if duration_s else "")
+    lines += ["", f"Command: `{cmd}`", ""]
+    if family.name == "collab":
+        lines.append("Paper (Fig. 11): with 1 tag both near 0.9 m; with 9 tags `locar` 0.22 m, `independent` ~0.9 m.")
+    return "\n".join(lines) + "\n"
+
+
+def _plot(family: Family, rows: list[dict], path: Path) -> None:
+    from locar.eval.report import COLORS, _pyplot
+
+    plt = _pyplot()
+    fig, ax = plt.subplots(figsize=(7.0, 4.4))
+    if family.name == "collab":
+        x = np.array([r["static_tags"] for r in rows], dtype=float)
+        for m in family.methods:
+            med = np.array([_median(r, m) for r in rows])
+            p90 = np.array([_p90(r, m) for r in rows])
+            ax.plot(x, med, marker="o", color=COLORS.get(m), label=f"{m} median")
+            ax.fill_between(x, med, p90, color=COLORS.get(m), alpha=0.15, label=f"{m} median-p90")
+        ax.set_xlabel("number of static tags")
+        ax.set_xticks(x)
+    else:
+        width = 0.8 / len(family.methods)
+        x = np.arange(len(rows))
+        for k, m in enumerate(family.methods):
+            med = np.array([_median(r, m) for r in rows])
+            ax.bar(x + (k - (len(family.methods) - 1) / 2) * width, med, width, color=COLORS.get(m), label=m)
+        ax.set_xticks(x)
+        ax.set_xticklabels([r["scenario"] for r in rows], rotation=15)
+        ax.set_xlabel("scenario")
+    ax.set_ylabel("median 3D relative error (m)")
+    ax.set_ylim(bottom=0.0)
+    ax.set_title(family.title)
+    ax.grid(True, alpha=0.3)
+    ax.legend(fontsize="small")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def run_sweeps(which: str, scenarios_dir: Path, out_dir: Path, **kwargs) -> list[Path]:
+    """``which`` = a family name or ``"all"``; returns every file written."""
+    names = list(FAMILIES) if which == "all" else [which]
+    paths: list[Path] = []
+    for name in names:
+        if name not in FAMILIES:
+            raise ConfigError("--sweep", f"unknown sweep {name!r}; choose one of {', '.join(FAMILIES)}, all")
+        paths += run_family(FAMILIES[name], Path(scenarios_dir), Path(out_dir), **kwargs)
+    return paths
