@@ -59,8 +59,8 @@ def offline_ticks(display: str, stream, *, seed_base: int, rate_hz: float) -> di
     return ticks
 
 
-async def stream_team(port: int, stream, *, until_tick: float) -> dict[str, list]:
-    clients = {n: PhoneClient(f"127.0.0.1:{port}", TEAM, n, TOKEN, rate_hz=RATE_HZ) for n in NODES}
+async def stream_team(port: int, stream, *, until_tick: float, nodes=NODES) -> dict[str, list]:
+    clients = {n: PhoneClient(f"127.0.0.1:{port}", TEAM, n, TOKEN, rate_hz=RATE_HZ) for n in nodes}
     for client in clients.values():
         await client.join()
     # Interleave the phones' sends in real concurrency: each phone is its own task.
@@ -69,7 +69,7 @@ async def stream_team(port: int, stream, *, until_tick: float) -> dict[str, list
             await clients[node].send(request)
             if i % 50 == 0:
                 await asyncio.sleep(0)
-    await asyncio.gather(*(send_all(n) for n in NODES))
+    await asyncio.gather(*(send_all(n) for n in nodes))
     loop = asyncio.get_running_loop()
     deadline = loop.time() + 60
     while min(c.latest_time() for c in clients.values()) < until_tick and loop.time() < deadline:
@@ -79,24 +79,22 @@ async def stream_team(port: int, stream, *, until_tick: float) -> dict[str, list
     return {n: c.batches for n, c in clients.items()}
 
 
-@pytest.mark.slow
-def test_server_estimates_equal_an_offline_localizer_bit_for_bit():
-    duration = 6.0
-    stream = team_streams(NODES, duration, seed=3)
-    last_tick = math.floor((100.0 + duration - 0.1) * RATE_HZ) / RATE_HZ - 0.2
+def run_and_compare(stream, nodes, *, last_tick: float, seed: int = 7) -> int:
+    """Stream to a real server, compare every received batch with the offline reference; returns the
+    number of estimates compared."""
 
     async def main():
-        server, port = create_server("127.0.0.1:0", tokens={TEAM: (TOKEN,)}, outbox_batches=10_000, seed=7)
+        server, port = create_server("127.0.0.1:0", tokens={TEAM: (TOKEN,)}, outbox_batches=10_000, seed=seed)
         await server.start()
         try:
-            return await stream_team(port, stream, until_tick=last_tick)
+            return await stream_team(port, stream, until_tick=last_tick, nodes=nodes)
         finally:
             await server.stop(0.5)
 
     received = asyncio.run(main())
     compared = 0
-    for display in NODES:
-        reference = offline_ticks(display, stream, seed_base=7, rate_hz=RATE_HZ)
+    for display in nodes:
+        reference = offline_ticks(display, stream, seed_base=seed, rate_hz=RATE_HZ)
         batches = received[display]
         assert batches, display
         times = [b.time_s for b in batches]
@@ -117,4 +115,55 @@ def test_server_estimates_equal_an_offline_localizer_bit_for_bit():
                     cam = est.position_in_camera_m
                     assert (cam.x, cam.y, cam.z) == tuple(float(v) for v in ref.position_camera)
                 compared += 1
-    assert compared > 3 * 2 * 40
+    return compared
+
+
+@pytest.mark.slow
+def test_server_estimates_equal_an_offline_localizer_bit_for_bit():
+    duration = 6.0
+    stream = team_streams(NODES, duration, seed=3)
+    last_tick = math.floor((100.0 + duration - 0.1) * RATE_HZ) / RATE_HZ - 0.2
+    assert run_and_compare(stream, NODES, last_tick=last_tick) > 3 * 2 * 40
+
+
+def simulated_stream(users: int, duration_s: float, seed: int):
+    """Phones of a simulated building walk (locar.sim): each phone sends its VIO and the ranges its
+    board initiated to other phones (beacon ranges belong to the oracle baseline, not to phones)."""
+    import dataclasses
+
+    from locar.sim import load_scenario, simulate
+    from locar.v1 import localization_service_pb2 as svc_pb2
+    from locar.v1 import types_pb2
+
+    scenario = load_scenario(Path(__file__).parents[2] / "scenarios" / "nlos-mixed.toml")
+    scenario = dataclasses.replace(scenario, users=dataclasses.replace(scenario.users, count=users),
+                                   beacons=dataclasses.replace(scenario.beacons, count=0))
+    recording = simulate(scenario, seed=seed, duration_s=duration_s)
+    phones = recording.ids_of_kind("mobile")
+    items = []
+    vio = recording.vio
+    for i in range(len(vio)):
+        p, q = vio.position[i], vio.orientation[i]
+        sample = types_pb2.VioSample(node_id=str(vio.node[i]), time_s=float(vio.t[i]),
+                                     position_m=types_pb2.Vec3(x=p[0], y=p[1], z=p[2]),
+                                     orientation=types_pb2.Quaternion(x=q[0], y=q[1], z=q[2], w=q[3]),
+                                     tracking_state=types_pb2.TRACKING_STATE_NORMAL)
+        items.append((sample.time_s, 0, sample.node_id, svc_pb2.SessionRequest(vio=sample)))
+    r = recording.ranges
+    for i in range(len(r)):
+        initiator, responder = str(r.initiator[i]), str(r.responder[i])
+        if initiator in phones and responder in phones:
+            sample = types_pb2.RangeSample(initiator_id=initiator, responder_id=responder, time_s=float(r.t[i]),
+                                           distance_m=float(r.range_m[i]))
+            items.append((sample.time_s, 1, initiator, svc_pb2.SessionRequest(range=sample)))
+    items.sort(key=lambda item: item[:3])
+    return phones, [(node, request) for _, _, node, request in items], recording
+
+
+@pytest.mark.slow
+def test_simulated_phones_match_offline_localizers():
+    phones, stream, recording = simulated_stream(3, 12.0, seed=4)
+    assert len(phones) == 3 and any(req.HasField("range") for _, req in stream)
+    end = max(req.vio.time_s for _, req in stream if req.HasField("vio"))
+    last_tick = math.floor((end - 0.1) * RATE_HZ) / RATE_HZ - 0.2
+    assert run_and_compare(stream, phones, last_tick=last_tick) > 3 * 2 * 50
