@@ -21,13 +21,14 @@ import numpy as np
 from locar.groundtruth.detect import detect_tags
 from locar.groundtruth.geometry import look_at_arkit, quat_to_matrix, rotation_angle
 from locar.groundtruth.render import render_tag_view
-from locar.groundtruth.solve import Intrinsics, PosePrior, solve_check_in
+from locar.groundtruth.solve import Intrinsics, PosePrior, Thresholds, solve_check_in
 from locar.groundtruth.tagmap import parse_tag_map
 
 CAMERA = Intrinsics(fx=725.0, fy=725.0, cx=480.0, cy=270.0, width=960, height=540)
 
 
-def rendered_accuracy(views: int = 200, seed: int = 0, distance_range_m=(0.5, 3.0), max_angle_deg: float = 60.0) -> dict:
+def rendered_accuracy(views: int = 200, seed: int = 0, distance_range_m=(0.5, 3.0), max_angle_deg: float = 60.0,
+                      thresholds: Thresholds = Thresholds()) -> dict:
     """Run ``views`` rendered check-ins; returns counts by outcome and error percentiles (m, deg)."""
     rng = np.random.default_rng(seed)
     tag = parse_tag_map({"tags": [{"id": 0, "size_m": 0.1651, "position": [0, 1.5, 0], "orientation": [0, 0, 0, 1]}]}).tags[0]
@@ -51,7 +52,8 @@ def rendered_accuracy(views: int = 200, seed: int = 0, distance_range_m=(0.5, 3.
         if not detections:
             outcomes["no_tag_detected"] += 1
             continue
-        solution = solve_check_in(detections[0].corners_px, CAMERA, tag, prior=PosePrior(vio_rotation=rotation))
+        solution = solve_check_in(detections[0].corners_px, CAMERA, tag, prior=PosePrior(vio_rotation=rotation),
+                                  thresholds=thresholds)
         outcomes[solution.reason] += 1
         if solution.accepted:
             rows.append((solution.tag_side_px, float(np.linalg.norm(solution.position - position)),
@@ -77,9 +79,11 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--views", type=int, default=200)
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--min-tag-side-px", type=float, default=Thresholds().min_tag_side_px,
+                        help="accept smaller tags, to see how accuracy degrades (default %(default)s)")
     parser.add_argument("--json", help="also write the result to this file")
     args = parser.parse_args(argv)
-    result = rendered_accuracy(args.views, args.seed)
+    result = rendered_accuracy(args.views, args.seed, thresholds=Thresholds(min_tag_side_px=args.min_tag_side_px))
     text = json.dumps(result, indent=2)
     print(text)
     if args.json:
