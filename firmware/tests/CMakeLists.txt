@@ -34,3 +34,7 @@ if(PYTHON3)
   add_test(NAME pty_nodes COMMAND ${PYTHON3} ${CMAKE_CURRENT_SOURCE_DIR}/test_pty_nodes.py ${CMAKE_BINARY_DIR})
   set_tests_properties(pty_nodes PROPERTIES TIMEOUT 60)
 endif()
+
+# The ARM build in CI: cross-compile the nRF52832 image, print its size, fail if it does not fit.
+add_test(NAME arm_image COMMAND sh ${CMAKE_CURRENT_SOURCE_DIR}/arm_image.sh ${PROJECT_SOURCE_DIR} ${CMAKE_BINARY_DIR}/nrf52832)
+set_tests_properties(arm_image PROPERTIES TIMEOUT 120)

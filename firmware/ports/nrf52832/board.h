@@ -1,0 +1,34 @@
+/* Register-level drivers for the DWM1001 board: clocks, RTC time base, GPIO/LEDs, UARTE0, SPIM1,
+ * RNG, NVMC flash pages. */
+#ifndef LOCAR_BOARD_H
+#define LOCAR_BOARD_H
+#include <stdbool.h>
+#include <stddef.h>
+#include <stdint.h>
+
+void board_init(void);
+uint64_t board_now_us(void);
+void board_led(uint8_t led, bool on);
+uint32_t board_random(void);
+uint8_t board_reset_reason(void); /* reset_reason_t */
+void board_reboot(void) __attribute__((noreturn));
+uint16_t board_device_id16(void);
+void board_device_address(uint8_t addr[6]); /* BLE random static address from FICR */
+
+/* UART: buffered, interrupt-driven receive, DMA transmit */
+void uart_init(void);
+size_t uart_write(const uint8_t *data, size_t len); /* returns bytes queued */
+size_t uart_read(uint8_t *buf, size_t cap);
+void uart_poll(void);
+
+/* SPI master to the DW1000: full duplex transfer with chip select */
+void spim_init(uint32_t frequency);
+void spim_set_frequency(uint32_t frequency);
+void spim_transfer(const uint8_t *tx, size_t tx_len, uint8_t *rx, size_t rx_len);
+
+/* Flash: the 2 settings pages at __settings_start */
+bool flash_read(uint32_t offset, void *buf, size_t len);
+bool flash_erase_write(uint32_t offset, const void *buf, size_t len);
+
+void delay_us(uint32_t us);
+#endif

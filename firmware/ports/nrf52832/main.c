@@ -1,0 +1,115 @@
+/* nRF52832 (DWM1001) port: the HAL over the register-level drivers, and the main loop.
+ * Everything is polled from one loop except UART reception and the RTC overflow (interrupts). */
+#include <string.h>
+
+#include "ble_radio.h"
+#include "board.h"
+#include "dw1000.h"
+#include "locar/node.h"
+#include "nrf52.h"
+
+static locar_node_t node;
+static uint64_t timer_deadline[TIMER_COUNT];
+static bool reboot_requested;
+static bool uwb_started;
+
+static uint64_t h_now_us(void *ctx) { return board_now_us(); }
+static void h_timer_start(void *ctx, locar_timer_t t, uint32_t d) { timer_deadline[t] = board_now_us() + d + 1; }
+static void h_timer_stop(void *ctx, locar_timer_t t) { timer_deadline[t] = 0; }
+static void h_uart(void *ctx, const uint8_t *d, size_t n)
+{
+    while (n) { /* wait for ring space up to a bound rather than drop command replies */
+        size_t k = uart_write(d, n);
+        d += k;
+        n -= k;
+        if (n) uart_poll();
+    }
+}
+static bool h_flash_read(void *ctx, uint32_t off, void *buf, size_t len) { return flash_read(off, buf, len); }
+static bool h_flash_write(void *ctx, uint32_t off, const void *buf, size_t len)
+{
+    return flash_erase_write(off, buf, len);
+}
+static void h_led(void *ctx, uint8_t led, bool on) { board_led(led, on); }
+static uint32_t h_rng(void *ctx) { return board_random(); }
+static void h_reboot(void *ctx) { reboot_requested = true; }
+static bool h_uwb_power(void *ctx, bool on, const uwb_config_t *c)
+{
+    if (on) {
+        uwb_started = dw1000_start(c->channel, c->txpower != 0, c->panid, c->short_addr);
+        return uwb_started;
+    }
+    if (uwb_started) dw1000_stop();
+    uwb_started = false;
+    return true;
+}
+static void h_uwb_rx(void *ctx, bool on)
+{
+    if (uwb_started) dw1000_rx_enable(on);
+}
+static uint64_t h_uwb_time(void *ctx) { return uwb_started ? dw1000_time() : 0; }
+static bool h_uwb_tx(void *ctx, const uint8_t *frame, size_t len, uint64_t at)
+{
+    return uwb_started && dw1000_tx(frame, len, at == UWB_TX_NOW ? 0 : at);
+}
+static void h_ble_adv(void *ctx, const uint8_t *p, size_t n, uint32_t interval)
+{
+    ble_set_advert(p, n, interval, board_now_us());
+}
+static void h_ble_scan(void *ctx, bool on) { ble_set_scan(on); }
+
+static const locar_hal_t hal = {.ctx = NULL,
+                                .now_us = h_now_us,
+                                .timer_start = h_timer_start,
+                                .timer_stop = h_timer_stop,
+                                .uart_write = h_uart,
+                                .flash_read = h_flash_read,
+                                .flash_erase_write = h_flash_write,
+                                .led_set = h_led,
+                                .rng = h_rng,
+                                .reboot = h_reboot,
+                                .uwb_power = h_uwb_power,
+                                .uwb_rx_enable = h_uwb_rx,
+                                .uwb_time = h_uwb_time,
+                                .uwb_tx = h_uwb_tx,
+                                .ble_advertise = h_ble_adv,
+                                .ble_scan = h_ble_scan,
+                                .twr_step_timeout_us = 3000};
+
+static void on_advert(const uint8_t *ad, size_t len, int8_t rssi) { locar_node_on_ble_advert(&node, ad, len, rssi); }
+
+int main(void)
+{
+    board_init();
+    uart_init();
+    spim_init(SPIM_FREQ_M2);
+    uint8_t addr[6];
+    board_device_address(addr);
+    ble_init(addr);
+    locar_node_init(&node, &hal, (reset_reason_t)board_reset_reason(), board_device_id16());
+    for (;;) {
+        uint8_t buf[64];
+        size_t n = uart_read(buf, sizeof buf);
+        if (n) locar_node_on_uart_rx(&node, buf, n);
+        uart_poll();
+        if (uwb_started) {
+            dw1000_event_t ev;
+            if (dw1000_poll(&ev)) {
+                if (ev.tx_done) locar_node_on_uwb_tx_done(&node, ev.tx_time);
+                if (ev.rx_ok) locar_node_on_uwb_rx(&node, ev.frame, ev.len, ev.rx_time);
+            }
+        }
+        uint64_t now = board_now_us();
+        ble_poll(now, board_random(), on_advert);
+        for (int t = 0; t < TIMER_COUNT; t++) {
+            if (timer_deadline[t] && timer_deadline[t] <= now) {
+                timer_deadline[t] = 0;
+                locar_node_on_timer(&node, (locar_timer_t)t);
+            }
+        }
+        if (reboot_requested) {
+            for (uint64_t end = board_now_us() + 20000; board_now_us() < end;) uart_poll(); /* reply out first */
+            board_reboot();
+        }
+    }
+}
