@@ -80,7 +80,7 @@ def make_recording(
     for j in range(static):
         nid = f"s{j}"
         nodes.append(NodeInfo(nid, "static"))
-        p = np.array([2.0 + 3.0 * j, 0.5, -1.0 - j])
+        p = np.array([2.0 + 3.0 * j, 1.1, -1.0 - j])
         positions_at[nid] = lambda t, p=p: np.broadcast_to(p, (np.size(t), 3))
         gt_rows.append((nid, np.array([0.0]), p[None, :], yaw_quat(np.zeros(1))))
     corners = [(-8.0, 2.5, -8.0), (14.0, 2.5, -8.0), (14.0, 0.3, 14.0), (-8.0, 0.3, 14.0), (3.0, 2.8, 3.0)]

@@ -123,6 +123,7 @@ ORACLE_INIT_RANGES = 12
 ORACLE_INIT_ANCHORS = 2
 ORACLE_INIT_MIN_PATH_M = 5.0  # with only two anchors, the node's own motion must fill in the geometry
 ORACLE_STATIC_ANCHORS = 4
+ORACLE_FIT_EVERY_S = 1.0
 ORACLE_FIT_PATIENCE_S = 20.0  # after this long without a least-squares fix, initialize on the range shell
 ORACLE_SHELL_FACTOR = 10
 ORACLE_INIT_PER_ANCHOR = 3
@@ -170,44 +171,45 @@ def fit_pose(anchors: np.ndarray, ranges: np.ndarray, offsets: np.ndarray, itera
     (R,) m to anchors (R, 3) m taken when the node was at ``p + R_y(theta) offsets[i]`` (offsets (R, 3): the
     node's VIO displacement from the reference time to each range, in its anchored frame).
 
-    Gauss-Newton from 8 headings; robust (residuals beyond 0.5 m down-weighted). Returns
-    ``(p, theta, median |residual|)`` of the best start."""
+    Gauss-Newton, run in parallel from 8 headings x (below the anchors' centroid and below each anchor);
+    residuals beyond 0.5 m down-weighted. Returns ``(p, theta, score)`` of the best start, score = median
+    |residual| (inf when under 60 % of the ranges fit within 0.5 m)."""
     anchors = np.asarray(anchors, dtype=float)
     ranges = np.asarray(ranges, dtype=float)
     offsets = np.asarray(offsets, dtype=float)
-    best = (None, 0.0, np.inf)
     moved = float(np.max(np.linalg.norm(offsets, axis=1))) if offsets.size else 0.0
-    headings = [0.0] if moved < 0.3 else list(np.linspace(-np.pi, np.pi, 8, endpoint=False))
-    # Start below each anchor and below their centroid (devices are held below ceiling-mounted anchors).
+    use_heading = moved >= 0.3
+    headings = np.linspace(-np.pi, np.pi, 8, endpoint=False) if use_heading else np.zeros(1)
     below = np.array([0.0, 1.0, 0.0])
-    centers = [anchors.mean(axis=0) - below] + [a - below for a in np.unique(anchors, axis=0)]
-    for center, theta0 in ((c, h) for c in centers for h in headings):
-        x = np.append(center, theta0)
-        for _ in range(iterations):
-            c, s = np.cos(x[3]), np.sin(x[3])
-            ox, oy, oz = offsets[:, 0], offsets[:, 1], offsets[:, 2]
-            pos = np.stack([x[0] + ox * c + oz * s, x[1] + oy, x[2] + oz * c - ox * s], axis=1)
-            diff = pos - anchors
-            dist = np.maximum(np.linalg.norm(diff, axis=1), 1e-6)
-            res = dist - ranges
-            u = diff / dist[:, None]
-            dtheta = u[:, 0] * (-ox * s + oz * c) + u[:, 2] * (-oz * s - ox * c)
-            jac = np.column_stack([u, dtheta if moved >= 0.3 else np.zeros_like(dtheta)])
-            w = np.where(np.abs(res) <= 0.5, 1.0, 0.5 / np.abs(res))
-            jw = jac * w[:, None]
-            step = np.linalg.solve(jw.T @ jac + 1e-6 * np.eye(4), jw.T @ res)
-            x = x - step
-            if np.linalg.norm(step) < 1e-4:
-                break
-        c, s = np.cos(x[3]), np.sin(x[3])
-        ox, oy, oz = offsets[:, 0], offsets[:, 1], offsets[:, 2]
-        pos = np.stack([x[0] + ox * c + oz * s, x[1] + oy, x[2] + oz * c - ox * s], axis=1)
-        abs_res = np.abs(np.linalg.norm(pos - anchors, axis=1) - ranges)
-        # Score: median residual, but a fit that explains few ranges well is not a fit at all.
-        med = float(np.median(abs_res)) if np.mean(abs_res < 0.5) >= 0.6 else np.inf
-        if med < best[2]:
-            best = (x[:3].copy(), float(np.arctan2(np.sin(x[3]), np.cos(x[3]))), med)
-    return best
+    centers = np.vstack([anchors.mean(axis=0) - below, np.unique(anchors, axis=0) - below])
+    x = np.array([np.append(c, h) for c in centers for h in headings])  # (S, 4)
+    ox, oy, oz = offsets[:, 0], offsets[:, 1], offsets[:, 2]
+
+    def residuals(x):
+        c, s = np.cos(x[:, 3:4]), np.sin(x[:, 3:4])
+        pos = np.stack([x[:, 0:1] + ox * c + oz * s, x[:, 1:2] + oy, x[:, 2:3] + oz * c - ox * s], axis=2)
+        diff = pos - anchors[None]  # (S, R, 3)
+        dist = np.maximum(np.linalg.norm(diff, axis=2), 1e-6)
+        return dist - ranges[None], diff / dist[..., None], c, s
+
+    for _ in range(iterations):
+        res, u, c, s = residuals(x)
+        dtheta = u[..., 0] * (-ox * s + oz * c) + u[..., 2] * (-oz * s - ox * c)
+        jac = np.concatenate([u, (dtheta if use_heading else 0.0 * dtheta)[..., None]], axis=2)  # (S, R, 4)
+        w = np.where(np.abs(res) <= 0.5, 1.0, 0.5 / np.maximum(np.abs(res), 1e-9))
+        jw = jac * w[..., None]
+        normal = np.einsum("sri,srj->sij", jw, jac) + 1e-6 * np.eye(4)
+        step = np.linalg.solve(normal, np.einsum("sri,sr->si", jw, res)[..., None])[..., 0]
+        x = x - step
+        if np.max(np.abs(step)) < 1e-4:
+            break
+    res, _, _, _ = residuals(x)
+    abs_res = np.abs(res)
+    score = np.where(np.mean(abs_res < 0.5, axis=1) >= 0.6, np.median(abs_res, axis=1), np.inf)
+    best = int(np.argmin(score))
+    if not np.isfinite(score[best]):
+        return None, 0.0, np.inf
+    return x[best, :3].copy(), float(np.arctan2(np.sin(x[best, 3]), np.cos(x[best, 3]))), float(score[best])
 
 
 class _WorldPoseFilter:
@@ -235,6 +237,7 @@ class _WorldPoseFilter:
         )
         self.buffer: list[tuple[float, np.ndarray, float, np.ndarray]] = []  # t, anchor, z, VIO position
         self.waiting_since: float | None = None
+        self.last_fit_t = -np.inf
         self.parts: np.ndarray | None = None
         self.logw = np.full((1, n), -np.log(n))
         self.lost = 0
@@ -289,6 +292,9 @@ class _WorldPoseFilter:
         path = float(np.sum(np.linalg.norm(np.diff(offsets, axis=0), axis=1))) if len(offsets) > 1 else 0.0
         if not self.static and distinct < 3 and path < ORACLE_INIT_MIN_PATH_M:
             return False
+        if t - self.last_fit_t < ORACLE_FIT_EVERY_S:
+            return False
+        self.last_fit_t = t
         p, theta, med = fit_pose(anchors, z, offsets)
         if p is None or med > ORACLE_INIT_MAX_MEDIAN_M:
             return False

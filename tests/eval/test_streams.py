@@ -1,0 +1,36 @@
+import numpy as np
+
+from eval_synthetic import make_recording
+from locar.eval.replay import build_streams, stream_seed
+from locar.sim import NetworkModel
+
+
+def test_display_streams_follow_the_replay_rules():
+    rec = make_recording(mobile=3, static=1, beacons=2, duration_s=20.0)
+    net = NetworkModel(latency_s=0.1, jitter_s=0.03, drop_rate=0.1, vio_rate_hz=10.0)
+    s = build_streams(rec, "m0", net, np.random.default_rng(0))
+    assert np.all(np.diff(s.arrival) >= 0)
+    nodes = np.array(s.node, dtype=object)
+    own = (s.kind == 0) & (nodes == "m0")
+    # own VIO: every 60 Hz sample, local (arrival == source time)
+    assert own.sum() == int((rec.vio.node == "m0").sum())
+    np.testing.assert_array_equal(s.arrival[own], s.t[own])
+    # teammates: shared at 10 Hz, delayed by the network, ~10 % lost
+    mate = (s.kind == 0) & (nodes == "m1")
+    assert 150 <= mate.sum() <= 195
+    assert np.all(s.arrival[mate] > s.t[mate])
+    assert 0.05 < np.mean(s.arrival[mate] - s.t[mate]) < 0.15
+    assert s.shared_vio == 2 * 201 and 0 < s.dropped_vio < 0.2 * s.shared_vio
+    # ranges: only those m0 took part in, never with beacons, local
+    rng_rows = s.kind == 1
+    assert set(nodes[rng_rows]) <= {"m1", "m2", "s0"}
+    np.testing.assert_array_equal(s.arrival[rng_rows], s.t[rng_rows])
+    r = rec.ranges
+    involved = ((r.initiator == "m0") | (r.responder == "m0"))
+    peer = np.where(r.initiator == "m0", r.responder, r.initiator)
+    assert rng_rows.sum() == int((involved & ~np.char.startswith(peer.astype(str), "b")).sum())
+
+
+def test_stream_seeds_are_distinct_and_stable():
+    assert stream_seed(0, 1, 2) == stream_seed(0, 1, 2)
+    assert len({stream_seed(s, d, k) for s in range(3) for d in range(3) for k in (1, 2)}) == 18
