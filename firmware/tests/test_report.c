@@ -87,12 +87,42 @@ static void text_and_json_lines(void **state)
     assert_string_equal(buf, "+ERROR:1,10,2,flash\r\n");
 }
 
+/* The byte-level examples printed in docs/firmware.md: the docs stay true while this passes. */
+static void documented_examples(void **state)
+{
+    uint8_t p[128], f[160];
+    range_entry_t e[2] = {{.peer = 2, .range_mm = 3012, .rssi = -69, .flags = 3, .t_ms = 1500},
+                          {.peer = 3, .range_mm = 4007, .rssi = -71, .flags = 2, .t_ms = 1534}};
+    size_t n = frame_encode(FRAME_RANGE, p, payload_range(1, 1600, e, 2, p, sizeof p), f, sizeof f);
+    const uint8_t range[] = {0x40, 0x01, 0x02, 0x1F, 0x00, 0x01, 0x00, 0x40, 0x06, 0x00, 0x00, 0x02, 0x02,
+                             0x00, 0xC4, 0x0B, 0x00, 0x00, 0xBB, 0x03, 0xDC, 0x05, 0x00, 0x00, 0x03, 0x00,
+                             0xA7, 0x0F, 0x00, 0x00, 0xB9, 0x02, 0xFE, 0x05, 0x00, 0x00, 0x89, 0x79};
+    assert_int_equal(n, sizeof range);
+    assert_memory_equal(f, range, sizeof range);
+    boot_info_t b = {.id = 1, .fw_minor = 1, .reset_reason = 1, .settings_status = SETTINGS_DEFAULT_CORRUPT};
+    n = frame_encode(FRAME_BOOT, p, payload_boot(&b, p, sizeof p), f, sizeof f);
+    const uint8_t boot[] = {0x40, 0x01, 0x04, 0x0C, 0x00, 0x01, 0x00, 0x00, 0x01, 0x00,
+                            0x01, 0x02, 0x01, 0x00, 0x00, 0x00, 0x00, 0x74, 0x3E};
+    assert_int_equal(n, sizeof boot);
+    assert_memory_equal(f, boot, sizeof boot);
+    n = frame_encode(FRAME_DROP, p, payload_drop(12000, 3, DROP_TIMEOUT, p, sizeof p), f, sizeof f);
+    const uint8_t drop[] = {0x40, 0x01, 0x03, 0x07, 0x00, 0xE0, 0x2E, 0x00, 0x00, 0x03, 0x00, 0x00, 0x3A, 0xF8};
+    assert_int_equal(n, sizeof drop);
+    assert_memory_equal(f, drop, sizeof drop);
+    n = frame_encode(FRAME_REPLY, (const uint8_t *)"+ID:1\r\nOK\r\n", 11, f, sizeof f);
+    const uint8_t reply[] = {0x40, 0x01, 0x01, 0x0B, 0x00, 0x2B, 0x49, 0x44, 0x3A, 0x31,
+                             0x0D, 0x0A, 0x4F, 0x4B, 0x0D, 0x0A, 0x14, 0x05};
+    assert_int_equal(n, sizeof reply);
+    assert_memory_equal(f, reply, sizeof reply);
+}
+
 int main(void)
 {
     const struct CMUnitTest tests[] = {
         cmocka_unit_test(binary_frames_round_trip_through_the_decoder),
         cmocka_unit_test(payload_layouts),
         cmocka_unit_test(text_and_json_lines),
+        cmocka_unit_test(documented_examples),
     };
     return cmocka_run_group_tests(tests, NULL, NULL);
 }

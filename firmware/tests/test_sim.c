@@ -133,6 +133,27 @@ static void ten_nodes_rate_matches_the_tuwb_table(void **state)
     sim_destroy(s);
 }
 
+static void rate_auto_picks_the_period_of_the_table(void **state)
+{
+    double pos[16][3];
+    grid(16, 3.0, pos);
+    sim_t *s = make(16, pos, BOOTMODE_BLE_UWB, RATE_AUTO, 41);
+    sim_run_until(s, S(3.0));
+    const tuwb_entry_t *e = tuwb_lookup(16);
+    for (int i = 0; i < 16; i++) assert_int_equal(locar_node_period_ms(sim_node(s, i)), e->t_uwb_ms);
+    assert_non_null(strstr(sim_command(s, 0, "AT+RATE"), "+RATE:AUTO,150\r\n"));
+    sim_reset_pair_stats(s);
+    sim_run_until(s, S(13.0));
+    double sum = 0;
+    for (int a = 0; a < 16; a++)
+        for (int b = 0; b < 16; b++)
+            if (a != b) sum += sim_pair(s, a, b)->count / 10.0;
+    double mean = sum / (16 * 15), expect = e->neighbor_rate_mhz / 1000.0;
+    printf("16 nodes, RATE AUTO (%u ms): per-neighbour %.3f Hz (table %.3f)\n", e->t_uwb_ms, mean, expect);
+    assert_true(fabs(mean - expect) <= 0.15 * expect);
+    sim_destroy(s);
+}
+
 static void collision_heavy_network_keeps_ranging_without_outliers(void **state)
 {
     double pos[12][3];
@@ -242,6 +263,7 @@ int main(int argc, char **argv)
         cmocka_unit_test(silent_neighbour_is_evicted_after_the_timeout),
         cmocka_unit_test(ten_nodes_rate_matches_the_tuwb_table),
         cmocka_unit_test(collision_heavy_network_keeps_ranging_without_outliers),
+        cmocka_unit_test(rate_auto_picks_the_period_of_the_table),
         cmocka_unit_test(ranging_wish_wakes_idle_neighbours_and_they_fall_back_to_idle),
         cmocka_unit_test(reboot_is_announced_and_the_network_recovers),
         cmocka_unit_test(ss_twr_mode_also_ranges_with_matched_clocks),

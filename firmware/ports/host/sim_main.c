@@ -63,7 +63,7 @@ static run_result_t run(int n, double spacing, double seconds, uint16_t rate, ui
             if (a == b) continue;
             const sim_pair_t *pr = sim_pair(s, a, b);
             sum_rate += pr->count / seconds;
-            sum_err += pr->sum_err >= 0 ? pr->sum_err : -pr->sum_err;
+            sum_err += pr->sum_abs_err;
             count += pr->count;
             if (pr->max_abs_err > res.max_abs_err) res.max_abs_err = pr->max_abs_err;
             pairs++;
@@ -114,9 +114,12 @@ int main(int argc, char **argv)
         }
         run_result_t r = run(n, arg_d(argc, argv, "--spacing", 3.0), seconds, rate, seed,
                              (int64_t)(arg_d(argc, argv, "--drift", 10) * 1000), flag(argc, argv, "--echo"));
-        printf("nodes=%d rate=%s%u per_neighbor_hz=%.3f success=%.3f polls=%u deferrals=%u mean_abs_err_m=%.4f "
+        char rate_text[16];
+        if (rate == RATE_AUTO) snprintf(rate_text, sizeof rate_text, "auto");
+        else snprintf(rate_text, sizeof rate_text, "%u", rate);
+        printf("nodes=%d rate=%s per_neighbor_hz=%.3f success=%.3f polls=%u deferrals=%u mean_abs_err_m=%.4f "
                "max_abs_err_m=%.4f\n",
-               n, rate == RATE_AUTO ? "auto:" : "", rate == RATE_AUTO ? 0 : rate, r.neighbor_rate_hz, r.success,
+               n, rate_text, r.neighbor_rate_hz, r.success,
                r.polls, r.deferrals, r.mean_abs_err, r.max_abs_err);
         return 0;
     }

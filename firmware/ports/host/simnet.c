@@ -132,6 +132,7 @@ static void parse_line(sim_node_t *sn, const char *line)
         if (p->count == 0) p->first_ps = s->now_ps;
         p->count++;
         p->sum_err += err;
+        p->sum_abs_err += fabs(err);
         if (fabs(err) > p->max_abs_err) p->max_abs_err = fabs(err);
     } else if (sscanf(line, "+DROP:1,%lu,%u", &t, &peer) == 2) {
         int j = index_of_id(s, (uint16_t)peer);
@@ -328,7 +329,7 @@ sim_t *sim_create(const air_params_t *params, const sim_node_cfg_t *cfgs, int co
         settings_flash_t fl = {.ctx = sn, .read = h_flash_read, .erase_write = h_flash_write};
         settings_load(&st, &fl, id);
         st.values.bootmode = c->bootmode;
-        if (c->rate_ms != 0xFFFF) st.values.rate_ms = c->rate_ms;
+        st.values.rate_ms = c->rate_ms;
         settings_save(&st, &fl);
         sn->hal = (locar_hal_t){.ctx = sn,
                                 .now_us = h_now_us,

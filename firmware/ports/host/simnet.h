@@ -16,14 +16,14 @@ typedef struct {
     double pos[3];
     int64_t drift_ppb;
     uint8_t bootmode;   /* applied to fresh flash before boot */
-    uint16_t rate_ms;   /* 0xFFFF keeps the default */
+    uint16_t rate_ms;   /* AT+RATE value applied before boot (RATE_AUTO allowed) */
     uint64_t boot_ps;   /* when the node powers on */
 } sim_node_cfg_t;
 
 /* Per ordered pair statistics gathered from the nodes' +RANGE reports. */
 typedef struct {
     uint32_t count;
-    double sum_err, max_abs_err;
+    double sum_err, sum_abs_err, max_abs_err;
     uint64_t first_ps;
 } sim_pair_t;
 
