@@ -38,3 +38,11 @@ endif()
 # The ARM build in CI: cross-compile the nRF52832 image, print its size, fail if it does not fit.
 add_test(NAME arm_image COMMAND sh ${CMAKE_CURRENT_SOURCE_DIR}/arm_image.sh ${PROJECT_SOURCE_DIR} ${CMAKE_BINARY_DIR}/nrf52832)
 set_tests_properties(arm_image PROPERTIES TIMEOUT 120)
+
+# FORMAT 3 payloads against the contract's own generated code (skipped when locar.v1 is missing).
+add_executable(pb_vectors pb_vectors.c)
+target_link_libraries(pb_vectors PRIVATE locar_core)
+if(PYTHON3)
+  add_test(NAME pb_contract COMMAND ${PYTHON3} ${CMAKE_CURRENT_SOURCE_DIR}/test_pb_contract.py $<TARGET_FILE:pb_vectors>)
+  set_tests_properties(pb_contract PROPERTIES TIMEOUT 30 SKIP_RETURN_CODE 77)
+endif()

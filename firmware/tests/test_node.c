@@ -118,7 +118,7 @@ static void every_setting_reads_back_and_validates(void **state)
         {"AT+STREAMMODE 0", "AT+STREAMMODE", "+STREAMMODE:0", "AT+STREAMMODE x"},
         {"AT+TWRMODE 0", "AT+TWRMODE", "+TWRMODE:0", "AT+TWRMODE 1 2"},
         {"AT+LEDMODE 2", "AT+LEDMODE", "+LEDMODE:2", "AT+LEDMODE 9"},
-        {"AT+FORMAT 1", "AT+FORMAT", "+FORMAT:1", "AT+FORMAT 3"},
+        {"AT+FORMAT 1", "AT+FORMAT", "+FORMAT:1", "AT+FORMAT 4"},
         {"AT+CALIBRATE 16400", "AT+CALIBRATE", "+CALIBRATE:16400", "AT+CALIBRATE 70000"},
         {"AT+PANID 0x1234", "AT+PANID", "+PANID:0x1234", "AT+PANID 0xFFFF"},
         {"AT+EVICT 1", "AT+EVICT", "+EVICT:1", "AT+EVICT 3"},

@@ -48,6 +48,44 @@ def ranges(text: str) -> list[tuple[int, int, float]]:
     return out
 
 
+def crc16_ccitt(data: bytes) -> int:
+    crc = 0xFFFF
+    for b in data:
+        crc ^= b << 8
+        for _ in range(8):
+            crc = ((crc << 1) ^ 0x1021) & 0xFFFF if crc & 0x8000 else (crc << 1) & 0xFFFF
+    return crc
+
+
+def frames(data: bytes) -> list[tuple[int, bytes]]:
+    """Reference decoder of the binary host frames ('@', version, type, u16 length, payload, CRC-16)."""
+    out, i = [], 0
+    while i + 7 <= len(data):
+        if data[i] != 0x40 or data[i + 1] != 1:
+            i += 1
+            continue
+        n = int.from_bytes(data[i + 3:i + 5], "little")
+        end = i + 5 + n + 2
+        if end > len(data):
+            break
+        if int.from_bytes(data[end - 2:end], "little") == crc16_ccitt(data[i + 1:i + 5 + n]):
+            out.append((data[i + 2], data[i + 5:i + 5 + n]))
+            i = end
+        else:
+            i += 1
+    return out
+
+
+def read_bytes(fd: int, seconds: float) -> bytes:
+    end, out = time.monotonic() + seconds, b""
+    while time.monotonic() < end:
+        try:
+            out += os.read(fd, 65536)
+        except BlockingIOError:
+            time.sleep(0.01)
+    return out
+
+
 def main() -> int:
     build_dir = Path(sys.argv[1]) if len(sys.argv) > 1 else None
     with NodeCluster(list(POSITIONS.items()), build_dir=build_dir, drift_ppm=[8, -6, 0]) as cluster:
@@ -64,6 +102,43 @@ def main() -> int:
         read_for(fds[1], 0.6)
         moved = [r for _, p, r in ranges(read_for(fds[1], 1.0)) if p == 2]
         check(bool(moved) and all(abs(r - 6.0) < 0.1 for r in moved), f"moved node ranges at 6 m ({moved[:3]})")
+        os.write(fds[1], b"AT+FORMAT 2\r\n")
+        got = frames(read_bytes(fds[1], 1.0))
+        entries = []
+        for ftype, payload in got:
+            if ftype == 0x02:
+                for k in range(payload[6]):
+                    e = payload[7 + 12 * k: 19 + 12 * k]
+                    entries.append((int.from_bytes(e[0:2], "little"), int.from_bytes(e[2:6], "little", signed=True)))
+        check(any(t == 0x01 for t, _ in got), "FORMAT 2: the reply arrives as a REPLY frame")
+        check(bool(entries) and all(abs(mm / 1000 - math.dist(POSITIONS[1], (6.0, 0.5, 0.0) if p == 2 else POSITIONS[p]))
+                                     < 0.1 for p, mm in entries), f"FORMAT 2: {len(entries)} binary range entries correct")
+        try:
+            from locar.v1 import envelope_pb2
+        except ImportError:
+            envelope_pb2 = None
+        if envelope_pb2 is not None:
+            os.write(fds[1], b"AT+FORMAT 3\r\n")
+            got = frames(read_bytes(fds[1], 1.0))
+            samples = []
+            for ftype, payload in got:
+                if ftype != 0x06:
+                    continue
+                i = 0
+                while i < len(payload):  # varint length + Envelope
+                    n, shift = 0, 0
+                    while True:
+                        b = payload[i]
+                        i += 1
+                        n |= (b & 0x7F) << shift
+                        shift += 7
+                        if not b & 0x80:
+                            break
+                    samples.append(envelope_pb2.Envelope.FromString(payload[i:i + n]).range)
+                    i += n
+            check(bool(samples) and all("1" in (s.initiator_id, s.responder_id) for s in samples),
+                  f"FORMAT 3: {len(samples)} locar.v1.Envelope range records decode with the contract's code")
+        os.write(fds[1], b"AT+FORMAT 0\r\n")
         reply = command(fds[3], "AT+REBOOT")
         check("+BOOT:1,0,3,0.1.0,software," in reply, f"reboot announced with its reset reason ({reply!r})")
         for fd in fds.values():

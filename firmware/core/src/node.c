@@ -4,6 +4,7 @@
 #include <string.h>
 
 #include "locar/advert.h"
+#include "locar/pbenc.h"
 
 #ifndef LOCAR_PLATFORM_NAME
 #define LOCAR_PLATFORM_NAME "unknown"
@@ -28,7 +29,7 @@ static void emit_text(locar_node_t *n, const char *text, size_t len)
     n->hal->uart_write(n->hal->ctx, (const uint8_t *)text, len);
 }
 
-static bool binary(locar_node_t *n) { return cfg(n)->format == FORMAT_BINARY; }
+static bool binary(locar_node_t *n) { return cfg(n)->format >= FORMAT_BINARY; }
 static bool json(locar_node_t *n) { return cfg(n)->format == FORMAT_JSON; }
 
 static void emit_error(locar_node_t *n, uint8_t code, const char *text)
@@ -86,6 +87,22 @@ static void emit_boot(locar_node_t *n)
 static void emit_ranges(locar_node_t *n, const range_entry_t *e, size_t count)
 {
     if (count == 0) return;
+    if (cfg(n)->format == FORMAT_PROTOBUF) {
+        uint8_t p[FRAME_MAX_PAYLOAD];
+        size_t len = 0;
+        for (size_t i = 0; i < count; i++) {
+            uint8_t rec[112];
+            size_t k = pb_range_record(cfg(n)->id, ++n->pb_sequence, now_ms(n), &e[i], rec, sizeof rec);
+            if (len + k > sizeof p) { /* frame full: send it and start the next */
+                emit_frame(n, FRAME_RANGE_PB, p, len);
+                len = 0;
+            }
+            memcpy(p + len, rec, k);
+            len += k;
+        }
+        emit_frame(n, FRAME_RANGE_PB, p, len);
+        return;
+    }
     if (binary(n)) {
         uint8_t p[7 + 12 * NT_CAPACITY];
         size_t len = payload_range(cfg(n)->id, now_ms(n), e, count, p, sizeof p);
@@ -618,7 +635,7 @@ NUMERIC_SETTING(cmd_timeout, timeout_ms, 1000, 60000, "1000..60000 ms", (void)0)
 NUMERIC_SETTING(cmd_streammode, streammode, 0, 1, "0 (all neighbours) or 1 (updated only)", (void)0)
 NUMERIC_SETTING(cmd_twrmode, twrmode, 0, 1, "0 (SS-TWR) or 1 (DS-TWR)", (void)0)
 NUMERIC_SETTING(cmd_ledmode, ledmode, 0, 2, "0 (off), 1 (status) or 2 (ranging activity)", update_leds(c->n))
-NUMERIC_SETTING(cmd_format, format, 0, 2, "0 (text), 1 (JSON) or 2 (binary frames)", (void)0)
+NUMERIC_SETTING(cmd_format, format, 0, 3, "0 (text), 1 (JSON), 2 (binary frames) or 3 (binary frames, protobuf ranges)", (void)0)
 NUMERIC_SETTING(cmd_calibrate, antenna_delay, 0, 65535, "antenna delay 0..65535 DW1000 time units", (void)0)
 NUMERIC_SETTING(cmd_evict, evict, 0, 2, "0 (weakest RSSI), 1 (oldest) or 2 (none: keep existing)", (void)0)
 NUMERIC_SETTING(cmd_rssi, rssi_threshold, -120, 0, "RSSI threshold -120..0 dBm", (void)0)

@@ -35,7 +35,7 @@ const char *settings_validate(const settings_t *s)
     if (s->streammode > 1) return "STREAMMODE";
     if (s->twrmode > 1) return "TWRMODE";
     if (s->ledmode > 2) return "LEDMODE";
-    if (s->format > FORMAT_BINARY) return "FORMAT";
+    if (s->format > FORMAT_PROTOBUF) return "FORMAT";
     if (s->panid == 0xFFFF) return "PANID";
     if (s->evict > EVICT_NONE) return "EVICT";
     if (s->rssi_threshold > 0 || s->rssi_threshold < -120) return "RSSI";

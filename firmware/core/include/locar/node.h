@@ -77,6 +77,7 @@ typedef struct locar_node {
     tx_kind_t tx_pending;
     range_entry_t pending[NT_CAPACITY];
     uint8_t npending;
+    uint64_t pb_sequence;
     bool any_update;
     node_stats_t stats;
     char reply[REPLY_MAX];

@@ -28,6 +28,7 @@ enum {
     FRAME_DROP = 0x03,  /* neighbour dropped */
     FRAME_BOOT = 0x04,  /* boot banner */
     FRAME_ERROR = 0x05, /* asynchronous error */
+    FRAME_RANGE_PB = 0x06, /* range updates as length-delimited locar.v1.Envelope records (FORMAT 3) */
 };
 
 enum { RANGE_FLAG_INITIATOR = 0x01, RANGE_FLAG_DSTWR = 0x02 };

@@ -26,7 +26,7 @@
 #define SETTINGS_SLOT_SIZE 4096 /* one nRF52 flash page per slot */
 
 typedef enum { BOOTMODE_OFF = 0, BOOTMODE_BLE = 1, BOOTMODE_BLE_UWB = 2 } bootmode_t;
-typedef enum { FORMAT_TEXT = 0, FORMAT_JSON = 1, FORMAT_BINARY = 2 } report_format_t;
+typedef enum { FORMAT_TEXT = 0, FORMAT_JSON = 1, FORMAT_BINARY = 2, FORMAT_PROTOBUF = 3 } report_format_t;
 typedef enum { EVICT_WEAKEST = 0, EVICT_OLDEST = 1, EVICT_NONE = 2 } evict_scheme_t;
 
 #define RATE_AUTO 0xFFFF /* AT+RATE AUTO: T_UWB from the density table */
