@@ -5,8 +5,8 @@
 Each view puts an iPhone-like 960x540 camera (f = 725 px, ~67 deg horizontal field of view) at a
 random distance (0.5 .. 3 m) and angle (0 .. 60 deg off the tag's normal) from a 0.1651 m tag36h11,
 looking at it with a few degrees of jitter and roll, renders the image with 2 grey levels of noise,
-detects and solves it with only VIO gravity as a prior (a first check-in), and scores accepted
-solutions against the truth. Seeded: the same arguments give the same numbers.
+detects and solves it with only VIO gravity as a prior (a first check-in; the prior is off by
+``--vio-tilt-error-deg``, 0.5 deg by default), and scores accepted solutions against the truth. Seeded: the same arguments give the same numbers.
 """
 
 from __future__ import annotations
@@ -28,15 +28,17 @@ CAMERA = Intrinsics(fx=725.0, fy=725.0, cx=480.0, cy=270.0, width=960, height=54
 
 
 def rendered_accuracy(views: int = 200, seed: int = 0, distance_range_m=(0.5, 3.0), max_angle_deg: float = 60.0,
-                      thresholds: Thresholds = Thresholds()) -> dict:
+                      thresholds: Thresholds = Thresholds(), min_angle_deg: float = 0.0, vio_tilt_error_deg: float = 0.5) -> dict:
     """Run ``views`` rendered check-ins; returns counts by outcome and error percentiles (m, deg)."""
     rng = np.random.default_rng(seed)
     tag = parse_tag_map({"tags": [{"id": 0, "size_m": 0.1651, "position": [0, 1.5, 0], "orientation": [0, 0, 0, 1]}]}).tags[0]
     outcomes: Counter = Counter()
+    resolved: Counter = Counter()
+    by_resolution: dict[str, list[float]] = {}
     rows = []
     for _ in range(views):
         distance = rng.uniform(*distance_range_m)
-        angle = math.radians(rng.uniform(0.0, max_angle_deg))
+        angle = math.radians(rng.uniform(min_angle_deg, max_angle_deg))
         azimuth = rng.uniform(0.0, 2 * math.pi)
         direction = np.array([math.sin(angle) * math.cos(azimuth), math.sin(angle) * math.sin(azimuth), math.cos(angle)])
         position = tag.position + distance * direction
@@ -52,16 +54,28 @@ def rendered_accuracy(views: int = 200, seed: int = 0, distance_range_m=(0.5, 3.
         if not detections:
             outcomes["no_tag_detected"] += 1
             continue
-        solution = solve_check_in(detections[0].corners_px, CAMERA, tag, prior=PosePrior(vio_rotation=rotation),
+        # VIO's gravity is good but not perfect: tilt the prior by vio_tilt_error_deg about a random axis.
+        axis = rng.normal(size=3)
+        axis /= np.linalg.norm(axis)
+        half = math.radians(vio_tilt_error_deg) / 2
+        vio_rotation = quat_to_matrix([*(axis * math.sin(half)), math.cos(half)]) @ rotation
+        solution = solve_check_in(detections[0].corners_px, CAMERA, tag, prior=PosePrior(vio_rotation=vio_rotation),
                                   thresholds=thresholds)
         outcomes[solution.reason] += 1
         if solution.accepted:
+            resolved[solution.resolved_by] += 1
+            by_resolution.setdefault(solution.resolved_by, []).append(float(np.linalg.norm(solution.position - position)))
             rows.append((solution.tag_side_px, float(np.linalg.norm(solution.position - position)),
                          math.degrees(rotation_angle(solution.rotation, rotation))))
-    result: dict = {"views": views, "seed": seed, "outcomes": dict(sorted(outcomes.items()))}
+    result: dict = {"views": views, "seed": seed, "distance_m": list(distance_range_m), "vio_tilt_error_deg": vio_tilt_error_deg,
+                    "angle_deg": [min_angle_deg, max_angle_deg], "outcomes": dict(sorted(outcomes.items()))}
     if rows:
         arr = np.array(rows)
         result["accepted"] = len(rows)
+        result["resolved_by"] = {
+            name: {"n": len(errs), "median_m": float(np.median(errs)), "max_m": float(np.max(errs))}
+            for name, errs in sorted(by_resolution.items())
+        }
         result["position_error_m"] = {k: float(np.percentile(arr[:, 1], q)) for k, q in (("median", 50), ("p90", 90), ("max", 100))}
         result["rotation_error_deg"] = {k: float(np.percentile(arr[:, 2], q)) for k, q in (("median", 50), ("p90", 90), ("max", 100))}
         bins = {}
@@ -81,9 +95,15 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--min-tag-side-px", type=float, default=Thresholds().min_tag_side_px,
                         help="accept smaller tags, to see how accuracy degrades (default %(default)s)")
+    parser.add_argument("--distance-m", nargs=2, type=float, default=(0.5, 3.0), metavar=("MIN", "MAX"))
+    parser.add_argument("--angle-deg", nargs=2, type=float, default=(0.0, 60.0), metavar=("MIN", "MAX"),
+                        help="camera direction off the tag's normal (default 0 60)")
+    parser.add_argument("--vio-tilt-error-deg", type=float, default=0.5, help="error of the VIO gravity prior (default 0.5)")
     parser.add_argument("--json", help="also write the result to this file")
     args = parser.parse_args(argv)
-    result = rendered_accuracy(args.views, args.seed, thresholds=Thresholds(min_tag_side_px=args.min_tag_side_px))
+    result = rendered_accuracy(args.views, args.seed, distance_range_m=tuple(args.distance_m), min_angle_deg=args.angle_deg[0],
+                               max_angle_deg=args.angle_deg[1], thresholds=Thresholds(min_tag_side_px=args.min_tag_side_px),
+                               vio_tilt_error_deg=args.vio_tilt_error_deg)
     text = json.dumps(result, indent=2)
     print(text)
     if args.json:

@@ -208,6 +208,55 @@ def _quad_is_convex_clockwise(corners: np.ndarray) -> tuple[bool, float]:
     return bool(np.all(cross > 0)), area
 
 
+def _yaw_matrix(yaw: float) -> np.ndarray:
+    c, s = math.cos(yaw), math.sin(yaw)
+    return np.array([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]])
+
+
+def _project_world(points_world: np.ndarray, position: np.ndarray, rotation: np.ndarray, k: np.ndarray, dist) -> np.ndarray:
+    """(N,2) OpenCV-convention pixels of world points seen by an ARKit camera (camera -> world ``rotation``)."""
+    import cv2
+
+    r_cv_world = (rotation @ CV_FROM_ARKIT).T
+    rvec, _ = cv2.Rodrigues(r_cv_world)
+    tvec = -r_cv_world @ position
+    projected, _ = cv2.projectPoints(points_world.reshape(-1, 1, 3), rvec, tvec, k, dist)
+    return projected.reshape(-1, 2)
+
+
+def refine_with_gravity(
+    image_points_cv: np.ndarray, k: np.ndarray, dist, tag: SurveyedTag, vio_rotation: np.ndarray, start: PoseCandidate,
+    iterations: int = 15,
+) -> PoseCandidate:
+    """Camera pose with its tilt fixed to VIO's gravity: 4 unknowns (yaw offset of the VIO frame, position).
+
+    ``world_from_camera = R_y(yaw) @ vio_rotation`` (VIO frames are gravity-aligned, so they differ from
+    the building frame by a yaw only); Gauss-Newton on the 8 corner residuals from ``start``. A frontal
+    tag leaves its tilt weakly observed (both IPPE solutions sit a few degrees off either side of the
+    truth); VIO measures that tilt directly. ``image_points_cv`` (4,2) in OpenCV's pixel convention.
+    """
+    vio_r = np.asarray(vio_rotation, float)
+    r0 = start.rotation @ vio_r.T
+    params = np.array([math.atan2(r0[0, 2] - r0[2, 0], r0[0, 0] + r0[2, 2]), *start.position])
+
+    def residual(x: np.ndarray) -> np.ndarray:
+        return (_project_world(tag.corners, x[1:], _yaw_matrix(x[0]) @ vio_r, k, dist) - image_points_cv).reshape(-1)
+
+    steps = np.array([1e-6, 1e-6, 1e-6, 1e-6])
+    for _ in range(iterations):
+        r = residual(params)
+        jac = np.column_stack([(residual(params + np.eye(4)[i] * steps[i]) - r) / steps[i] for i in range(4)])
+        delta, *_ = np.linalg.lstsq(jac, -r, rcond=None)
+        params = params + delta
+        if np.abs(delta).max() < 1e-9:
+            break
+    rotation = _yaw_matrix(params[0]) @ vio_r
+    r_final = residual(params)
+    rms = float(np.sqrt(np.mean(np.sum(r_final.reshape(-1, 2) ** 2, axis=1))))
+    camera_from_tag = rotation.T @ tag.rotation
+    return PoseCandidate(params[1:].copy(), rotation, camera_from_tag, rotation.T @ (tag.position - params[1:]), rms)
+
+
 def solve_check_in(
     corners_px: object,
     intrinsics: Intrinsics,
@@ -300,6 +349,25 @@ def solve_check_in(
             order = np.argsort(gravity_angles)
             if gravity_angles[order[0]] <= tol and gravity_angles[order[1]] - gravity_angles[order[0]] >= margin:
                 chosen, resolved_by = candidates[int(order[0])], "vio_gravity"
+            elif gravity_angles[order[0]] <= tol:
+                # Both tilts agree with gravity (a near-frontal view): solve again with VIO's tilt fixed,
+                # from both solutions. Gravity settles a flip about a horizontal axis, not one about the
+                # vertical: if the two constrained fits still differ and fit alike, it stays ambiguous.
+                refined = sorted(
+                    (refine_with_gravity(image_points.reshape(4, 2), k, dist, tag, prior.vio_rotation, c) for c in candidates),
+                    key=lambda c: c.reprojection_error_px,
+                )
+                r1, r2 = refined[0], refined[-1]
+                same = (np.linalg.norm(r1.position - r2.position) <= thresholds.candidates_agree_m
+                        and rotation_angle(r1.rotation, r2.rotation) <= math.radians(thresholds.candidates_agree_deg))
+                distinct = r2.reprojection_error_px > 0 and (
+                    max(r1.reprojection_error_px, thresholds.reprojection_noise_floor_px) / r2.reprojection_error_px
+                    <= thresholds.max_ambiguity_ratio
+                )
+                # The constrained fit also absorbs VIO's own tilt error (~0.5 deg moves the corners by
+                # a few tenths of a pixel after re-fitting), hence the looser bound.
+                if (same or distinct) and r1.reprojection_error_px <= 2.0 * thresholds.max_reprojection_error_px:
+                    chosen, resolved_by = r1, "vio_gravity_refined"
         if not resolved_by and prior is not None and prior.predicted_rotation is not None:
             a = [rotation_angle(c.rotation, np.asarray(prior.predicted_rotation, float)) for c in candidates]
             order = np.argsort(a)
@@ -314,6 +382,8 @@ def solve_check_in(
     to_camera = chosen.position - tag.position
     distance = float(np.linalg.norm(to_camera))
     view_angle = float(np.arccos(np.clip(np.dot(to_camera / distance, tag.normal), -1.0, 1.0)))
+    # e1 stays IPPE's unconstrained fit: it measures the detection, whatever prior picked the pose.
+    refined_pose = not any(chosen is c for c in candidates)
     common = dict(
         position=chosen.position,
         rotation=chosen.rotation,
@@ -342,7 +412,7 @@ def solve_check_in(
             **common,
         )
     if gravity_angles:
-        chosen_angle = gravity_angles[candidates.index(chosen)]
+        chosen_angle = 0.0 if refined_pose else gravity_angles[next(i for i, c in enumerate(candidates) if c is chosen)]
         if chosen_angle > 2.0 * tol:
             return _reject(
                 tag.id, REASON_INCONSISTENT_VIO,
