@@ -24,7 +24,10 @@ def _pair_rate(n, seed=0, duration=120.0):
 
 
 def test_per_neighbour_rate_falls_as_neighbours_grow():
-    rates = [(n, _pair_rate(n)[0]) for n in (2, 3, 5, 8, 12)]
+    from locar.sim.calibration import mac_pair_rate
+
+    rates = [(n, mac_pair_rate(n)[0]) for n in (2, 3, 5, 8, 12)]
+    assert rates[2][1] == _pair_rate(5)[0]
     values = [r for _, r in rates]
     assert all(a > b for a, b in zip(values, values[1:])), rates
     # two nodes polling each other every 100 ms: close to 20 exchanges/s per pair, minus collisions

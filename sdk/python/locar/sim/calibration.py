@@ -139,29 +139,135 @@ def uwb_error_statistics(rec: Recording, *, drop_outliers_above_m: float = 9.0) 
     return out
 
 
+def mac_pair_rate(nodes: int, *, duration_s: float = 120.0, seed: int = 0, spec=None) -> tuple[float, float]:
+    """Mean successful exchanges per second per pair, and the share of exchanges lost to collisions,
+    for ``nodes`` boards all in range of each other on a clean channel (the MAC alone)."""
+    from locar.sim.mac import COLLISION, simulate_mac
+    from locar.sim.scenario import MacSpec
+
+    spec = MacSpec() if spec is None else spec
+    k = int(duration_s / spec.ble_check_s) + 1
+    neighbours = np.ones((k, nodes, nodes), dtype=bool)
+    neighbours[:, np.arange(nodes), np.arange(nodes)] = False
+    p_fail = np.zeros((int(duration_s / 0.5) + 1, nodes, nodes))
+    ex = simulate_mac(duration_s, neighbours, p_fail, 0.5, spec, np.random.default_rng(seed))
+    pairs = nodes * (nodes - 1) / 2
+    return float(ex.ok.sum() / duration_s / pairs), float(np.mean(ex.status == COLLISION)) if ex.t.size else 0.0
+
+
+def calibration_row(rec: Recording) -> dict:
+    """The calibration figures of one recording (see :func:`main`)."""
+    vio = vio_only_errors(rec)
+    uwb = uwb_error_statistics(rec)
+    r = rec.ranges
+    mobile = rec.ids_of_kind("mobile")
+    mm = np.isin(r.initiator, mobile) & np.isin(r.responder, mobile)
+    n_mobile_pairs = len(mobile) * (len(mobile) - 1) / 2
+    duration = max(rec.duration_s, 1e-9)
+    return {
+        "vio_only_error_3d_m": {"median": float(np.median(vio)), "mean": float(vio.mean()), "p90": float(np.quantile(vio, 0.9)),
+                                "samples": int(vio.size)} if vio.size else None,
+        "uwb": {k: asdict(v) for k, v in uwb.items()},
+        "ranges": len(r),
+        "los_share": uwb["los"].count / max(uwb["all"].count, 1),
+        "mobile_pair_rate_hz": float(mm.sum() / duration / n_mobile_pairs) if n_mobile_pairs else None,
+    }
+
+
+PUBLISHED = {
+    "los": "-0.01 +- 0.15 (IDLab); median abs 0.22 (Kolakowski)",
+    "nlos_drywall": "median abs 0.35 (Kolakowski NLOS)",
+    "no_direct_path": "median abs 0.90 (Kolakowski no direct path)",
+    "nlos": "+0.94 +- 0.94, heavy-tailed (IDLab through walls)",
+}
+
+VIO_ABLATIONS: dict[str, dict] = {
+    "all terms (as configured)": {},
+    "no heading drift / heading random walk": {"yaw_drift_deg_per_min": 0.0, "yaw_random_walk_deg_per_sqrt_min": 0.0},
+    "no position noise (white, per metre, velocity bias)": {"position_random_walk_m_per_sqrt_s": 0.0, "distance_noise_fraction": 0.0,
+                                                             "velocity_bias_walk_m_per_s_per_sqrt_s": 0.0},
+    "no relocalization jumps or tracking losses": {"jump_interval_s": 0.0, "tracking_loss_interval_s": 0.0},
+    "no scale error": {"scale_error_std": 0.0},
+}
+
+
+def _print_vio_ablation(scenario, first_seed, seeds: int, duration) -> None:
+    import dataclasses
+
+    from locar.sim import simulate
+
+    base = scenario.seed if first_seed is None else first_seed
+    print(f"| {scenario.name}: VIO terms | " + " | ".join(f"seed {s}" for s in range(base, base + seeds)) + " | mean |")
+    print("|---|" + "---|" * (seeds + 1))
+    for label, changes in VIO_ABLATIONS.items():
+        variant = dataclasses.replace(scenario, vio=dataclasses.replace(scenario.vio, **changes))
+        medians = [float(np.median(vio_only_errors(simulate(variant, seed=s, duration_s=duration)))) for s in range(base, base + seeds)]
+        print(f"| {label} | " + " | ".join(f"{m:.2f}" for m in medians) + f" | {np.mean(medians):.2f} |")
+
+
 def main(argv: list[str] | None = None) -> int:
+    import time
+
     from locar.sim import load_scenario, simulate
 
     parser = argparse.ArgumentParser(prog="python -m locar.sim.calibration", description=__doc__.splitlines()[0])
-    parser.add_argument("scenario")
-    parser.add_argument("--seed", type=int, default=None)
+    parser.add_argument("scenarios", nargs="*", help="scenario files")
+    parser.add_argument("--mac", action="store_true", help="print the MAC's per-pair rate vs number of boards")
+    parser.add_argument("--vio-ablation", action="store_true",
+                        help="vio-only median with each VIO error term switched off (over --seeds seeds)")
+    parser.add_argument("--seed", type=int, default=None, help="first seed (default: each scenario's own)")
     parser.add_argument("--duration", type=float, default=None)
     parser.add_argument("--seeds", type=int, default=1, help="repeat with seeds seed..seed+N-1 and report each")
+    parser.add_argument("--table", action="store_true", help="print a Markdown table instead of JSON")
+    parser.add_argument("--uwb", action="store_true", help="print the range error by path class beside the published figures")
     args = parser.parse_args(argv)
-    scenario = load_scenario(args.scenario)
-    base = scenario.seed if args.seed is None else args.seed
-    result = {}
-    for seed in range(base, base + args.seeds):
-        rec = simulate(scenario, seed=seed, duration_s=args.duration)
-        vio = vio_only_errors(rec)
-        row = {
-            "vio_only_error_3d_m": {"median": float(np.median(vio)), "mean": float(vio.mean()), "p90": float(np.quantile(vio, 0.9)),
-                                    "samples": int(vio.size)} if vio.size else None,
-            "uwb": {k: asdict(v) for k, v in uwb_error_statistics(rec).items()},
-            "ranges": len(rec.ranges),
-        }
-        result[str(seed)] = row
-    print(json.dumps(result, indent=1))
+    if args.mac:
+        print("| boards in range | exchanges/s per pair | collisions |")
+        print("|---|---|---|")
+        for n in (2, 3, 5, 8, 10, 12, 15, 20):
+            rate, coll = mac_pair_rate(n)
+            print(f"| {n} | {rate:.2f} | {100 * coll:.1f} % |")
+    if args.vio_ablation:
+        for path in args.scenarios:
+            _print_vio_ablation(load_scenario(path), args.seed, args.seeds, args.duration)
+        return 0
+    result: dict = {}
+    for path in args.scenarios:
+        scenario = load_scenario(path)
+        base = scenario.seed if args.seed is None else args.seed
+        for seed in range(base, base + args.seeds):
+            started = time.perf_counter()
+            rec = simulate(scenario, seed=seed, duration_s=args.duration)
+            elapsed = time.perf_counter() - started
+            row = calibration_row(rec)
+            row["simulate_s"] = elapsed
+            result[f"{scenario.name}@{seed}"] = row
+    if not result:
+        return 0
+    if args.uwb:
+        for key, row in result.items():
+            print(f"| {key}: path class | ranges | mean m | std m | median m | median abs m | p90 abs m | published |")
+            print("|---|---|---|---|---|---|---|---|")
+            for cls, st in row["uwb"].items():
+                if cls == "outliers":
+                    print(f"| gross outliers (> 9 m) | {st['count']} | | | | | | rare, tens of metres |")
+                    continue
+                print(f"| {cls} | {st['count']} | {st['mean']:+.3f} | {st['std']:.3f} | {st['median']:+.3f} | {st['median_abs']:.3f} | "
+                      f"{st['p90_abs']:.3f} | {PUBLISHED.get(cls, '')} |")
+        return 0
+    if not args.table:
+        print(json.dumps(result, indent=1))
+        return 0
+    print("| scenario@seed | simulate s | vio-only median m | ranges | LOS share | LOS err m | NLOS err m | "
+          "no-direct-path median abs m | mobile pair rate Hz |")
+    print("|---|---|---|---|---|---|---|---|---|")
+    for key, row in result.items():
+        u = row["uwb"]
+        vio = row["vio_only_error_3d_m"]
+        rate = row["mobile_pair_rate_hz"]
+        print(f"| {key} | {row['simulate_s']:.1f} | {vio['median']:.2f} | {row['ranges']} | {row['los_share']:.2f} | "
+              f"{u['los']['mean']:+.2f} +- {u['los']['std']:.2f} | {u['nlos']['mean']:+.2f} +- {u['nlos']['std']:.2f} | "
+              f"{u['no_direct_path']['median_abs']:.2f} | {'-' if rate is None else f'{rate:.2f}'} |")
     return 0
 
 

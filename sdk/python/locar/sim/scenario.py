@@ -40,13 +40,13 @@ def _spec(
 class BuildingSpec:
     """The simulated office building (world frame: x across ``width_m``, z across ``depth_m``, +y up)."""
 
-    floors: int = _spec(3, lo=1, hi=20, required=True)
-    floor_height_m: float = _spec(4.0, lo=2.5, hi=10.0, required=True)
-    width_m: float = _spec(30.0, lo=12.0, hi=200.0, required=True)
-    depth_m: float = _spec(31.0, lo=12.0, hi=200.0, required=True)
+    floors: int = _spec(3, lo=1, hi=20, required=True, doc="number of floors, concrete slabs between them")
+    floor_height_m: float = _spec(4.0, lo=2.5, hi=10.0, required=True, doc="slab to slab")
+    width_m: float = _spec(30.0, lo=12.0, hi=200.0, required=True, doc="extent along x")
+    depth_m: float = _spec(31.0, lo=12.0, hi=200.0, required=True, doc="extent along z")
     layout: str = _spec("office", choices=("office", "open"), doc="office: corridor + rooms; open: open plan")
-    corridor_width_m: float = _spec(2.4, lo=1.5, hi=6.0)
-    room_width_m: float = _spec(6.0, lo=3.0, hi=20.0)
+    corridor_width_m: float = _spec(2.4, lo=1.5, hi=6.0, doc="the corridor along x through the middle")
+    room_width_m: float = _spec(6.0, lo=3.0, hi=20.0, doc="nominal width of a room column (+-15 %)")
     concrete_wall_fraction: float = _spec(0.15, lo=0.0, hi=1.0, doc="share of interior walls in concrete")
     layout_seed: int = _spec(7, lo=0, doc="seed of the floor plan (the plan stays fixed across run seeds)")
 
@@ -55,16 +55,16 @@ class BuildingSpec:
 class UsersSpec:
     """Mobile users carrying a phone (VIO) and a UWB board."""
 
-    count: int = _spec(5, lo=0, hi=200, required=True)
-    pattern: str = _spec("random", choices=("random", "pairs", "fast"), required=True)
+    count: int = _spec(5, lo=0, hi=200, required=True, doc="mobile users (VIO + UWB), ids u1..")
+    pattern: str = _spec("random", choices=("random", "pairs", "fast"), required=True, doc="mobility pattern (see Walkers)")
     floors_used: int = _spec(0, lo=0, hi=20, doc="users stay on the lowest N floors; 0 = all floors")
     floor_change_probability: float = _spec(0.3, lo=0.0, hi=1.0, doc="chance a new destination is on another floor")
-    speed_min_mps: float = _spec(1.0, lo=0.1, hi=5.0)
-    speed_max_mps: float = _spec(1.5, lo=0.1, hi=5.0)
+    speed_min_mps: float = _spec(1.0, lo=0.1, hi=5.0, doc="walking speed, drawn per leg")
+    speed_max_mps: float = _spec(1.5, lo=0.1, hi=5.0, doc="(fast pattern: times 1.6)")
     pause_probability: float = _spec(0.35, lo=0.0, hi=1.0, doc="chance of a long pause at a destination")
-    pause_min_s: float = _spec(5.0, lo=0.0, hi=600.0)
-    pause_max_s: float = _spec(30.0, lo=0.0, hi=600.0)
-    device_height_m: float = _spec(1.3, lo=0.3, hi=2.5)
+    pause_min_s: float = _spec(5.0, lo=0.0, hi=600.0, doc="long pause length, uniform")
+    pause_max_s: float = _spec(30.0, lo=0.0, hi=600.0, doc="(otherwise a 0-2 s stop)")
+    device_height_m: float = _spec(1.3, lo=0.3, hi=2.5, doc="hand-held device above the floor")
     pair_gap_m: float = _spec(1.5, lo=0.3, hi=5.0, doc="'pairs': distance along the path behind the leader")
 
 
@@ -72,9 +72,9 @@ class UsersSpec:
 class StaticTagsSpec:
     """UWB tags left at unknown positions (targets with zero motion, no VIO)."""
 
-    count: int = _spec(0, lo=0, hi=200, required=True)
-    height_min_m: float = _spec(0.7, lo=0.0, hi=3.0)
-    height_max_m: float = _spec(1.8, lo=0.0, hi=3.0)
+    count: int = _spec(0, lo=0, hi=200, required=True, doc="static tags at unknown positions, ids t1..")
+    height_min_m: float = _spec(0.7, lo=0.0, hi=3.0, doc="tag height above its floor, uniform")
+    height_max_m: float = _spec(1.8, lo=0.0, hi=3.0, doc="")
     floors_used: int = _spec(0, lo=0, hi=20, doc="tags on the lowest N floors; 0 = same floors as the users")
 
 
@@ -82,28 +82,28 @@ class StaticTagsSpec:
 class BeaconsSpec:
     """Fixed beacons at known positions, used by the oracle baseline only."""
 
-    count: int = _spec(9, lo=0, hi=200, required=True)
-    height_m: float = _spec(2.4, lo=0.0, hi=5.0)
+    count: int = _spec(9, lo=0, hi=200, required=True, doc="beacons at known positions, ids b1.., spread over the used floors")
+    height_m: float = _spec(2.4, lo=0.0, hi=5.0, doc="beacon height above its floor")
 
 
 @dataclass(frozen=True)
 class VioSpec:
     """VIO error model (see docs/simulator.md for what each term does and how it was calibrated)."""
 
-    scale_error_std: float = _spec(0.01, lo=0.0, hi=0.2, required=True)
-    yaw_drift_deg_per_min: float = _spec(0.5, lo=0.0, hi=30.0, required=True)
+    scale_error_std: float = _spec(0.01, lo=0.0, hi=0.2, required=True, doc="per-user scale error, std")
+    yaw_drift_deg_per_min: float = _spec(0.5, lo=0.0, hi=30.0, required=True, doc="per-user heading drift rate (x U(0.5, 1.5), random sign)")
     jump_interval_s: float = _spec(300.0, lo=0.0, required=True, doc="mean time between relocalization jumps; 0 = none")
-    rate_hz: float = _spec(60.0, lo=1.0, hi=200.0)
-    yaw_random_walk_deg_per_sqrt_min: float = _spec(0.3, lo=0.0, hi=30.0)
+    rate_hz: float = _spec(60.0, lo=1.0, hi=200.0, doc="VIO output rate (also the simulation grid)")
+    yaw_random_walk_deg_per_sqrt_min: float = _spec(0.3, lo=0.0, hi=30.0, doc="heading random walk")
     position_random_walk_m_per_sqrt_s: float = _spec(0.004, lo=0.0, hi=1.0, doc="white velocity error")
     velocity_bias_walk_m_per_s_per_sqrt_s: float = _spec(0.0003, lo=0.0, hi=0.1, doc="slowly varying velocity bias")
     distance_noise_fraction: float = _spec(0.01, lo=0.0, hi=0.5, doc="random walk per sqrt metre walked (m/sqrt(m))")
     vertical_error_factor: float = _spec(0.3, lo=0.0, hi=1.0, doc="vertical drift relative to horizontal")
-    jump_min_m: float = _spec(0.2, lo=0.0, hi=20.0)
-    jump_max_m: float = _spec(1.0, lo=0.0, hi=20.0)
+    jump_min_m: float = _spec(0.2, lo=0.0, hi=20.0, doc="relocalization jump size, uniform")
+    jump_max_m: float = _spec(1.0, lo=0.0, hi=20.0, doc="")
     tracking_loss_interval_s: float = _spec(240.0, lo=0.0, doc="mean time between tracking losses; 0 = none")
-    tracking_loss_min_s: float = _spec(0.5, lo=0.0, hi=60.0)
-    tracking_loss_max_s: float = _spec(3.0, lo=0.0, hi=60.0)
+    tracking_loss_min_s: float = _spec(0.5, lo=0.0, hi=60.0, doc="tracking loss length, uniform")
+    tracking_loss_max_s: float = _spec(3.0, lo=0.0, hi=60.0, doc="")
     tracking_loss_error_m_per_s: float = _spec(0.15, lo=0.0, hi=5.0, doc="position error per second of loss")
     frame_offset_m: float = _spec(20.0, lo=0.0, hi=1e4, doc="extent of the random VIO origin")
 
@@ -113,23 +113,23 @@ class UwbSpec:
     """UWB ranging error model (DS-TWR)."""
 
     sigma_m: float = _spec(0.10, lo=0.0, hi=5.0, required=True, doc="LOS noise at short range")
-    nlos_bias_scale: float = _spec(1.0, lo=0.0, hi=10.0, required=True)
-    max_range_m: float = _spec(30.0, lo=1.0, hi=500.0, lo_open=True, required=True)
-    outlier_rate: float = _spec(0.005, lo=0.0, hi=1.0, required=True)
-    sigma_growth_per_10m: float = _spec(1.0, lo=0.0, hi=10.0, doc="LOS sigma grows by this fraction per 10 m")
+    nlos_bias_scale: float = _spec(1.0, lo=0.0, hi=10.0, required=True, doc="multiplies every NLOS bias")
+    max_range_m: float = _spec(30.0, lo=1.0, hi=500.0, lo_open=True, required=True, doc="LOS range limit (link budget edge); NLOS links reach less")
+    outlier_rate: float = _spec(0.005, lo=0.0, hi=1.0, required=True, doc="share of gross outliers")
+    sigma_growth_per_10m: float = _spec(0.7, lo=0.0, hi=10.0, doc="LOS sigma grows by this fraction per 10 m")
     noise_correlation: float = _spec(0.5, lo=0.0, hi=1.0, doc="share of noise variance that is slowly varying")
     noise_correlation_time_s: float = _spec(3.0, lo=0.01, hi=600.0)
     nlos_sigma_factor: float = _spec(1.5, lo=1.0, hi=20.0, doc="noise multiplier when the path is obstructed")
     drywall_bias_m: float = _spec(0.15, lo=0.0, hi=10.0, doc="mean positive bias per drywall wall")
     concrete_bias_m: float = _spec(1.0, lo=0.0, hi=10.0, doc="mean positive bias per concrete wall")
     slab_bias_m: float = _spec(1.2, lo=0.0, hi=10.0, doc="mean positive bias per floor slab")
-    drywall_loss_db: float = _spec(2.0, lo=0.0, hi=60.0)
-    concrete_loss_db: float = _spec(7.0, lo=0.0, hi=60.0)
-    slab_loss_db: float = _spec(9.0, lo=0.0, hi=60.0)
+    drywall_loss_db: float = _spec(2.0, lo=0.0, hi=60.0, doc="attenuation per wall / slab (UWB link budget and BLE RSSI)")
+    concrete_loss_db: float = _spec(7.0, lo=0.0, hi=60.0, doc="")
+    slab_loss_db: float = _spec(9.0, lo=0.0, hi=60.0, doc="")
     drop_base: float = _spec(0.03, lo=0.0, hi=1.0, doc="failure probability of an unobstructed exchange")
     drop_width_db: float = _spec(3.0, lo=0.1, hi=30.0, doc="softness of the link-budget edge")
-    outlier_min_m: float = _spec(10.0, lo=0.0, hi=1000.0)
-    outlier_max_m: float = _spec(80.0, lo=0.0, hi=1000.0)
+    outlier_min_m: float = _spec(10.0, lo=0.0, hi=1000.0, doc="an outlier reads true + U(min, max)")
+    outlier_max_m: float = _spec(80.0, lo=0.0, hi=1000.0, doc="")
     antenna_delay_mean_m: float = _spec(0.0, lo=-2.0, hi=2.0, doc="per-node antenna-delay bias, mean")
     antenna_delay_std_m: float = _spec(0.0, lo=0.0, hi=2.0, doc="per-node antenna-delay bias, spread")
 
@@ -141,35 +141,35 @@ class MacSpec:
     period_ms: float = _spec(100.0, lo=5.0, hi=10000.0, doc="T_UWB: one exchange started per period")
     exchange_ms: float = _spec(4.0, lo=0.5, hi=50.0, doc="air time of poll/response/final")
     backoff_mean_ms: float = _spec(20.0, lo=0.0, hi=10000.0, doc="exponential part of the backoff (T_UWB/5)")
-    backoff_offset_ms: float = _spec(10.0, lo=0.0, hi=10000.0)
+    backoff_offset_ms: float = _spec(10.0, lo=0.0, hi=10000.0, doc="constant part of the backoff")
     clock_ppm: float = _spec(20.0, lo=0.0, hi=1000.0, doc="spread of the boards' period error")
-    ble_rssi_threshold_dbm: float = _spec(-86.0, lo=-130.0, hi=0.0)
-    ble_rssi_at_1m_dbm: float = _spec(-59.0, lo=-100.0, hi=0.0)
-    ble_path_loss_exponent: float = _spec(2.0, lo=1.0, hi=6.0)
-    ble_shadowing_db: float = _spec(4.0, lo=0.0, hi=30.0)
-    ble_advertising_ms: float = _spec(200.0, lo=10.0, hi=10000.0)
-    ble_eviction_s: float = _spec(9.0, lo=0.1, hi=600.0)
-    ble_check_s: float = _spec(1.0, lo=0.05, hi=60.0)
-    max_neighbours: int = _spec(12, lo=1, hi=1000)
+    ble_rssi_threshold_dbm: float = _spec(-86.0, lo=-130.0, hi=0.0, doc="advertisements weaker than this are ignored")
+    ble_rssi_at_1m_dbm: float = _spec(-59.0, lo=-100.0, hi=0.0, doc="BLE path-loss model")
+    ble_path_loss_exponent: float = _spec(2.0, lo=1.0, hi=6.0, doc="")
+    ble_shadowing_db: float = _spec(4.0, lo=0.0, hi=30.0, doc="per-advertisement Gaussian shadowing")
+    ble_advertising_ms: float = _spec(200.0, lo=10.0, hi=10000.0, doc="T_BLE")
+    ble_eviction_s: float = _spec(9.0, lo=0.1, hi=600.0, doc="a neighbour not heard this long is dropped")
+    ble_check_s: float = _spec(1.0, lo=0.05, hi=60.0, doc="how often the list is updated")
+    max_neighbours: int = _spec(12, lo=1, hi=1000, doc="list size (strongest RSSI kept)")
 
 
 @dataclass(frozen=True)
 class NetworkSpec:
     """Network between devices, applied by the evaluation's replay (see :class:`locar.sim.NetworkModel`)."""
 
-    latency_ms: float = _spec(100.0, lo=0.0, hi=60000.0, required=True)
-    jitter_ms: float = _spec(30.0, lo=0.0, hi=60000.0, required=True)
-    drop_rate: float = _spec(0.02, lo=0.0, hi=1.0, required=True)
-    vio_rate_hz: float = _spec(10.0, lo=0.1, hi=200.0)
+    latency_ms: float = _spec(100.0, lo=0.0, hi=60000.0, required=True, doc="mean one-way delay (gamma distributed)")
+    jitter_ms: float = _spec(30.0, lo=0.0, hi=60000.0, required=True, doc="std of the delay")
+    drop_rate: float = _spec(0.02, lo=0.0, hi=1.0, required=True, doc="share of messages lost")
+    vio_rate_hz: float = _spec(10.0, lo=0.1, hi=200.0, doc="rate of shared VIO poses")
 
 
 @dataclass(frozen=True)
 class Scenario:
     """A whole simulated experiment (design.md 6.1). Build with :func:`load_scenario` or :meth:`from_dict`."""
 
-    name: str = _spec(required=True)
-    seed: int = _spec(required=True, lo=0)
-    duration_s: float = _spec(required=True, lo=0.0, lo_open=True, hi=86400.0)
+    name: str = _spec(required=True, doc="scenario name (recordings are named after it)")
+    seed: int = _spec(required=True, lo=0, doc="default random seed (`--seed` overrides)")
+    duration_s: float = _spec(required=True, lo=0.0, lo_open=True, hi=86400.0, doc="simulated seconds")
     building: BuildingSpec = field(default_factory=BuildingSpec)
     users: UsersSpec = field(default_factory=UsersSpec)
     static_tags: StaticTagsSpec = field(default_factory=StaticTagsSpec)
@@ -178,7 +178,7 @@ class Scenario:
     uwb: UwbSpec = field(default_factory=UwbSpec)
     mac: MacSpec = field(default_factory=MacSpec)
     network: NetworkSpec = field(default_factory=NetworkSpec)
-    description: str = _spec("")
+    description: str = _spec("", doc="free text")
 
     @staticmethod
     def from_dict(data: dict, *, source: str | Path | None = None, require: bool = True) -> "Scenario":
@@ -315,3 +315,29 @@ def load_scenario(path: str | Path) -> Scenario:
     except tomllib.TOMLDecodeError as err:
         raise ScenarioError("<toml>", f"not valid TOML: {err}", source=path) from err
     return Scenario.from_dict(data, source=path, require=True)
+
+
+def scenario_keys_markdown() -> str:
+    """A Markdown table of every scenario key: dotted name, type, default, bounds, required, meaning.
+    docs/simulator.md embeds it (a test keeps the two in step)."""
+    rows = ["| key | type | default | allowed | meaning |", "|---|---|---|---|---|"]
+
+    def describe(cls: type, prefix: str) -> None:
+        for f in dataclasses.fields(cls):
+            if f.name in _SECTIONS and cls is Scenario:
+                describe(_SECTIONS[f.name], f"{f.name}.")
+                continue
+            meta = f.metadata
+            default = "" if f.default is dataclasses.MISSING else repr(f.default).replace("'", '"')
+            allowed = []
+            if meta.get("choices"):
+                allowed.append(" / ".join(f'"{c}"' for c in meta["choices"]))
+            if meta.get("lo") is not None:
+                allowed.append(f"{'>' if meta.get('lo_open') else '>='} {meta['lo']:g}")
+            if meta.get("hi") is not None:
+                allowed.append(f"<= {meta['hi']:g}")
+            req = " **(required)**" if meta.get("required") else ""
+            rows.append(f"| `{prefix}{f.name}`{req} | {f.type} | {default} | {', '.join(allowed)} | {meta.get('doc', '')} |")
+
+    describe(Scenario, "")
+    return "\n".join(rows)

@@ -62,14 +62,23 @@ def simulate(scenario: Scenario, *, seed: int | None = None, duration_s: float |
 
 
 def _interp_rows(t_grid: np.ndarray, values: np.ndarray, t: np.ndarray) -> np.ndarray:
-    """Linear interpolation of (N, T, 3) values on a regular grid at times t (M,) for nodes idx: returns
-    a function-like helper's core (N, M, 3)."""
+    """Linear interpolation of every node's (N, T, 3) grid values at times t (M,): (N, M, 3)."""
     dt = t_grid[1] - t_grid[0] if t_grid.size > 1 else 1.0
     x = np.clip((t - t_grid[0]) / dt, 0.0, t_grid.size - 1)
     i0 = np.minimum(np.floor(x).astype(np.int64), t_grid.size - 1)
     i1 = np.minimum(i0 + 1, t_grid.size - 1)
     f = (x - i0)[None, :, None]
     return values[:, i0] * (1.0 - f) + values[:, i1] * f
+
+
+def _interp_nodes(t_grid: np.ndarray, values: np.ndarray, node: np.ndarray, t: np.ndarray) -> np.ndarray:
+    """Positions (M, 3) of node ``node[k]`` at time ``t[k]``, linear between grid samples of (N, T, 3)."""
+    dt = t_grid[1] - t_grid[0] if t_grid.size > 1 else 1.0
+    x = np.clip((t - t_grid[0]) / dt, 0.0, t_grid.size - 1)
+    i0 = np.minimum(np.floor(x).astype(np.int64), t_grid.size - 1)
+    i1 = np.minimum(i0 + 1, t_grid.size - 1)
+    f = (x - i0)[:, None]
+    return values[node, i0] * (1.0 - f) + values[node, i1] * f
 
 
 def simulate_detailed(scenario: Scenario, *, seed: int | None = None, duration_s: float | None = None) -> SimulationDetail:
@@ -156,10 +165,8 @@ def simulate_detailed(scenario: Scenario, *, seed: int | None = None, duration_s
     res = exchanges.responder[ok]
     keep_t = t_rep <= duration
     t_rep, ini, res = t_rep[keep_t], ini[keep_t], res[keep_t]
-    pos_at = _interp_rows(t, world_pos, t_rep)  # (N, M, 3)
-    m = np.arange(t_rep.size)
-    p_i = pos_at[ini, m]
-    p_j = pos_at[res, m]
+    p_i = _interp_nodes(t, world_pos, ini, t_rep)
+    p_j = _interp_nodes(t, world_pos, res, t_rep)
     rc = building.crossings(p_i, p_j)
     true_d = np.linalg.norm(p_i - p_j, axis=1)
     antenna = np.zeros(n)
