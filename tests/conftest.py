@@ -14,6 +14,20 @@ import pytest
 from locar.transport.mosquitto import MosquittoBroker, find_mosquitto
 
 
+def pytest_addoption(parser):
+    parser.addoption("--hardware", action="store_true", default=False,
+                     help="also run tests that need a real MDEK1001 board (see docs/driver.md)")
+
+
+def pytest_collection_modifyitems(config, items):
+    if config.getoption("--hardware"):
+        return
+    skip = pytest.mark.skip(reason="needs a real MDEK1001 board: run pytest with --hardware (docs/driver.md)")
+    for item in items:
+        if "hardware" in item.keywords:
+            item.add_marker(skip)
+
+
 @pytest.fixture
 def make_mosquitto_broker(tmp_path):
     if find_mosquitto() is None:

@@ -1,0 +1,369 @@
+"""Serial backend for the LocAR firmware: AT commands with checked replies, reports in every format.
+
+One reader thread owns the port (:class:`~locar.driver.port.PortLink`): it feeds every byte to the
+pure :class:`~locar.driver.framing.FrameDecoder`, turns range reports into :class:`RangeReading` s on
+the host clock (:class:`~locar.driver.clock.BoardClock`), hands reply lines to the command waiting for
+them, and reconnects by itself when the port goes away (unplug, pty closed).
+
+A board reboot is noticed two ways: the boot banner, or board timestamps jumping back (a banner
+lost while the cable was out). Either way the board clock re-synchronises, a ``board_reboot``
+:class:`NeighbourEvent` is emitted, and (``resume_after_reboot``) the radios this link started are
+started again, so the stream continues; settings live in the board's flash and survive by themselves.
+
+Each board reports both ends of its exchanges (``initiator`` True when it polled); node ids are the
+boards' 16-bit ids as :func:`~locar.driver.base.board_node_id` strings (``"0x0002"``).
+"""
+
+from __future__ import annotations
+
+import logging
+import queue
+import threading
+import time
+from dataclasses import dataclass
+from typing import Any, Callable
+
+from locar.driver.base import NeighbourEvent, RangeReading, board_node_id
+from locar.driver.clock import BoardClock
+from locar.driver.framing import BootReport, DropReport, ErrorReport, FrameDecoder, RangeReport, ReplyLine
+from locar.driver.port import DEFAULT_BAUDRATE, PortLink
+from locar.errors import CommandError, DeviceError, LocarInputError
+
+log = logging.getLogger(__name__)
+
+FORMATS = {"text": 0, "json": 1, "binary": 2}
+TWR_MODES = {"ss": 0, "ds": 1}
+BOOT_MODES = {"off": 0, "ble": 1, "ble+uwb": 2}
+RSSI_UNKNOWN = -128  # the firmware's "no advertisement heard yet"
+
+
+@dataclass(frozen=True)
+class NeighbourInfo:
+    """One row of ``AT+NEIGHBORS``: ``range_m`` None before the first range, ``age_ms`` since the
+    neighbour's last advertisement."""
+
+    node: str
+    address: int
+    rssi_dbm: int
+    range_m: float | None
+    age_ms: int
+    wants_ranging: bool
+    ranges_ok: int
+    ranges_failed: int
+
+
+def _number(text: str):
+    try:
+        return int(text)
+    except ValueError:
+        try:
+            return float(text)
+        except ValueError:
+            return text
+
+
+def _check_int(name: str, value, low: int, high: int) -> int:
+    if isinstance(value, bool) or not isinstance(value, int) or not low <= value <= high:
+        raise LocarInputError(name, f"expected an integer in {low}..{high}, got {value!r}")
+    return value
+
+
+def _choice(name: str, value, table: dict[str, int]) -> int:
+    if isinstance(value, str) and value.lower() in table:
+        return table[value.lower()]
+    if isinstance(value, int) and not isinstance(value, bool) and value in table.values():
+        return value
+    raise LocarInputError(name, f"expected one of {', '.join(table)} (or {sorted(table.values())}), got {value!r}")
+
+
+class SerialLink(PortLink):
+    """Ranges from one board running the LocAR firmware, over its USB serial port.
+
+    ``port``: a device path (``/dev/ttyACM0``, a pty, a stable ``/dev/serial/by-id/...`` link).
+    ``probe``: on :meth:`open`, ask ``AT+ID`` so the link knows the board's id before any range
+    (raises :class:`CommandError`/:class:`DeviceError` when nothing answers like a LocAR board).
+    """
+
+    def __init__(
+        self,
+        port: str,
+        *,
+        baudrate: int = DEFAULT_BAUDRATE,
+        serial_factory: Callable[[str, int], Any] | None = None,
+        clock: Callable[[], float] = time.time,
+        command_timeout_s: float = 2.0,
+        reconnect_interval_s: float = 0.25,
+        resume_after_reboot: bool = True,
+        probe: bool = True,
+        queue_size: int = 10_000,
+    ) -> None:
+        super().__init__(port, baudrate=baudrate, serial_factory=serial_factory, clock=clock,
+                         reconnect_interval_s=reconnect_interval_s, queue_size=queue_size)
+        self.command_timeout_s = command_timeout_s
+        self.resume_after_reboot = resume_after_reboot
+        self._probe = probe
+        self.decoder = FrameDecoder()
+        self.board_clock = BoardClock()
+        self.board_id: int | None = None
+        self.board_errors: list[ErrorReport] = []
+        self.reboots = 0
+        self.last_boot: BootReport | None = None
+        self._replies: "queue.Queue[ReplyLine]" = queue.Queue()
+        self._command_lock = threading.Lock()
+        self._radios: dict[str, bool] = {}  # what this link started: re-applied after a reboot
+        self._seen_board_time = False
+
+    # -- lifecycle ---------------------------------------------------------------------------------
+    def open(self, timeout_s: float = 5.0) -> None:
+        first = self._thread is None
+        super().open(timeout_s)
+        if first and self._probe:
+            try:
+                self.get_id()
+            except DeviceError:
+                self.close()
+                raise
+
+    # -- the reader thread -------------------------------------------------------------------------
+    def _on_connect(self) -> None:
+        # bytes of a line cut by the unplug must not glue onto the first line after it
+        self.decoder.reset()
+
+    def _on_bytes(self, data: bytes) -> None:
+        for item in self.decoder.feed(data):
+            if isinstance(item, RangeReport):
+                self._on_range(item)
+            elif isinstance(item, ReplyLine):
+                self._replies.put(item)
+            elif isinstance(item, BootReport):
+                self._on_boot(item)
+            elif isinstance(item, DropReport):
+                self._emit(NeighbourEvent(self._clock(), "dropped", board_node_id(item.peer), item.reason))
+            elif isinstance(item, ErrorReport):
+                log.warning("board %s reports error %d: %s", self.node_id, item.code, item.text)
+                self.board_errors = (self.board_errors + [item])[-100:]
+
+    def _set_board(self, board: int) -> None:
+        if board != self.board_id and 0 < board < 0xFFFF:
+            self.board_id = board
+            self.node_id = board_node_id(board)
+
+    def _on_range(self, report: RangeReport) -> None:
+        now = self._clock()
+        self._set_board(report.board)
+        board_s = report.t_ms / 1000.0
+        if self.board_clock.observe(board_s, now):
+            self._rebooted(f"board time went back to {board_s:.3f} s")
+        self._seen_board_time = True
+        me, peer = self.node_id, board_node_id(report.peer)
+        initiator, responder = (me, peer) if report.initiator else (peer, me)
+        self._emit(
+            RangeReading(
+                host_time_s=self.board_clock.to_host(board_s),
+                initiator=initiator,
+                responder=responder,
+                distance_m=report.range_m,
+                board_time_s=board_s,
+                rssi_dbm=None if report.rssi_dbm == RSSI_UNKNOWN else float(report.rssi_dbm),
+            )
+        )
+
+    def _on_boot(self, boot: BootReport) -> None:
+        self.last_boot = boot
+        self._set_board(boot.board)
+        if self._seen_board_time:
+            self.board_clock.reset()
+            self.board_clock.reboots += 1
+            self._rebooted(f"boot banner ({boot.reset_reason}, settings {boot.settings})")
+        self.board_clock.observe(boot.t_ms / 1000.0, self._clock())
+        self._seen_board_time = True
+
+    def _rebooted(self, why: str) -> None:
+        self.reboots += 1
+        log.info("board %s rebooted: %s", self.node_id, why)
+        self._emit(NeighbourEvent(self._clock(), "board_reboot", self.node_id, why))
+        if self.resume_after_reboot and any(self._radios.values()):
+            # commands wait for replies that this very thread reads: send them from another one
+            threading.Thread(target=self._resume, name=f"resume-{self.port}", daemon=True).start()
+
+    def _resume(self) -> None:
+        try:
+            if self._radios.get("uwb"):
+                self.command("AT+STARTUWB")
+            elif self._radios.get("ble"):
+                self.command("AT+STARTBLE")
+        except DeviceError as err:
+            log.warning("could not restart the radios of %s after its reboot: %s", self.node_id, err)
+
+    # -- commands ------------------------------------------------------------------------------------
+    def command(self, line: str, *, timeout_s: float | None = None) -> list[str]:
+        """Send one AT command line; return its reply lines without the final ``OK``.
+
+        Raises :class:`CommandError` with the board's error text on an ``ERROR`` reply or when no
+        complete reply arrives within ``timeout_s`` (default ``command_timeout_s``), and
+        :class:`DeviceError` when the port stays disconnected that long.
+        """
+        if "\r" in line or "\n" in line or not line.isprintable():
+            raise LocarInputError("line", f"one printable command line without line breaks, got {line!r}")
+        timeout = self.command_timeout_s if timeout_s is None else timeout_s
+        deadline = time.monotonic() + timeout
+        with self._command_lock:
+            if not self.wait_connected(timeout):
+                raise DeviceError(f"serial port {self.port!r} is not connected; cannot send {line!r}")
+            while True:  # replies that arrived after an earlier command timed out
+                try:
+                    self._replies.get_nowait()
+                except queue.Empty:
+                    break
+            self.write(f"{line}\r\n".encode("ascii"))
+            lines: list[str] = []
+            while True:
+                left = deadline - time.monotonic()
+                try:
+                    reply = self._replies.get(timeout=max(left, 0.0)) if left > 0 else self._replies.get_nowait()
+                except queue.Empty:
+                    got = f" (got {' | '.join(lines)})" if lines else ""
+                    raise CommandError(line, f"no complete reply within {timeout:g} s{got}") from None
+                if reply.text == "OK":
+                    return lines
+                if reply.is_error:
+                    raise CommandError(line, reply.text)
+                lines.append(reply.text)
+
+    def _value(self, line: str, name: str) -> str:
+        prefix = f"+{name}:"
+        for text in self.command(line):
+            if text.startswith(prefix):
+                return text[len(prefix) :]
+        raise CommandError(line, f"reply lacks a {prefix} line")
+
+    # -- typed settings (validated before they are sent; persisted in the board's flash) --------------
+    def get_id(self) -> int:
+        board = int(self._value("AT+ID", "ID"))
+        self._set_board(board)
+        return board
+
+    def set_id(self, node: int) -> None:
+        self.command(f"AT+ID {_check_int('id', node, 1, 0xFFFE)}")
+        self._set_board(node)
+
+    def set_rate(self, rate_ms: int | str) -> None:
+        """``rate_ms``: ranging period T_UWB in ms (10..10000), 0 = listen only, or ``"auto"``."""
+        if isinstance(rate_ms, str) and rate_ms.lower() == "auto":
+            self.command("AT+RATE AUTO")
+            return
+        value = _check_int("rate_ms", rate_ms, 0, 10000)
+        if 0 < value < 10:
+            raise LocarInputError("rate_ms", f"0 (listen only) or 10..10000 ms, got {value}")
+        self.command(f"AT+RATE {value}")
+
+    def set_format(self, fmt: str | int) -> None:
+        """``"text"``, ``"json"`` or ``"binary"``; this link decodes all three."""
+        self.command(f"AT+FORMAT {_choice('format', fmt, FORMATS)}")
+
+    def set_timeout(self, timeout_ms: int) -> None:
+        """Neighbour eviction timeout."""
+        self.command(f"AT+TIMEOUT {_check_int('timeout_ms', timeout_ms, 1000, 60000)}")
+
+    def set_channel(self, channel: int) -> None:
+        if channel not in (1, 2, 3, 4, 5, 7):
+            raise LocarInputError("channel", f"a DW1000 channel 1, 2, 3, 4, 5 or 7, got {channel!r}")
+        self.command(f"AT+CHANNEL {channel}")
+
+    def set_twr_mode(self, mode: str | int) -> None:
+        self.command(f"AT+TWRMODE {_choice('twr_mode', mode, TWR_MODES)}")
+
+    def set_stream_mode(self, updated_only: bool) -> None:
+        self.command(f"AT+STREAMMODE {1 if updated_only else 0}")
+
+    def set_boot_mode(self, mode: str | int) -> None:
+        self.command(f"AT+BOOTMODE {_choice('boot_mode', mode, BOOT_MODES)}")
+
+    def set_panid(self, panid: int) -> None:
+        self.command(f"AT+PANID {_check_int('panid', panid, 0, 0xFFFE)}")
+
+    def set_tx_power(self, boosted: bool) -> None:
+        self.command(f"AT+TXPOWER {1 if boosted else 0}")
+
+    def calibrate(self, antenna_delay: int) -> None:
+        """Antenna delay in DW1000 time units (about 15.65 ps), applied to TX and RX each."""
+        self.command(f"AT+CALIBRATE {_check_int('antenna_delay', antenna_delay, 0, 65535)}")
+
+    def configure(self, **settings) -> None:
+        """Apply several settings by name: ``id``, ``rate_ms``, ``format``, ``timeout_ms``,
+        ``channel``, ``twr_mode``, ``stream_updated_only``, ``boot_mode``, ``panid``,
+        ``antenna_delay``. Unknown names are refused before anything is sent."""
+        setters = {
+            "id": self.set_id, "rate_ms": self.set_rate, "format": self.set_format,
+            "timeout_ms": self.set_timeout, "channel": self.set_channel, "twr_mode": self.set_twr_mode,
+            "stream_updated_only": self.set_stream_mode, "boot_mode": self.set_boot_mode,
+            "panid": self.set_panid, "antenna_delay": self.calibrate, "tx_boosted": self.set_tx_power,
+        }
+        unknown = sorted(set(settings) - set(setters))
+        if unknown:
+            raise LocarInputError(unknown[0], f"unknown board setting (known: {', '.join(sorted(setters))})")
+        for name, value in settings.items():
+            setters[name](value)
+
+    # -- radios ------------------------------------------------------------------------------------
+    def start_uwb(self) -> None:
+        """Start BLE discovery and UWB ranging (the board polls its neighbours every T_UWB)."""
+        self.command("AT+STARTUWB")
+        self._radios.update(uwb=True, ble=True)
+
+    def stop_uwb(self) -> None:
+        self.command("AT+STOPUWB")
+        self._radios["uwb"] = False
+
+    def start_ble(self) -> None:
+        self.command("AT+STARTBLE")
+        self._radios["ble"] = True
+
+    def stop_ble(self) -> None:
+        self.command("AT+STOPBLE")
+        self._radios.update(uwb=False, ble=False)
+
+    def reboot(self) -> None:
+        self.command("AT+REBOOT")
+
+    def factory_reset(self) -> None:
+        """Restore default settings (then the board reboots)."""
+        self.command("AT+RESET")
+
+    # -- queries -----------------------------------------------------------------------------------
+    def status(self) -> dict[str, int | float | str]:
+        """``AT+STATUS`` as a dict (``state``, ``neighbors``, ``period_ms``, counters...)."""
+        fields = {}
+        for item in self._value("AT+STATUS", "STATUS").split(","):
+            if "=" in item:
+                key, value = item.split("=", 1)
+                fields[key] = _number(value)
+        return fields
+
+    def version(self) -> dict[str, str]:
+        """``AT+VERSION``: ``firmware``, ``report``, ``settings``, ``platform``."""
+        parts = self._value("AT+VERSION", "VERSION").split(",")
+        out = {"firmware": parts[0]}
+        for item in parts[1:]:
+            if "=" in item:
+                key, value = item.split("=", 1)
+                out[key] = value
+        return out
+
+    def board_time_ms(self) -> int:
+        return int(self._value("AT+TIME", "TIME"))
+
+    def neighbors(self) -> list[NeighbourInfo]:
+        out = []
+        for text in self.command("AT+NEIGHBORS"):
+            if not text.startswith("+NEIGHBOR:"):
+                continue
+            f = text[len("+NEIGHBOR:") :].split(",")
+            if len(f) != 7:
+                raise CommandError("AT+NEIGHBORS", f"malformed neighbour line {text!r}")
+            address = int(f[0])
+            out.append(
+                NeighbourInfo(board_node_id(address), address, int(f[1]), None if f[2] == "-" else float(f[2]),
+                              int(f[3]), f[4] == "1", int(f[5]), int(f[6]))
+            )
+        return out

@@ -1,0 +1,173 @@
+"""The LocAR serial backend against a fake board on a real pseudo-terminal (conftest.FakeLocarBoard):
+typed AT commands and checked replies, every report format, reboot detection, unplug/replug."""
+
+import time
+
+import pytest
+
+from locar.driver.base import NeighbourEvent, RangeReading
+from locar.driver.serial_link import SerialLink
+from locar.errors import CommandError, DeviceError, DeviceNotFoundError, LocarInputError
+
+
+def _wait(predicate, timeout=5.0):
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if predicate():
+            return True
+        time.sleep(0.01)
+    return False
+
+
+def _collect(link, seconds):
+    out = []
+    deadline = time.monotonic() + seconds
+    while time.monotonic() < deadline:
+        event = link.poll(0.05)
+        if event is not None:
+            out.append(event)
+    return out
+
+
+def _ranges(events):
+    return [e for e in events if isinstance(e, RangeReading)]
+
+
+@pytest.fixture
+def link_to(request):
+    links = []
+
+    def make(board, **kwargs):
+        link = SerialLink(str(board.link), command_timeout_s=1.0, reconnect_interval_s=0.05, **kwargs)
+        link.open(timeout_s=3)
+        links.append(link)
+        return link
+
+    yield make
+    for link in links:
+        link.close()
+
+
+def test_typed_commands_send_the_documented_lines_and_parse_replies(fake_board, link_to):
+    board = fake_board(board_id=7)
+    link = link_to(board)
+    assert link.board_id == 7 and link.node_id == "0x0007"  # probed with AT+ID on open
+    link.set_id(12)
+    link.set_rate(50)
+    link.set_timeout(9000)
+    link.calibrate(16450)
+    link.start_uwb()
+    assert board.commands[-5:] == ["AT+ID 12", "AT+RATE 50", "AT+TIMEOUT 9000", "AT+CALIBRATE 16450", "AT+STARTUWB"]
+    assert link.node_id == "0x000C"
+    status = link.status()
+    assert status["state"] == "active" and status["period_ms"] == 50 and status["neighbors"] == 2
+    assert link.version()["firmware"] == "0.1.0" and link.version()["report"] == "1"
+    neighbours = link.neighbors()
+    assert [(n.node, n.range_m, n.wants_ranging) for n in neighbours] == [("0x0003", 2.5, True), ("0x0009", 7.125, True), ("0x002C", None, False)]
+    assert link.board_time_ms() >= 0
+
+
+def test_error_replies_and_silence_raise_command_error(fake_board, link_to):
+    board = fake_board()
+    link = link_to(board)
+    with pytest.raises(CommandError) as info:
+        link.command("AT+BOGUS")
+    assert info.value.reply.startswith("ERROR unknown command AT+BOGUS")
+    with pytest.raises(CommandError, match="expected a node id"):
+        link.command("AT+ID 0")
+    board.mute = True
+    started = time.monotonic()
+    with pytest.raises(CommandError, match="no complete reply within 0.3 s"):
+        link.command("AT+STATUS", timeout_s=0.3)
+    assert time.monotonic() - started < 1.0
+    board.mute = False
+    assert link.get_id() == 7  # a late reply of the timed-out command is not taken for this one
+
+
+def test_settings_are_validated_before_anything_is_sent(fake_board, link_to):
+    board = fake_board()
+    link = link_to(board)
+    sent = len(board.commands)
+    for call in (lambda: link.set_rate(5), lambda: link.set_id(0), lambda: link.set_format("xml"),
+                 lambda: link.set_channel(6), lambda: link.configure(rate=100), lambda: link.command("AT\r\nAT+REBOOT")):
+        with pytest.raises(LocarInputError):
+            call()
+    assert len(board.commands) == sent
+
+
+@pytest.mark.parametrize("fmt", ["text", "json", "binary"])
+def test_ranges_arrive_in_every_format_with_host_and_board_time(fake_board, link_to, fmt):
+    board = fake_board(board_id=7, peers={3: 2.5, 8: 7.125})
+    link = link_to(board)
+    link.set_format(fmt)
+    link.start_uwb()
+    assert link.status()["state"] == "active"  # replies decode in the new format too
+    before = time.time()
+    ranges = _ranges(_collect(link, 0.5))
+    assert len(ranges) >= 6
+    pairs = {(r.initiator, r.responder, r.distance_m) for r in ranges}
+    # peer 3 is odd: the fake reports it as an exchange the board initiated
+    assert pairs == {("0x0007", "0x0003", 2.5), ("0x0008", "0x0007", 7.125)}
+    assert all(r.rssi_dbm == -70.0 and r.board_time_s is not None for r in ranges)
+    # host time = board time + a latency-robust offset: close to when it arrived, never in the future
+    assert all(before - 0.2 < r.host_time_s <= time.time() + 0.01 for r in ranges)
+    assert link.decoder.skipped_bytes == 0 and link.decoder.bad_lines == 0
+    proto = ranges[0].to_proto()
+    assert proto.distance_m == ranges[0].distance_m and proto.initiator_id == ranges[0].initiator
+
+
+def test_reboot_by_banner_and_by_timestamps_resyncs_and_resumes_ranging(fake_board, link_to):
+    board = fake_board(board_id=7, peers={3: 2.0})
+    link = link_to(board)
+    link.start_uwb()
+    assert _ranges(_collect(link, 1.2))
+    offset_before = link.board_clock.offset_s
+    board.reboot(banner=True)  # the board forgets it was ranging; the link restarts it
+    events = _collect(link, 0.8)
+    reboots = [e for e in events if isinstance(e, NeighbourEvent) and e.kind == "board_reboot"]
+    assert len(reboots) == 1 and "boot banner" in reboots[0].detail
+    assert _wait(lambda: board.ranging, 2.0)
+    after = _ranges(_collect(link, 0.5))
+    assert after and all(r.board_time_s < 2.0 for r in after)
+    assert link.board_clock.offset_s == pytest.approx(offset_before + 1.2, abs=0.3)
+    # a reboot whose banner was lost (cable out at the time) shows as timestamps going back
+    board.reboot(banner=False)
+    board.ranging = True
+    events = _collect(link, 0.5)
+    reboots = [e for e in events if isinstance(e, NeighbourEvent) and e.kind == "board_reboot"]
+    assert len(reboots) == 1 and "went back" in reboots[0].detail
+    assert link.reboots == 2
+
+
+def test_unplug_and_replug_keeps_the_stream(fake_board, link_to):
+    board = fake_board(board_id=5, peers={6: 3.0}, fmt=2)
+    link = link_to(board)
+    link.start_uwb()
+    assert _ranges(_collect(link, 0.3))
+    board.unplug()
+    with pytest.raises(DeviceError):  # no port: commands fail clearly instead of hanging
+        link.command("AT+STATUS", timeout_s=0.3)
+    time.sleep(0.3)
+    board.plug()
+    events = _collect(link, 1.0)
+    kinds = [e.kind for e in events if isinstance(e, NeighbourEvent)]
+    assert "disconnected" in kinds and kinds[-1] == "connected"
+    assert _ranges(events[kinds.index("disconnected"):]), "ranges continue after the replug"
+    assert link.status()["state"] == "active"
+    assert link.disconnects == 1 and link.connects == 2
+
+
+def test_open_fails_clearly_without_a_port(tmp_path):
+    link = SerialLink(str(tmp_path / "nothing"), reconnect_interval_s=0.05)
+    with pytest.raises(DeviceNotFoundError) as info:
+        link.open(timeout_s=0.3)
+    assert info.value.identifier == str(tmp_path / "nothing")
+
+
+def test_open_fails_clearly_when_nothing_answers_like_a_locar_board(fake_board):
+    board = fake_board()
+    board.mute = True
+    link = SerialLink(str(board.link), command_timeout_s=0.3)
+    with pytest.raises(CommandError, match="AT\\+ID"):
+        link.open(timeout_s=2)
+    assert link._thread is None
