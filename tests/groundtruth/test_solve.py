@@ -173,3 +173,26 @@ def test_app_solved_camera_from_tag(wall_tag_map):
     np.testing.assert_allclose(solution.rotation, rotation, atol=1e-9)
     with pytest.raises(LocarInputError):
         solve_from_camera_pose(r_cam_tag * 2, t_cam_tag, tag)
+
+
+def test_square_on_views_are_resolved_by_solving_with_vio_gravity(wall_tag_map, camera):
+    # Square-on at 1 m with 0.1 px of corner noise: both IPPE solutions sit a few degrees off either
+    # side of the truth and agree with gravity alike; fixing the tilt to VIO's (itself 0.5 deg off)
+    # gives the pose back.
+    tag = wall_tag_map.tags[7]
+    rng = np.random.default_rng(8)
+    refined = 0
+    for _ in range(10):
+        position = tag.position + np.array([rng.uniform(-0.05, 0.05), rng.uniform(-0.05, 0.05), 1.0])
+        rotation = look_at_arkit(position, tag.position)
+        corners = project_points(tag.corners, position, rotation, camera) + rng.normal(0, 0.1, (4, 2))
+        axis = rng.normal(size=3)
+        axis /= np.linalg.norm(axis)
+        vio = quat_to_matrix([*(axis * math.sin(math.radians(0.25))), math.cos(math.radians(0.25))]) @ rotation
+        solution = solve_check_in(corners, camera, tag, prior=PosePrior(vio_rotation=vio))
+        assert solution.accepted, solution.detail
+        assert np.linalg.norm(solution.position - position) < 0.05
+        refined += solution.resolved_by == "vio_gravity_refined"
+        if solution.resolved_by.startswith("vio"):
+            assert not solve_check_in(corners, camera, tag).accepted  # without VIO: rejected as ambiguous
+    assert refined >= 3
