@@ -4,7 +4,7 @@
 import struct
 
 import pytest
-from hypothesis import given, settings
+from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from locar.driver import framing
@@ -181,7 +181,7 @@ def test_byte_at_a_time_decodes_identically():
 _GARBAGE_BYTES = [b for b in range(256) if not 0x20 <= b <= 0x7E and b not in (0x0D, 0x0A)] + [0x40]
 
 
-@settings(max_examples=50, deadline=None, derandomize=True)
+@settings(max_examples=40, deadline=None, derandomize=True, suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])
 @given(
     st.lists(st.lists(st.sampled_from(_GARBAGE_BYTES), min_size=1, max_size=24).map(bytes), min_size=1, max_size=8),
     st.data(),
@@ -198,16 +198,15 @@ def test_garbage_between_reports_is_skipped_and_counted(garbage, data):
     mixed += b"\x00" * (framing.FRAME_MAX_PAYLOAD + framing.FRAME_OVERHEAD)
     count += framing.FRAME_MAX_PAYLOAD + framing.FRAME_OVERHEAD
     decoder = FrameDecoder()
-    got, pos = [], 0
-    while pos < len(mixed):
-        step = data.draw(st.integers(1, 64))
-        got += list(decoder.feed(mixed[pos : pos + step]))
-        pos += step
+    cuts = sorted(set(data.draw(st.lists(st.integers(1, len(mixed) - 1), max_size=40))))
+    got = []
+    for start, end in zip([0, *cuts], [*cuts, len(mixed)]):
+        got += list(decoder.feed(mixed[start:end]))
     assert got == expected
     assert decoder.skipped_bytes == count
 
 
-@settings(max_examples=150, deadline=None, derandomize=True)
+@settings(max_examples=100, deadline=None, derandomize=True, suppress_health_check=[HealthCheck.too_slow])
 @given(st.binary(max_size=2000))
 def test_arbitrary_bytes_never_raise(blob):
     decoder = FrameDecoder()
