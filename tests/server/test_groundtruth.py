@@ -294,3 +294,47 @@ def test_telemetry_stream_drops_invalid_envelopes_and_counts_them(client, config
     time.sleep(0.5)  # one telemetry flush period
     assert _rows(config.db, "SELECT count(*) FROM vio")[0][0] == 1
     assert _rows(config.db, "SELECT count(*) FROM ranges")[0][0] == 1
+
+
+def test_health_reflection_size_limit_and_watch_auth(server, client):
+    from grpc_health.v1 import health_pb2, health_pb2_grpc
+
+    health = health_pb2_grpc.HealthStub(client.channel)
+    for service in ("", "locar.v1.GroundTruthService"):
+        assert health.Check(health_pb2.HealthCheckRequest(service=service), timeout=5).status == health_pb2.HealthCheckResponse.SERVING
+    # An image beyond the 16 MiB request limit is refused before any work.
+    huge = types_pb2.CheckIn(node_id="phone-a", time_s=1.0, intrinsics=intrinsics_proto(), image=b"\0" * (17 << 20))
+    with pytest.raises(grpc.RpcError) as err:
+        client.check_in(huge)
+    assert err.value.code() == grpc.StatusCode.RESOURCE_EXHAUSTED
+    # Watching another team's rounds is refused.
+    stream = client.stub.WatchRounds(gt_pb2.WatchRoundsRequest(team_id="bravo"), metadata=client.metadata, timeout=5)
+    with pytest.raises(grpc.RpcError) as err:
+        next(iter(stream))
+    assert err.value.code() == grpc.StatusCode.PERMISSION_DENIED
+    # A telemetry stream claiming two teams is cut.
+    from locar.v1 import groundtruth_service_pb2 as pb
+
+    def mixed():
+        yield pb.LogTelemetryRequest(team_id="alpha", envelope=vio_envelope("phone-a", 1.0, [0, 1, 0], np.eye(3)))
+        yield pb.LogTelemetryRequest(team_id="bravo", envelope=vio_envelope("phone-a", 2.0, [0, 1, 0], np.eye(3)))
+
+    with pytest.raises(grpc.RpcError) as err:
+        client.stub.LogTelemetry(mixed(), metadata=client.metadata, timeout=5)
+    assert err.value.code() == grpc.StatusCode.PERMISSION_DENIED
+    position, rotation = camera_pose_facing(1)
+    assert client.check_in(corners_check_in("phone-a", 5.0, 1, position, rotation)).status == ACCEPTED
+
+
+def test_serve_cli_refuses_a_bad_setup(tmp_path, capsys):
+    from locar.cli.main import main
+
+    assert main(["groundtruth", "serve", "--db", str(tmp_path / "x.sqlite"), "--token", "a=b"]) == 1
+    assert "--tag-map" in capsys.readouterr().err
+    tags = write_tag_map(tmp_path / "tags.json")
+    assert main(["groundtruth", "serve", "--tag-map", tags, "--db", str(tmp_path / "x.sqlite")]) == 1
+    assert "no team tokens" in capsys.readouterr().err
+    bad = tmp_path / "bad.json"
+    bad.write_text('{"tags": [{"id": 1, "size_m": 0.1, "corners": [[0,0,0],[1,0,0],[1,1,0],[0,1,0]]}]}')
+    assert main(["groundtruth", "serve", "--tag-map", str(bad), "--db", str(tmp_path / "x.sqlite"), "--token", "a=b"]) == 1
+    assert "tags[0].size_m" in capsys.readouterr().err
