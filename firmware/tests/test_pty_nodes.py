@@ -143,6 +143,19 @@ def main() -> int:
         check("+BOOT:1,0,3,0.1.0,software," in reply, f"reboot announced with its reset reason ({reply!r})")
         for fd in fds.values():
             os.close(fd)
+    # settings survive a power cycle of the process (--flash files)
+    import tempfile
+    with tempfile.TemporaryDirectory() as flash_dir:
+        with NodeCluster([(5, (0, 0, 0))], build_dir=build_dir, flash_dir=Path(flash_dir)) as cluster:
+            fd = os.open(cluster.ptys[5], os.O_RDWR | os.O_NOCTTY | os.O_NONBLOCK)
+            check(command(fd, "AT+RATE 250") == "OK", "AT+RATE 250 accepted")
+            os.close(fd)
+        with NodeCluster([(5, (0, 0, 0))], build_dir=build_dir, flash_dir=Path(flash_dir)) as cluster:
+            fd = os.open(cluster.ptys[5], os.O_RDWR | os.O_NOCTTY | os.O_NONBLOCK)
+            banner = command(fd, "AT+REBOOT")
+            check("software,loaded" in banner, f"settings loaded from flash after a restart ({banner!r})")
+            check(command(fd, "AT+RATE") == "+RATE:250\nOK", "RATE persisted across process restarts")
+            os.close(fd)
     return 0
 
 

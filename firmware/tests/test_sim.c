@@ -204,6 +204,12 @@ static void ranging_wish_wakes_idle_neighbours_and_they_fall_back_to_idle(void *
     }
     sim_run_until(s, t0 + S(4.0));
     for (int i = 1; i < 4; i++) assert_true(sim_pair(s, i, 0)->count > 3); /* responders report too */
+    /* a woken node that now wants ranging itself starts polling */
+    assert_string_equal(sim_command(s, 3, "AT+STARTUWB"), "OK\r\n");
+    sim_run_until(s, t0 + S(5.0));
+    assert_true(sim_node(s, 3)->stats.polls > 3);
+    assert_string_equal(sim_command(s, 3, "AT+STOPUWB"), "OK\r\n");
+    t0 = sim_now_ps(s);
     assert_string_equal(sim_command(s, 0, "AT+STOPUWB"), "OK\r\n");
     t0 = sim_now_ps(s);
     sim_run_until(s, t0 + S(2.5)); /* within the 3 s wake timeout: still active */
@@ -217,7 +223,9 @@ static void ranging_wish_wakes_idle_neighbours_and_they_fall_back_to_idle(void *
     assert_non_null(p);
     assert_int_equal(sscanf(p, "t_idle_ms=%lu,t_active_ms=%lu,energy_mj=%lu", &t_idle, &t_active, &energy), 3);
     printf("node 101: idle %lu ms, active %lu ms, energy %lu mJ\n", t_idle, t_active, energy);
-    assert_true(t_active > 4000 && t_active < 8000);
+    /* awake from its wake-up (< 2 s after node 100's STARTUWB at 5 s) until 3..4 s after the last wish
+     * (node 100's STOPUWB at ~10 s): between ~6 and ~9.5 s */
+    assert_true(t_active > 6000 && t_active < 9500);
     assert_true(labs((long)energy - (long)((t_idle * 10 + t_active * 800) / 1000)) <= 2);
     sim_destroy(s);
 }

@@ -236,7 +236,17 @@ static void uwb_apply(locar_node_t *n, bool on)
     }
 }
 
-static void arm_poll(locar_node_t *n, uint32_t delay_us) { n->hal->timer_start(n->hal->ctx, TIMER_POLL, delay_us); }
+static void arm_poll(locar_node_t *n, uint32_t delay_us)
+{
+    n->polling = true;
+    n->hal->timer_start(n->hal->ctx, TIMER_POLL, delay_us);
+}
+
+static void stop_polling(locar_node_t *n)
+{
+    n->polling = false;
+    n->hal->timer_stop(n->hal->ctx, TIMER_POLL);
+}
 
 static void update_leds(locar_node_t *n)
 {
@@ -256,11 +266,11 @@ static void apply_state(locar_node_t *n)
         uwb_apply(n, false);
         set_scan(n, false);
         n->hal->timer_stop(n->hal->ctx, TIMER_SCAN);
-        n->hal->timer_stop(n->hal->ctx, TIMER_POLL);
+        stop_polling(n);
         break;
     case PWR_IDLE:
         uwb_apply(n, false);
-        n->hal->timer_stop(n->hal->ctx, TIMER_POLL);
+        stop_polling(n);
         if (changed) { /* start the scan duty cycle with a window */
             set_scan(n, true);
             n->hal->timer_start(n->hal->ctx, TIMER_SCAN, IDLE_SCAN_WINDOW_MS * 1000u);
@@ -270,7 +280,8 @@ static void apply_state(locar_node_t *n)
         uwb_apply(n, true);
         n->hal->timer_stop(n->hal->ctx, TIMER_SCAN);
         set_scan(n, true);
-        if (changed && n->uwb_wish && cfg(n)->rate_ms != 0)
+        /* also when already ACTIVE (woken by a neighbour) and the wish comes now */
+        if (!n->polling && n->uwb_wish && cfg(n)->rate_ms != 0)
             arm_poll(n, n->hal->rng(n->hal->ctx) % (locar_node_period_ms(n) * 1000u + 1u));
         break;
     }
@@ -318,7 +329,10 @@ static void start_poll(locar_node_t *n)
 {
     uint32_t period = locar_node_period_ms(n);
     uint32_t rnd = n->hal->rng(n->hal->ctx);
-    if (n->power.state != PWR_ACTIVE || !n->uwb_wish || period == 0) return;
+    if (n->power.state != PWR_ACTIVE || !n->uwb_wish || period == 0) {
+        n->polling = false; /* the wish is gone: the next STARTUWB re-arms */
+        return;
+    }
     if (n->ini.phase != TWR_IDLE || n->rsp.phase != TWR_IDLE ||
         now_us(n) - n->last_foreign_us < SCHED_BUSY_WINDOW_US) {
         /* channel busy (own exchange or overheard one): defer without counting a failure */
@@ -700,7 +714,7 @@ static bool cmd_rate(ctx_t *c)
     else if (!at_parse_int(a, 0, 10000, &v) || (v > 0 && v < 10))
         return fail(c, "expected %s", expect);
     cfg(c->n)->rate_ms = (uint16_t)v;
-    c->n->hal->timer_stop(c->n->hal->ctx, TIMER_POLL);
+    stop_polling(c->n);
     if (c->n->power.state == PWR_ACTIVE && c->n->uwb_wish && v != 0) arm_poll(c->n, 1000u);
     update_advert(c->n);
     return save(c);

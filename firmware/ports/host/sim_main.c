@@ -18,6 +18,7 @@ typedef struct {
     double success;          /* ranges as initiator / polls */
     double mean_abs_err, max_abs_err;
     uint32_t polls, ranges, deferrals;
+    double active_s, idle_s, energy_j; /* per node, averaged */
 } run_result_t;
 
 static void grid(int n, double spacing, sim_node_cfg_t *cfg, int64_t drift_ppb, uint64_t seed, uint16_t rate)
@@ -72,6 +73,13 @@ static run_result_t run(int n, double spacing, double seconds, uint16_t rate, ui
         res.ranges += sim_node(s, a)->stats.ranges_initiator;
         res.deferrals += sim_node(s, a)->stats.deferrals;
     }
+    for (int a = 0; a < n; a++) {
+        const power_t *pw = &sim_node(s, a)->power;
+        uint64_t now_us = sim_now_ps(s) / AIR_PS_PER_US;
+        res.active_s += power_time_in_us(pw, PWR_ACTIVE, now_us) / 1e6 / n;
+        res.idle_s += power_time_in_us(pw, PWR_IDLE, now_us) / 1e6 / n;
+        res.energy_j += power_energy_mj(pw, now_us) / 1e3 / n;
+    }
     res.polls -= polls0;
     res.ranges -= ranges0;
     res.neighbor_rate_hz = pairs ? sum_rate / pairs : 0;
@@ -118,9 +126,10 @@ int main(int argc, char **argv)
         if (rate == RATE_AUTO) snprintf(rate_text, sizeof rate_text, "auto");
         else snprintf(rate_text, sizeof rate_text, "%u", rate);
         printf("nodes=%d rate=%s per_neighbor_hz=%.3f success=%.3f polls=%u deferrals=%u mean_abs_err_m=%.4f "
-               "max_abs_err_m=%.4f\n",
+               "max_abs_err_m=%.4f active_s=%.2f idle_s=%.2f energy_j=%.2f\n",
                n, rate_text, r.neighbor_rate_hz, r.success,
-               r.polls, r.deferrals, r.mean_abs_err, r.max_abs_err);
+               r.polls, r.deferrals, r.mean_abs_err, r.max_abs_err, r.active_s, r.idle_s,
+               r.energy_j);
         return 0;
     }
     double min_success = arg_d(argc, argv, "--min-success", 0.9);

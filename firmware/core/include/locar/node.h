@@ -66,6 +66,7 @@ typedef struct locar_node {
     bool uwb_powered;
     bool scanning;
     bool reboot_requested;
+    bool polling; /* TIMER_POLL armed */
     bool adv_valid;
     uint8_t adv_last[16];
     uint32_t wake_until_ms;
