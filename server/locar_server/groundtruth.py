@@ -52,6 +52,7 @@ from locar.groundtruth.solve import (
 from locar.groundtruth.tagmap import TagMap, load_tag_map
 from locar.transport import validate
 from locar.v1 import envelope_pb2, groundtruth_service_pb2 as gt_pb2, groundtruth_service_pb2_grpc as gt_grpc, types_pb2
+from locar_server.auth import TokenTable, bearer_token
 from locar_server.groundtruth_rounds import NodeTrack, Round, NodeRoundStatus, new_round_id
 from locar_server.gt_store import GroundTruthStore, StoreError, node_position_json
 
@@ -623,48 +624,22 @@ def _offer(q: asyncio.Queue, item) -> bool:
 # -- gRPC -------------------------------------------------------------------------------------------
 
 
-def _tokens_lookup(config: GroundTruthConfig):
-    import hmac
-
-    entries = [(team, token.encode()) for team, tokens in config.tokens.items() for token in tokens]
-
-    def team_for(token: str) -> str | None:
-        found = None
-        for team, expected in entries:  # no early exit: timing does not reveal which entry matched
-            if hmac.compare_digest(token.encode(), expected):
-                found = team
-        return found
-
-    return team_for
-
-
-def _bearer(metadata) -> str | None:
-    for key, value in metadata or ():
-        if key.lower() != "authorization":
-            continue
-        text = value.decode(errors="replace") if isinstance(value, bytes) else value
-        scheme, _, token = text.strip().partition(" ")
-        if scheme.lower() == "bearer" and token.strip():
-            return token.strip()
-    return None
-
-
 class GroundTruthServicer(gt_grpc.GroundTruthServiceServicer):
     """``locar.v1.GroundTruthService`` over a :class:`GroundTruthCore`: auth, conversion, status codes."""
 
     def __init__(self, core: GroundTruthCore) -> None:
         self.core = core
-        self._team_for = _tokens_lookup(core.config)
+        self._tokens = TokenTable(core.config.tokens)
 
     async def _team(self, context: grpc.aio.ServicerContext, requested: str) -> str:
-        token = _bearer(context.invocation_metadata())
+        token = bearer_token(context.invocation_metadata())
         if token is None:
             if self.core.config.allow_anonymous:
                 if not requested:
                     await context.abort(grpc.StatusCode.INVALID_ARGUMENT, "team_id: required")
                 return requested
             await context.abort(grpc.StatusCode.UNAUTHENTICATED, "missing 'authorization: Bearer <team token>' metadata")
-        team = self._team_for(token)
+        team = self._tokens.team_for(token)
         if team is None:
             await context.abort(grpc.StatusCode.UNAUTHENTICATED, "unknown team token")
         if requested and requested != team:

@@ -23,6 +23,7 @@ from __future__ import annotations
 import asyncio
 import logging
 import math
+import threading
 import time
 from typing import Any
 
@@ -65,6 +66,8 @@ class GroundTruthMqttBridge:
         self.stats = {"received": 0, "dropped_team": 0, "dropped_node_mismatch": 0, "dropped_backlog": 0,
                       "check_ins": 0, "check_in_errors": 0, "rounds_published": 0}
         self._pending = 0
+        self._pending_lock = threading.Lock()  # paho's thread increments, the event loop decrements
+        self._tasks: set[asyncio.Task] = set()
         self.transport = MqttTransport(
             cfg.broker_url,
             client_id=f"locar-groundtruth-{self.server_id}",
@@ -91,17 +94,19 @@ class GroundTruthMqttBridge:
     # -- inbound (paho network thread) -------------------------------------------------------------
 
     def _on_message(self, message: MqttMessage) -> None:
-        self.stats["received"] += 1
-        if self._pending >= MAX_PENDING:
-            self.stats["dropped_backlog"] += 1
-            return
-        self._pending += 1
+        with self._pending_lock:
+            self.stats["received"] += 1
+            if self._pending >= MAX_PENDING:
+                self.stats["dropped_backlog"] += 1
+                return
+            self._pending += 1
         self.loop.call_soon_threadsafe(self._dispatch, message)
 
     # -- on the event loop --------------------------------------------------------------------------
 
     def _dispatch(self, message: MqttMessage) -> None:
-        self._pending -= 1
+        with self._pending_lock:
+            self._pending -= 1
         if self.teams and message.team not in self.teams:
             self.stats["dropped_team"] += 1
             return
@@ -119,7 +124,9 @@ class GroundTruthMqttBridge:
             self.stats["dropped_node_mismatch"] += 1
             return
         if case == "check_in":
-            asyncio.ensure_future(self._check_in(message.team, env.check_in))
+            task = asyncio.ensure_future(self._check_in(message.team, env.check_in))
+            self._tasks.add(task)  # keep a reference until done (the loop holds tasks only weakly)
+            task.add_done_callback(self._tasks.discard)
         elif case == "notice":
             track = self.core.tracks[(message.team, message.node)]
             track.last_seen_s = self.core.clock() if is_online(env) else -math.inf
