@@ -39,11 +39,11 @@ def test_eval_on_a_recording_directory_with_tum_export(tmp_path, capsys):
     rec = simulate(load_scenario(REFERENCE), duration_s=25.0)
     write_recording(rec, tmp_path / "rec")
     out = tmp_path / "r.json"
-    code = main(["eval", str(tmp_path / "rec"), "--methods", "vio-only", "--json", str(out),
+    code = main(["eval", str(tmp_path / "rec"), "--methods", "vio-only,oracle", "--json", str(out),
                  "--tum", str(tmp_path / "tum")])
     assert code == 0
     js = json.loads(out.read_text())
-    _stable(js, ["vio-only"])
+    _stable(js, ["vio-only", "oracle"])
     assert js["nodes"] == 5 and js["beacons"] == 9
     assert js["duration_s"] == pytest.approx(25.0, abs=0.2)
     assert js["methods"]["vio-only"]["samples"] == 5 * 4 * 5

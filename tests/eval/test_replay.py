@@ -1,0 +1,34 @@
+"""Replay of recordings into RelativeLocalizer (locar, independent), end to end on synthetic data."""
+
+import numpy as np
+import pytest
+
+from eval_synthetic import make_recording
+from locar.eval.runner import evaluate
+
+SMALL = {"display_particles": 8, "target_particles": 64, "target_particles_min": 32}
+
+
+@pytest.mark.slow
+def test_locar_and_independent_converge_on_a_clean_recording():
+    rec = make_recording(mobile=2, static=1, beacons=0, duration_s=60.0, range_sigma_m=0.05)
+    result = evaluate(rec, "locar,independent", filter_config=SMALL)
+    late = result.plan.t_rel > 40
+    for name in ("locar", "independent"):
+        m = result.methods[name].metrics
+        assert m.samples == len(result.plan)
+        assert np.nanmedian(m.error_3d[late]) < 0.5, name
+        assert result.methods[name].run.cpu_s_per_s > 0
+    per_display = result.methods["locar"].run.extras["per_display"]
+    assert set(per_display) == {"m0", "m1"}
+    assert all(v["ranges_applied"] > 0 for v in per_display.values())
+
+
+@pytest.mark.slow
+def test_replay_is_deterministic_per_seed_and_independent_of_workers():
+    rec = make_recording(mobile=2, static=1, beacons=0, duration_s=20.0)
+    one = evaluate(rec, "locar", seed=3, filter_config=SMALL, workers=1).methods["locar"].run.est_cam
+    two = evaluate(rec, "locar", seed=3, filter_config=SMALL, workers=2).methods["locar"].run.est_cam
+    other = evaluate(rec, "locar", seed=4, filter_config=SMALL, workers=1).methods["locar"].run.est_cam
+    np.testing.assert_array_equal(np.nan_to_num(one, nan=-9.0), np.nan_to_num(two, nan=-9.0))
+    assert not np.array_equal(np.nan_to_num(one, nan=-9.0), np.nan_to_num(other, nan=-9.0))
