@@ -11,7 +11,7 @@ from tiers_bag_factory import robot_position, write_tiers_bag
 
 from locar.datasets import rosbag
 from locar.datasets.frames import positions_zup_to_yup
-from locar.datasets.tiers import discover_layout, import_tiers_bag
+from locar.datasets.tiers import discover_layout, import_tiers_bag, import_tiers_bag_report
 from locar.errors import DatasetError
 
 
@@ -19,8 +19,8 @@ def test_synthetic_bag_imports_with_mapping_found_from_data(tmp_path):
     # Node ids deliberately do not follow the robot numbers: the data must reveal the map.
     node_map = {1: "n_3", 2: "n_1", 3: "n_2"}
     bag = write_tiers_bag(tmp_path / "bag", node_of_robot=node_map, bias={"n_1": 0.1, "n_2": 0.25}, odometry=(2,))
-    rec = import_tiers_bag(bag, synthesize_vio_preset="none", seed=3)
-    info = rec.meta["import"]
+    result = import_tiers_bag_report(bag, synthesize_vio_preset="none", seed=3)
+    rec, info = result.recording, result.report
     assert info["mocap_body_of"] == {"turtlebot1": "turtlebot1", "turtlebot2": "turtlebot2", "turtlebot3": "turtlebot3"}
     assert info["uwb_node_of"]["turtlebot1"] == "n_3"
     assert info["uwb_node_of"]["turtlebot2"] == "n_1"
@@ -39,13 +39,14 @@ def test_synthetic_bag_imports_with_mapping_found_from_data(tmp_path):
 
 def test_ground_truth_is_rotated_to_y_up_and_on_the_source_clock(tmp_path):
     bag = write_tiers_bag(tmp_path / "bag", odometry=(1, 2, 3))
-    rec = import_tiers_bag(bag)
+    result = import_tiers_bag_report(bag)
+    rec = result.recording
     gt = rec.groundtruth.for_node("turtlebot2")
     t_source = gt.t + rec.meta["import"]["time_origin_unix_s"] - 1_700_000_000.0
     expected = positions_zup_to_yup(np.array([robot_position(2, t) for t in t_source]))
     np.testing.assert_allclose(gt.position, expected, atol=1e-5)
     # Header stamps win over the recorder's clock (which is 20 ms late in the factory).
-    assert abs(rec.meta["import"]["clock"]["clock_offset_s"] - 0.02) < 1e-3
+    assert abs(result.report["clock"]["clock_offset_s"] - 0.02) < 1e-3
     # Height is +y now: robots drive at z = 0.1 m in ROS.
     np.testing.assert_allclose(gt.position[:, 1], 0.1, atol=1e-6)
 
@@ -68,6 +69,7 @@ def test_mirrored_topics_are_merged(tmp_path):
     ref = import_tiers_bag(plain)
     assert len(rec.ranges) == len(ref.ranges)
     assert rec.meta["import"]["mirrored_ranges_merged"] == len(ref.ranges)
+    np.testing.assert_allclose(rec.ranges.range_m, ref.ranges.range_m)
 
 
 def test_synthesized_vio_is_seeded_and_preset_checked(tmp_path):
@@ -151,8 +153,8 @@ def test_not_a_bag(tmp_path):
 # ---- the shared real bags -------------------------------------------------------------------------
 
 def test_real_case4_test1_mapping_and_peers():
-    rec = import_tiers_bag(need(TEST1), synthesize_vio_preset="arkit-typical", seed=0)
-    info = rec.meta["import"]
+    result = import_tiers_bag_report(need(TEST1), synthesize_vio_preset="arkit-typical", seed=0)
+    rec, info = result.recording, result.report
     # n_K rides turtlebotK: the data prefer it over all 40,320 assignments.
     assert info["uwb_node_of"] == {f"turtlebot{k}": f"n_{k}" for k in range(1, 8)} | {"n_8": "n_8"}
     ev = info["mapping_evidence"]
@@ -168,8 +170,8 @@ def test_real_case4_test1_mapping_and_peers():
 
 
 def test_real_shortbag_mapping_and_odometry():
-    rec = import_tiers_bag(need(SHORTBAG))
-    info = rec.meta["import"]
+    result = import_tiers_bag_report(need(SHORTBAG))
+    rec, info = result.recording, result.report
     assert info["uwb_node_of"]["turtlebot1"] == "n_7"  # not n_1: the names would mislead here
     assert {info["uwb_node_of"][f"turtlebot{k}"] for k in (3, 4, 5)} == {"n_3", "n_4", "n_5"}
     ev = info["mapping_evidence"]
@@ -183,3 +185,58 @@ def test_layout_discovery_on_real_bag():
     layout = discover_layout(need(SHORTBAG))
     assert len(layout.ranges) == 28
     assert layout.odometry[1] == "/cali/turtle01/odom"  # calibrated stream preferred over /turtle01/odom
+
+
+def test_written_recording_reads_back_and_keeps_the_bag_poses_z_up(tmp_path):
+    from locar.io.recording import read_recording, write_recording
+
+    bag = write_tiers_bag(tmp_path / "bag", odometry=(1, 3))
+    rec = import_tiers_bag(bag, synthesize_vio_preset="arkit-typical", seed=1)
+    write_recording(rec, tmp_path / "rec", up_axis="z")
+    back = read_recording(tmp_path / "rec")
+    assert back.source_up_axis == "z"
+    assert [n.id for n in back.nodes] == [n.id for n in rec.nodes]
+    assert [n.scored for n in back.nodes] == [n.scored for n in rec.nodes]
+    np.testing.assert_allclose(back.groundtruth.position, rec.groundtruth.position, atol=1e-9)
+    np.testing.assert_allclose(back.vio.position, rec.vio.position, atol=1e-9)
+    np.testing.assert_allclose(back.ranges.range_m, rec.ranges.range_m)
+    # On disk (declared z up) the ground truth is the bag's mocap pose, untouched.
+    import csv
+
+    with open(tmp_path / "rec" / "groundtruth.csv") as fh:
+        row = next(r for r in csv.DictReader(fh) if r["node"] == "turtlebot2")
+    p = robot_position(2, float(row["t"]) + rec.meta["import"]["time_origin_unix_s"] - 1_700_000_000.0)
+    np.testing.assert_allclose([float(row["px"]), float(row["py"]), float(row["pz"])], p, atol=1e-5)
+    assert abs(float(row["qz"]) ** 2 + float(row["qw"]) ** 2 - 1.0) < 1e-6  # pure yaw, as the bag has it
+
+
+def test_frames_agree_with_the_recording_reader():
+    from locar.datasets.frames import positions_zup_to_yup, quats_zup_to_yup
+    from locar.io import recording
+
+    rng = np.random.default_rng(0)
+    p = rng.normal(size=(20, 3))
+    q = rng.normal(size=(20, 4))
+    q /= np.linalg.norm(q, axis=1, keepdims=True)
+    np.testing.assert_allclose(positions_zup_to_yup(p), recording.z_up_to_y_up_positions(p))
+    np.testing.assert_allclose(quats_zup_to_yup(q), recording.z_up_to_y_up_quaternions(q))
+
+
+def test_cli_import_writes_a_recording_and_report(tmp_path, capsys):
+    import json
+
+    from locar.cli.main import main
+    from locar.io.recording import read_recording
+
+    bag = write_tiers_bag(tmp_path / "bag", node_of_robot={1: "n_2", 2: "n_1", 3: "n_3"})
+    code = main(["import", "rosbag", str(bag), "--out", str(tmp_path / "rec"), "--synthesize-vio", "poor", "--seed", "4"])
+    assert code == 0
+    out = capsys.readouterr().out
+    assert "turtlebot1=turtlebot1" in out and "per body" in out
+    report = json.loads((tmp_path / "rec" / "import_report.json").read_text())
+    assert report["uwb_node_of"]["turtlebot1"] == "n_2"
+    assert report["vio_model"]["jump_interval_s"] == 60.0
+    rec = read_recording(tmp_path / "rec")
+    assert rec.meta["import"]["vio_seed"] == 4
+    assert main(["import", "rosbag", str(tmp_path / "nowhere"), "--out", str(tmp_path / "x")]) == 1
+    assert "no such bag" in capsys.readouterr().err

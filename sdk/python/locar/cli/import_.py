@@ -69,10 +69,10 @@ def run(args: argparse.Namespace) -> int:
         write_range_pairs(pairs, args.out)
         print(f"wrote {len(pairs)} ranges with true distances to {args.out}")
         return 0
-    from locar.datasets.tiers import import_tiers_bag
+    from locar.datasets.tiers import import_tiers_bag_report
     from locar.io.recording import write_recording
 
-    rec = import_tiers_bag(
+    result = import_tiers_bag_report(
         args.bag,
         synthesize_vio_preset=args.synthesize_vio,
         replace_odometry=args.replace_odometry,
@@ -81,8 +81,8 @@ def run(args: argparse.Namespace) -> int:
         body_pattern=args.body_pattern,
         name=args.name,
     )
+    rec, info = result.recording, result.report
     write_recording(rec, args.out, up_axis=args.up_axis)
-    info = rec.meta["import"]
     evidence = info["mapping_evidence"]
     args.out.mkdir(parents=True, exist_ok=True)
     (args.out / "import_report.json").write_text(json.dumps(info, indent=2, default=str) + "\n")

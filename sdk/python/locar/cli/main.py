@@ -21,10 +21,12 @@ from locar.errors import LocarError
 
 # name -> (module, one-line help). Keep alphabetical.
 COMMANDS: dict[str, tuple[str, str]] = {
+    "calibrate": ("locar.cli.calibrate", "estimate per-node antenna-delay (range bias) corrections"),
     "convert": ("locar.cli.convert", "convert a recording directory to a .pblog log or back"),
     "dashboard": ("locar.cli.dashboard", "serve the live field dashboard of one team (fed from MQTT)"),
     "demo": ("locar.cli.demo", "the main job: simulate the reference building, run every method, write a report"),
     "eval": ("locar.cli.eval", "evaluate methods on a scenario (simulated) or a recording; JSON, report, TUM"),
+    "fit-range-model": ("locar.cli.fit_range_model", "fit the range likelihood to ranges with true distances"),
     "groundtruth": ("locar.cli.groundtruth", "ground-truth server (AprilTag check-ins, rounds, logging) and its export to a recording"),
     "import": ("locar.cli.import_", "import a ROS 2 bag (TIERS UWB layout) or CSV range tables"),
     "serve": ("locar.cli.serve", "gRPC localization server for phones (per-phone filters, MQTT bridge)"),

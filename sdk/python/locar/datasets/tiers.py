@@ -135,7 +135,7 @@ def _parse_node_map(node_map: dict[str, str] | None, bodies: list[str], nodes: l
     return out
 
 
-def import_tiers_bag(
+def import_tiers_bag_report(
     path: str | Path,
     *,
     synthesize_vio_preset: str | VioErrorModel | None = None,
@@ -144,8 +144,8 @@ def import_tiers_bag(
     node_map: dict[str, str] | None = None,
     body_pattern: str = r"^turtlebot\d+",
     name: str | None = None,
-) -> Recording:
-    """Import one TIERS-layout ROS 2 bag as a y-up :class:`Recording`.
+) -> "TiersImport":
+    """Import one TIERS-layout ROS 2 bag as a y-up :class:`Recording`, with its import report.
 
     ``synthesize_vio_preset``: a preset name (see :data:`locar.datasets.vio_synth.VIO_PRESETS`) or model
     used for mocap-tracked nodes without odometry (all of them with ``replace_odometry``); without it such
@@ -288,7 +288,7 @@ def import_tiers_bag(
             nodes.append(NodeInfo(node_id(uwb), "mobile", None, True))
         else:
             nodes.append(NodeInfo(uwb, "static", None, False))
-    import_meta = {
+    report = {
         "source": str(path),
         "format": "tiers-ros2-bag",
         "time_origin_unix_s": t0,
@@ -305,12 +305,41 @@ def import_tiers_bag(
         "nonphysical_ranges_dropped": int((~physical).sum()),
         "unused_topics": layout.other,
     }
-    return Recording(
+    # meta.toml keeps a compact, TOML-safe summary; the full evidence goes to import_report.json.
+    summary = {
+        "source": str(path),
+        "format": "tiers-ros2-bag",
+        "time_origin_unix_s": t0,
+        "uwb_node_of": report["uwb_node_of"],
+        "mocap_body_of": report["mocap_body_of"],
+        "node_map_source": report["node_map_source"],
+        "mapping_score_m": round(evidence.score, 4),
+        "mapping_margin": round(evidence.margin, 3),
+        "vio_source": vio_source,
+        "vio_seed": seed,
+        "mirrored_ranges_merged": int(mirrored),
+    }
+    rec = Recording(
         name=name or path.name,
         nodes=tuple(nodes),
         vio=vio,
         ranges=ranges,
         groundtruth=groundtruth,
         source_up_axis="z",
-        meta={"import": import_meta},
+        meta={"import": summary},
     )
+    return TiersImport(rec, report)
+
+
+@dataclass(frozen=True)
+class TiersImport:
+    """Result of :func:`import_tiers_bag_report`: the recording and the full import report (JSON-safe:
+    clock, node-map evidence, VIO sources and model, dropped/merged counts, unused topics and bodies)."""
+
+    recording: Recording
+    report: dict
+
+
+def import_tiers_bag(path: str | Path, **options) -> Recording:
+    """Import one TIERS-layout bag (see :func:`import_tiers_bag_report` for the options)."""
+    return import_tiers_bag_report(path, **options).recording
