@@ -247,6 +247,30 @@ static void reboot_is_announced_and_the_network_recovers(void **state)
     sim_destroy(s);
 }
 
+static void calibrate_removes_the_antenna_delay_offset(void **state)
+{
+    const double pos[2][3] = {{0, 0, 0}, {5, 0, 0}};
+    sim_t *s = make(2, pos, BOOTMODE_BLE_UWB, 100, 51);
+    for (int i = 0; i < 2; i++) { /* boards whose true antenna delay is 32 units above the default */
+        sim_air(s)->nodes[i].phys_tx_delay = 16436 + 32;
+        sim_air(s)->nodes[i].phys_rx_delay = 16436 + 32;
+    }
+    sim_run_until(s, S(3.0));
+    const sim_pair_t *p = sim_pair(s, 0, 1);
+    double bias = p->sum_err / p->count;
+    /* 4 x 32 units over the two-way path: 64 units of one-way flight = 0.300 m */
+    double expect = 64 * DW_TIME_UNIT_S * SPEED_OF_LIGHT_AIR;
+    printf("uncalibrated: bias %.3f m (expected %.3f)\n", bias, expect);
+    assert_true(fabs(bias - expect) < 0.01);
+    for (int i = 0; i < 2; i++) assert_string_equal(sim_command(s, i, "AT+CALIBRATE 16468"), "OK\r\n");
+    sim_reset_pair_stats(s);
+    sim_run_until(s, S(6.0));
+    p = sim_pair(s, 0, 1);
+    printf("calibrated: bias %.4f m, max |error| %.4f m\n", p->sum_err / p->count, p->max_abs_err);
+    assert_true(p->count > 10 && p->max_abs_err < 0.01);
+    sim_destroy(s);
+}
+
 static void ss_twr_mode_also_ranges_with_matched_clocks(void **state)
 {
     double pos[2][3] = {{0, 0, 0}, {6, 0, 0}};
@@ -275,6 +299,7 @@ int main(int argc, char **argv)
         cmocka_unit_test(ranging_wish_wakes_idle_neighbours_and_they_fall_back_to_idle),
         cmocka_unit_test(reboot_is_announced_and_the_network_recovers),
         cmocka_unit_test(ss_twr_mode_also_ranges_with_matched_clocks),
+        cmocka_unit_test(calibrate_removes_the_antenna_delay_offset),
     };
     if (argc > 1) cmocka_set_test_filter(argv[1]);
     return cmocka_run_group_tests(tests, NULL, NULL);

@@ -157,9 +157,10 @@
 #define PIN_DW_RST 24
 #define PIN_UART_TX 5
 #define PIN_UART_RX 11
-#define PIN_LED_GREEN 30 /* DWM1001-DEV D9, active low */
-#define PIN_LED_RED 31   /* D10 */
-#define PIN_LED_RED2 22  /* D11 */
-#define PIN_LED_BLUE 14  /* D12 */
+/* DWM1001-DEV LEDs, active low (as in Decawave's dwm1001-examples board file) */
+#define PIN_LED_GREEN 30 /* D9 */
+#define PIN_LED_BLUE 31  /* D10 */
+#define PIN_LED_RED 22   /* D11 */
+#define PIN_LED_RED2 14  /* D12 */
 
 #endif
