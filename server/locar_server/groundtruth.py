@@ -87,7 +87,8 @@ class GroundTruthConfig:
     for every team with active nodes this often (0 = only by RPC); round_duration_s: its deadline.
     active_window_s: a node seen within this window counts as active. telemetry_flush_s: telemetry
     batches are committed this often. broker_*: MQTT bridge (optional); server_id: this server's node
-    id in round topics. max_message_bytes: largest request (image check-ins).
+    id in round topics. tls_cert/tls_key (PEM paths): serve TLS (with tls_client_ca: require client
+    certificates). max_message_bytes: largest request (image check-ins).
     """
 
     tag_map: str = ""
@@ -106,6 +107,9 @@ class GroundTruthConfig:
     broker_password: str = ""
     broker_ca_file: str = ""
     server_id: str = "groundtruth"
+    tls_cert: str = ""
+    tls_key: str = ""
+    tls_client_ca: str = ""
     max_message_bytes: int = 16 * 1024 * 1024
     thresholds: Thresholds = field(default_factory=Thresholds)
 
@@ -116,6 +120,8 @@ class GroundTruthConfig:
                 raise ConfigError(name, f"must be a finite number >= 0, got {value!r}")
         if self.round_duration_s <= 0:
             raise ConfigError("round_duration_s", "must be > 0")
+        if bool(self.tls_cert) != bool(self.tls_key):
+            raise ConfigError("tls_cert", "TLS needs both tls_cert and tls_key")
         if self.synchronous.upper() not in ("FULL", "NORMAL", "EXTRA"):
             raise ConfigError("synchronous", "must be FULL, NORMAL or EXTRA")
         for team, tokens in self.tokens.items():
@@ -744,7 +750,20 @@ class GroundTruthServer:
         reflection.enable_server_reflection(
             (gt_pb2.DESCRIPTOR.services_by_name["GroundTruthService"].full_name, reflection.SERVICE_NAME), server
         )
-        self.port = server.add_insecure_port(address or self.config.address)
+        c = self.config
+        if c.tls_cert:
+            try:
+                client_ca = Path(c.tls_client_ca).read_bytes() if c.tls_client_ca else None
+                credentials = grpc.ssl_server_credentials(
+                    [(Path(c.tls_key).read_bytes(), Path(c.tls_cert).read_bytes())],
+                    root_certificates=client_ca,
+                    require_client_auth=client_ca is not None,
+                )
+            except OSError as err:
+                raise ConfigError("tls_cert", f"cannot read the TLS files: {err}") from err
+            self.port = server.add_secure_port(address or c.address, credentials)
+        else:
+            self.port = server.add_insecure_port(address or c.address)
         if not self.port:
             raise ConfigError("address", f"cannot listen on {address or self.config.address}")
         await self.core.start()

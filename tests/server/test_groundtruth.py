@@ -338,3 +338,33 @@ def test_serve_cli_refuses_a_bad_setup(tmp_path, capsys):
     bad.write_text('{"tags": [{"id": 1, "size_m": 0.1, "corners": [[0,0,0],[1,0,0],[1,1,0],[0,1,0]]}]}')
     assert main(["groundtruth", "serve", "--tag-map", str(bad), "--db", str(tmp_path / "x.sqlite"), "--token", "a=b"]) == 1
     assert "tags[0].size_m" in capsys.readouterr().err
+
+
+def test_tls_with_bearer_token(tmp_path, config):
+    import dataclasses
+    import subprocess
+
+    from locar.v1 import groundtruth_service_pb2_grpc as gt_grpc
+
+    key, cert = tmp_path / "server.key", tmp_path / "server.crt"
+    subprocess.run(
+        ["openssl", "req", "-x509", "-newkey", "rsa:2048", "-nodes", "-keyout", str(key), "-out", str(cert),
+         "-days", "1", "-subj", "/CN=localhost", "-addext", "subjectAltName=DNS:localhost,IP:127.0.0.1"],
+        check=True, capture_output=True,
+    )
+    with pytest.raises(ConfigError):
+        dataclasses.replace(config, tls_cert=str(cert))
+    tls = dataclasses.replace(config, tls_cert=str(cert), tls_key=str(key))
+    with GroundTruthServerThread(tls) as srv:
+        channel = grpc.secure_channel(f"localhost:{srv.port}", grpc.ssl_channel_credentials(root_certificates=cert.read_bytes()))
+        stub = gt_grpc.GroundTruthServiceStub(channel)
+        position, rotation = camera_pose_facing(1)
+        request = gt_pb2.CheckInRequest(team_id="alpha", check_in=corners_check_in("phone-a", 1.0, 1, position, rotation))
+        response = stub.CheckIn(request, metadata=[("authorization", "Bearer alpha-token")], timeout=10)
+        assert response.status == ACCEPTED
+        channel.close()
+        plain = Client(srv.port)
+        with pytest.raises(grpc.RpcError) as err:
+            plain.check_in(request.check_in, timeout=3)
+        assert err.value.code() == grpc.StatusCode.UNAVAILABLE
+        plain.close()

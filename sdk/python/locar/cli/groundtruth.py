@@ -26,6 +26,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     serve.add_argument("--round-interval", dest="round_interval_s", type=float, help="open a round this often, seconds (0 = only by RPC)")
     serve.add_argument("--round-duration", dest="round_duration_s", type=float, help="deadline of a round, seconds (default 60)")
     serve.add_argument("--synchronous", choices=["FULL", "NORMAL"], help="SQLite synchronous mode (default FULL)")
+    serve.add_argument("--tls-cert", help="PEM certificate: serve TLS (with --tls-key)")
+    serve.add_argument("--tls-key", help="PEM private key of --tls-cert")
     serve.add_argument("--port-file", help="write the bound port to this file once the server listens")
     export = sub.add_parser("export", help="write a recording directory from a ground-truth database")
     export.add_argument("--db", required=True, help="SQLite database written by 'locar groundtruth serve'")
@@ -79,6 +81,8 @@ def _serve(args: argparse.Namespace) -> int:
         round_interval_s=args.round_interval_s,
         round_duration_s=args.round_duration_s,
         synchronous=args.synchronous,
+        tls_cert=args.tls_cert,
+        tls_key=args.tls_key,
         tokens=_tokens(args.token),
     )
     if not config.tag_map:
