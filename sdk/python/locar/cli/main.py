@@ -25,6 +25,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "convert": ("locar.cli.convert", "convert a recording directory to a .pblog log or back"),
     "dashboard": ("locar.cli.dashboard", "serve the live field dashboard of one team (fed from MQTT)"),
     "demo": ("locar.cli.demo", "the main job: simulate the reference building, run every method, write a report"),
+    "device": ("locar.cli.device", "find MDEK1001 boards, configure them (AT), show or record their ranges"),
     "eval": ("locar.cli.eval", "evaluate methods on a scenario (simulated) or a recording; JSON, report, TUM"),
     "fit-range-model": ("locar.cli.fit_range_model", "fit the range likelihood to ranges with true distances"),
     "groundtruth": ("locar.cli.groundtruth", "ground-truth server (AprilTag check-ins, rounds, logging) and its export to a recording"),

@@ -1,0 +1,165 @@
+"""``locar device``: find boards, configure them, watch or record their ranges.
+
+    locar device list [--all-ports] [--no-ble] [--json]
+    locar device config PORT [--id N] [--rate MS|auto] [--format text|json|binary] [--timeout MS] ...
+    locar device ranges PORT [--backend locar|pans|ble] [--duration S] [--record DIR]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    sub = parser.add_subparsers(dest="action", metavar="ACTION", required=True)
+
+    p = sub.add_parser("list", help="serial ports and BLE devices that look like boards")
+    p.add_argument("--all-ports", action="store_true", help="list every serial port, not only board-like ones")
+    p.add_argument("--no-ble", action="store_true", help="skip the BLE scan")
+    p.add_argument("--ble-timeout", type=float, default=5.0, metavar="S", help="BLE scan time (default 5 s)")
+    p.add_argument("--json", action="store_true", help="print JSON instead of a table")
+
+    p = sub.add_parser("config", help="configure a board running the LocAR firmware (AT commands, saved in its flash)")
+    p.add_argument("port", help="serial port of the board, e.g. /dev/ttyACM0")
+    p.add_argument("--id", type=int, help="node id 1..65534")
+    p.add_argument("--rate", help="ranging period T_UWB in ms (10..10000), 0 = listen only, or 'auto'")
+    p.add_argument("--format", choices=("text", "json", "binary"), help="report format")
+    p.add_argument("--timeout", type=int, metavar="MS", help="neighbour eviction timeout (1000..60000 ms)")
+    p.add_argument("--channel", type=int, choices=(1, 2, 3, 4, 5, 7), help="UWB channel")
+    p.add_argument("--twr-mode", choices=("ss", "ds"), help="single- or double-sided two-way ranging")
+    p.add_argument("--antenna-delay", type=int, metavar="TICKS", help="antenna delay calibration (DW1000 time units)")
+    p.add_argument("--boot-mode", choices=("off", "ble", "ble+uwb"), help="radios started at power-on")
+    p.add_argument("--panid", type=lambda s: int(s, 0), help="PAN id (decimal or 0x hex)")
+    radio = p.add_mutually_exclusive_group()
+    radio.add_argument("--start", action="store_true", help="start BLE discovery and UWB ranging")
+    radio.add_argument("--stop", action="store_true", help="stop UWB ranging")
+    p.add_argument("--reboot", action="store_true", help="reboot the board after configuring it")
+
+    p = sub.add_parser("ranges", help="live table of a board's ranges; --record DIR writes a recording")
+    p.add_argument("port", help="serial port (locar, pans) or BLE address (ble)")
+    p.add_argument("--backend", choices=("locar", "pans", "ble"), default="locar",
+                   help="locar: LocAR firmware over USB (default); pans: stock PANS over USB; ble: GATT location data")
+    p.add_argument("--pans-mode", choices=("tlv", "lec"), default="tlv", help="PANS interface: binary TLV API or shell lec stream")
+    p.add_argument("--own-id", help="node id of this board (pans/ble backends; the LocAR firmware says it itself)")
+    p.add_argument("--duration", type=float, metavar="S", help="stop after S seconds (default: until Ctrl-C)")
+    p.add_argument("--interval", type=float, default=1.0, metavar="S", help="table refresh period (default 1 s)")
+    p.add_argument("--no-start", action="store_true", help="do not send AT+STARTUWB (the board already ranges)")
+    p.add_argument("--record", metavar="DIR", help="write the ranges as a recording directory (ranges.csv + meta.toml)")
+
+
+def _list(args) -> int:
+    from locar.driver.discovery import list_devices
+
+    devices, ble_problem = list_devices(ble=not args.no_ble, ble_timeout_s=args.ble_timeout, all_ports=args.all_ports)
+    if args.json:
+        print(json.dumps({"devices": [d.__dict__ for d in devices], "ble": ble_problem or "ok"}, indent=2))
+        return 0
+    if not devices:
+        print("no boards found (plug a DWM1001-DEV in over USB; --all-ports lists every serial port)")
+    for d in devices:
+        ids = f" {d.vid:04x}:{d.pid:04x}" if d.vid is not None and d.pid is not None else ""
+        rssi = f" rssi {d.rssi_dbm} dBm" if d.rssi_dbm is not None else ""
+        print(f"{d.kind:6} {d.address:28} {d.description}{ids}{rssi}")
+    if ble_problem and not args.no_ble:
+        print(f"({ble_problem})", file=sys.stderr)
+    return 0
+
+
+def _config(args) -> int:
+    from locar.driver.serial_link import SerialLink
+
+    settings = {
+        "id": args.id, "rate_ms": None if args.rate is None else (args.rate if args.rate.lower() == "auto" else _int(args.rate, "--rate")),
+        "format": args.format, "timeout_ms": args.timeout, "channel": args.channel, "twr_mode": args.twr_mode,
+        "antenna_delay": args.antenna_delay, "boot_mode": args.boot_mode, "panid": args.panid,
+    }
+    with SerialLink(args.port) as link:
+        link.configure(**{k: v for k, v in settings.items() if v is not None})
+        if args.start:
+            link.start_uwb()
+        if args.stop:
+            link.stop_uwb()
+        version = link.version()
+        status = link.status()
+        print(f"board {link.node_id} on {args.port}: firmware {version.get('firmware')} ({version.get('platform', '?')}), "
+              f"state {status.get('state')}, period {status.get('period_ms')} ms, {status.get('neighbors')} neighbours, "
+              f"settings {status.get('settings')}")
+        if args.reboot:
+            link.reboot()
+            print("rebooting")
+    return 0
+
+
+def _int(text: str, flag: str) -> int:
+    try:
+        return int(text)
+    except ValueError:
+        from locar.errors import LocarInputError
+
+        raise LocarInputError(flag, f"expected an integer or 'auto', got {text!r}") from None
+
+
+def _open_link(args):
+    if args.backend == "locar":
+        from locar.driver.serial_link import SerialLink
+
+        return SerialLink(args.port)
+    if args.backend == "pans":
+        from locar.driver.pans_serial import PansSerialLink
+
+        return PansSerialLink(args.port, mode=args.pans_mode, own_id=args.own_id)
+    from locar.driver.ble import BleLink
+
+    return BleLink(args.port, own_id=args.own_id)
+
+
+def _ranges(args) -> int:
+    from locar.driver.base import NeighbourEvent, RangeReading
+    from locar.driver.monitor import RangeMonitor
+
+    link = _open_link(args)
+    link.open()
+    monitor, readings = RangeMonitor(), []
+    started = args.backend == "locar" and not args.no_start
+    tty = sys.stdout.isatty()
+    try:
+        if started:
+            link.start_uwb()
+        end = None if args.duration is None else time.monotonic() + args.duration
+        next_print = time.monotonic() + args.interval
+        while end is None or time.monotonic() < end:
+            event = link.poll(0.05)
+            if isinstance(event, RangeReading):
+                monitor.add(event)
+                if args.record:
+                    readings.append(event)
+            elif isinstance(event, NeighbourEvent):
+                print(f"[{event.kind}] {event.node} {event.detail}".rstrip(), file=sys.stderr)
+            if time.monotonic() >= next_print:
+                next_print += args.interval
+                print(("\x1b[H\x1b[J" if tty else "") + monitor.format_table(), flush=True)
+    except KeyboardInterrupt:
+        pass
+    finally:
+        if started:
+            try:
+                link.stop_uwb()
+            except Exception:  # the board may be gone; the recording below still gets written
+                pass
+        link.close()
+    print(monitor.format_table())
+    if args.record:
+        from locar.driver.record import readings_to_recording
+        from locar.io.recording import write_recording
+
+        rec = readings_to_recording(readings, name=f"device-{args.backend}", meta={"source": args.port})
+        path = write_recording(rec, args.record)
+        print(f"wrote {len(rec.ranges)} ranges of {len(rec.nodes)} nodes to {path}")
+    return 0
+
+
+def run(args: argparse.Namespace) -> int:
+    return {"list": _list, "config": _config, "ranges": _ranges}[args.action](args)
