@@ -10,7 +10,10 @@ static void round_robin_over_the_table(void **state)
     sched_t s;
     sched_init(&s);
     assert_int_equal(sched_pick(&s, &nt), -1);
-    for (uint16_t id = 2; id <= 4; id++) nt_on_advert(&nt, 1, id, -50, false, 0, -90, EVICT_WEAKEST, NULL);
+    for (uint16_t id = 2; id <= 5; id++) {
+        nt_on_advert(&nt, 1, id, -50, false, 0, -90, EVICT_WEAKEST, NULL);
+        nt_find(&nt, id)->uwb_on = id != 5; /* 5 has its UWB radio off: never polled */
+    }
     uint16_t order[6];
     for (int i = 0; i < 6; i++) order[i] = nt.entries[sched_pick(&s, &nt)].id;
     const uint16_t expect[6] = {2, 3, 4, 2, 3, 4};
@@ -20,6 +23,8 @@ static void round_robin_over_the_table(void **state)
     assert_int_equal(nt.entries[sched_pick(&s, &nt)].id, 3);
     nt_remove(&nt, 3); /* last polled vanished: start over */
     assert_int_equal(nt.entries[sched_pick(&s, &nt)].id, 4);
+    nt_find(&nt, 4)->uwb_on = false;
+    assert_int_equal(sched_pick(&s, &nt), -1); /* only radio-off neighbours left */
 }
 
 static void backoff_grows_with_failures_and_resets(void **state)

@@ -539,6 +539,8 @@ void locar_node_on_ble_advert(locar_node_t *n, const uint8_t *payload, size_t le
     uint16_t evicted = 0;
     nt_result_t r = nt_on_advert(&n->nt, cfg(n)->id, a.id, rssi, (a.flags & ADV_FLAG_WANTS_RANGING) != 0, now_ms(n),
                                  cfg(n)->rssi_threshold, (evict_scheme_t)cfg(n)->evict, &evicted);
+    neighbor_t *nb = nt_find(&n->nt, a.id);
+    if (nb) nb->uwb_on = (a.flags & ADV_FLAG_UWB_ON) != 0;
     if (r == NT_ADDED_EVICTED) {
         n->stats.evictions++;
         emit_drop(n, evicted, DROP_EVICTED);

@@ -7,16 +7,21 @@ void sched_init(sched_t *s) { memset(s, 0, sizeof *s); }
 int sched_pick(sched_t *s, const neighbor_table_t *nt)
 {
     if (nt->count == 0) return -1;
-    int next = 0;
+    int start = 0;
     for (uint8_t i = 0; i < nt->count; i++) {
         if (nt->entries[i].id == s->last_peer) {
-            next = (i + 1) % nt->count;
+            start = (i + 1) % nt->count;
             break;
         }
     }
-    s->last_peer = nt->entries[next].id;
-    s->attempts++;
-    return next;
+    for (uint8_t k = 0; k < nt->count; k++) {
+        int next = (start + k) % nt->count;
+        if (!nt->entries[next].uwb_on) continue;
+        s->last_peer = nt->entries[next].id;
+        s->attempts++;
+        return next;
+    }
+    return -1;
 }
 
 void sched_on_result(sched_t *s, bool success)

@@ -15,6 +15,7 @@ typedef struct {
     uint16_t id;
     int8_t rssi;             /* smoothed dBm (exponential average, weight 1/4 on the new sample) */
     bool wants_ranging;      /* last advertisement's ranging wish flag */
+    bool uwb_on;             /* last advertisement said its UWB radio is on (it can answer polls) */
     uint32_t last_seen_ms;   /* last advertisement */
     uint32_t added_ms;
     int32_t range_mm;        /* last accepted range, NT_NO_RANGE if none yet */

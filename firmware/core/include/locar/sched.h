@@ -24,7 +24,8 @@ typedef struct {
 } sched_t;
 
 void sched_init(sched_t *s);
-/* index of the neighbour to poll next (round robin after last_peer), or -1 when the table is empty */
+/* index of the neighbour to poll next (round robin after last_peer), skipping neighbours whose UWB radio
+ * is off (not woken yet: polling them would only fail and back off), or -1 when there is none */
 int sched_pick(sched_t *s, const neighbor_table_t *nt);
 void sched_on_result(sched_t *s, bool success);
 /* delay until the next attempt, after a success (or first start) or a failure */
