@@ -196,3 +196,29 @@ def test_square_on_views_are_resolved_by_solving_with_vio_gravity(wall_tag_map, 
         if solution.resolved_by.startswith("vio"):
             assert not solve_check_in(corners, camera, tag).accepted  # without VIO: rejected as ambiguous
     assert refined >= 3
+
+
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from locar.groundtruth.tagmap import parse_tag_map
+
+_coord = st.one_of(st.floats(min_value=-1e4, max_value=1e4), st.sampled_from([float("nan"), float("inf"), -float("inf")]))
+
+
+_TAG = parse_tag_map({"tags": [{"id": 7, "size_m": 0.1651, "position": [2.0, 1.5, -3.0], "orientation": [0, 0, 0, 1]}]}).tags[7]
+_CAMERA = Intrinsics(fx=725.0, fy=725.0, cx=480.0, cy=270.0, width=960, height=540)
+
+
+@settings(max_examples=150, deadline=None)
+@given(st.lists(st.tuples(_coord, _coord), min_size=0, max_size=6))
+def test_arbitrary_corners_give_a_solution_or_an_input_error(corners):
+    # Garbage in: never a crash, never an accepted pose from a quad that is not a plausible tag.
+    try:
+        solution = solve_check_in(corners, _CAMERA, _TAG)
+    except LocarInputError as err:
+        assert err.field == "corners_px"
+        return
+    assert solution.reason
+    if solution.accepted:
+        assert np.all(np.isfinite(solution.position)) and solution.reprojection_error_px <= 0.6
