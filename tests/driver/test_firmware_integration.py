@@ -1,0 +1,226 @@
+"""The serial backend against the LocAR firmware's host build: real node processes on pseudo-terminals
+sharing the simulated air (firmware/ports/host: locar_air_hub + one locar_node per node).
+
+The test configures every node with AT commands through :class:`SerialLink`, reads their ranges
+(one node in each report format), and compares them with the truth: the distances between the
+positions the nodes were started at (the air model is noise-free by default, antenna delays
+calibrated). Then it "unplugs" one board (kills its process: the pty vanishes) and plugs it back
+(restarts it on the same symlink with the same flash file): the link reconnects, sees the reboot,
+restarts the radios and the ranges keep coming. Skipped only when cmake or a C compiler is missing.
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+import os
+import shutil
+import signal
+import subprocess
+import tempfile
+import time
+from collections import defaultdict
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from locar.driver.base import NeighbourEvent, RangeReading, board_node_id
+from locar.driver.serial_link import SerialLink
+
+REPO = Path(__file__).resolve().parents[2]
+POSITIONS = {1: (0.0, 0.0, 0.0), 2: (3.0, 4.0, 0.0), 3: (0.5, -2.0, 1.5)}
+DRIFT_PPM = {1: 0.0, 2: 12.0, 3: -20.0}  # crystal offsets: DS-TWR must cancel them
+FORMATS = {1: "text", 2: "json", 3: "binary"}
+
+pytestmark = pytest.mark.slow
+
+
+def _build(build_dir: Path) -> Path:
+    if not (build_dir / "CMakeCache.txt").exists():
+        subprocess.run(["cmake", "-S", str(REPO / "firmware"), "-B", str(build_dir), "-DCMAKE_BUILD_TYPE=Release"],
+                       check=True, capture_output=True, text=True, timeout=300)
+    subprocess.run(["cmake", "--build", str(build_dir), "--target", "locar_node", "locar_air_hub", "-j", "2"],
+                   check=True, capture_output=True, text=True, timeout=600)
+    return build_dir / "ports" / "host"
+
+
+@pytest.fixture(scope="session")
+def firmware_bin(tmp_path_factory):
+    if shutil.which("cmake") is None or (shutil.which("cc") or shutil.which("gcc")) is None:
+        pytest.skip("cmake and a C compiler are needed to build the firmware's host port (scripts/install-test-deps.sh)")
+    if not (REPO / "firmware" / "ports" / "host" / "node_main.c").exists():
+        pytest.skip("this checkout has no firmware host port (firmware/ports/host/node_main.c)")
+    # a private build tree: build/firmware-host belongs to `make test` and the firmware work, and two
+    # builds running in one tree at once break each other (2 s of CPU for the two targets)
+    try:
+        return _build(tmp_path_factory.mktemp("firmware-host"))
+    except subprocess.CalledProcessError as err:
+        pytest.fail(f"the firmware host build failed:\n{err.stdout}\n{err.stderr}")
+
+
+class Air:
+    """An air hub and node processes in a short private directory (Unix socket paths are short)."""
+
+    def __init__(self, bin_dir: Path) -> None:
+        self.bin = bin_dir
+        self.dir = Path(tempfile.mkdtemp(prefix="locar-air-"))
+        self.socket = self.dir / "air.sock"
+        self.nodes: dict[int, subprocess.Popen] = {}
+        self.hub = subprocess.Popen([str(bin_dir / "locar_air_hub"), "--socket", str(self.socket)],
+                                    stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
+        line = self.hub.stdout.readline()
+        assert line.startswith("HUB "), f"air hub did not start: {line!r}"
+
+    def link_path(self, node: int) -> Path:
+        return self.dir / f"node{node}"
+
+    def start(self, node: int) -> None:
+        x, y, z = POSITIONS[node]
+        proc = subprocess.Popen(
+            [str(self.bin / "locar_node"), "--id", str(node), "--pos", f"{x},{y},{z}", "--hub", str(self.socket),
+             "--link", str(self.link_path(node)), "--flash", str(self.dir / f"flash{node}.bin"),
+             "--drift", str(DRIFT_PPM[node]), "--seed", str(node)],
+            stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True,
+        )
+        line = proc.stdout.readline()
+        assert line.startswith("PTY "), f"node {node} did not start: {line!r}"
+        self.nodes[node] = proc
+
+    def kill(self, node: int) -> None:
+        proc = self.nodes.pop(node)
+        proc.send_signal(signal.SIGTERM)
+        proc.wait(timeout=5)
+
+    def close(self) -> None:
+        for node in list(self.nodes):
+            self.kill(node)
+        self.hub.send_signal(signal.SIGTERM)
+        self.hub.wait(timeout=5)
+        shutil.rmtree(self.dir, ignore_errors=True)
+
+
+@pytest.fixture
+def air(firmware_bin):
+    a = Air(firmware_bin)
+    yield a
+    a.close()
+
+
+def _truth(a: int, b: int) -> float:
+    return math.dist(POSITIONS[a], POSITIONS[b])
+
+
+def _drain(links: dict[int, SerialLink], seconds: float) -> dict[int, list]:
+    out: dict[int, list] = defaultdict(list)
+    deadline = time.monotonic() + seconds
+    while time.monotonic() < deadline:
+        idle = True
+        for node, link in links.items():
+            event = link.poll(0.0)
+            if event is not None:
+                out[node].append(event)
+                idle = False
+        if idle:
+            time.sleep(0.01)
+    return out
+
+
+def test_nodes_configured_over_at_commands_range_to_the_true_distances(air):
+    for node in POSITIONS:
+        air.start(node)
+    links = {node: SerialLink(str(air.link_path(node)), command_timeout_s=3.0, reconnect_interval_s=0.1) for node in POSITIONS}
+    try:
+        for node, link in links.items():
+            link.open(timeout_s=5)
+            assert link.version()["report"] == "1"
+            link.set_id(node)  # the id it already has: the command round trip is what is tested
+            link.set_format(FORMATS[node])
+            link.set_rate(100)
+            link.set_timeout(5000)
+            assert link.board_id == node and link.node_id == board_node_id(node)
+        for link in links.values():
+            link.start_uwb()
+        events = _drain(links, 3.5)
+
+        for node, link in links.items():
+            ranges = [e for e in events[node] if isinstance(e, RangeReading)]
+            by_peer: dict[int, list[float]] = defaultdict(list)
+            for r in ranges:
+                assert link.node_id in (r.initiator, r.responder)
+                peer = r.responder if r.initiator == link.node_id else r.initiator
+                by_peer[int(peer, 16)].append(r.distance_m)
+            assert set(by_peer) == set(POSITIONS) - {node}, (node, dict(by_peer))
+            for peer, values in by_peer.items():
+                values = np.array(values)
+                assert len(values) >= 5, (node, peer, len(values))
+                # noise-free air, calibrated antenna delays: millimetres from the truth
+                assert abs(float(np.median(values)) - _truth(node, peer)) < 0.01, (node, peer, values)
+                assert np.all(np.abs(values - _truth(node, peer)) < 0.05), (node, peer, values)
+            assert link.decoder.skipped_bytes == 0 and link.decoder.bad_lines == 0, (node, link.decoder)
+            # host times: on the host clock, close to now
+            assert all(abs(r.host_time_s - time.time()) < 10.0 for r in ranges)
+
+        neighbours = {n.address: n for n in links[1].neighbors()}
+        assert set(neighbours) == {2, 3}
+        assert neighbours[2].range_m == pytest.approx(_truth(1, 2), abs=0.05)
+        status = links[1].status()
+        assert status["state"] == "active" and status["neighbors"] == 2
+    finally:
+        for link in links.values():
+            link.close()
+
+
+def test_unplug_and_replug_of_a_firmware_node_keeps_the_stream(air):
+    for node in (1, 2):
+        air.start(node)
+    links = {node: SerialLink(str(air.link_path(node)), command_timeout_s=3.0, reconnect_interval_s=0.1) for node in (1, 2)}
+    try:
+        for node, link in links.items():
+            link.open(timeout_s=5)
+            link.set_format("binary")
+            link.set_rate(100)
+            link.start_uwb()
+        before = _drain(links, 1.5)
+        assert any(isinstance(e, RangeReading) for e in before[2])
+        air.kill(2)  # the USB device vanishes: its pty is gone
+        time.sleep(0.5)
+        air.start(2)  # and comes back as a freshly booted board behind the same path
+        after = _drain(links, 4.0)
+        kinds = [e.kind for e in after[2] if isinstance(e, NeighbourEvent)]
+        assert kinds[:1] == ["disconnected"] and "connected" in kinds and "board_reboot" in kinds, kinds
+        reboot_at = kinds.index("board_reboot")
+        later = after[2][[i for i, e in enumerate(after[2]) if isinstance(e, NeighbourEvent)][reboot_at] :]
+        resumed = [e for e in later if isinstance(e, RangeReading)]
+        assert len(resumed) >= 5, "ranging resumed after the replug (radios restarted by the link)"
+        assert all(abs(r.distance_m - _truth(1, 2)) < 0.05 for r in resumed)
+        assert all(r.board_time_s < 5.0 for r in resumed)  # the new boot's clock
+        assert links[2].status()["settings"] == "loaded"  # the settings came back from flash
+        # node 1 kept ranging with node 2 across the gap
+        assert any(isinstance(e, RangeReading) for e in after[1][-10:])
+        assert links[2].disconnects == 1 and links[2].reboots == 1
+    finally:
+        for link in links.values():
+            link.close()
+
+
+def test_antenna_delay_calibration_moves_the_range_by_the_predicted_amount(air):
+    for node in (1, 2):
+        air.start(node)
+    links = {node: SerialLink(str(air.link_path(node)), command_timeout_s=3.0) for node in (1, 2)}
+    try:
+        for link in links.values():
+            link.open(timeout_s=5)
+            link.set_format("binary")
+        delta_ticks = 64  # one board under-compensates its TX and RX delays by 64 ticks each
+        links[2].calibrate(16436 - delta_ticks)
+        for link in links.values():
+            link.start_uwb()
+        events = _drain(links, 2.0)
+        values = np.array([e.distance_m for e in events[1] if isinstance(e, RangeReading)])
+        # the round trip gains 2 x 64 ticks, the one-way time of flight 64 ticks of 15.65 ps
+        expected = _truth(1, 2) + delta_ticks / (128 * 499.2e6) * 299_702_547.0
+        assert len(values) >= 5 and abs(float(np.median(values)) - expected) < 0.01, (values, expected)
+    finally:
+        for link in links.values():
+            link.close()
