@@ -355,7 +355,7 @@ class GroundTruthCore:
                 round_blob = (updated.round_id, updated.team, updated.to_proto().state, updated.opened_s, updated.closes_s,
                               updated.to_proto().SerializeToString())
             try:
-                await self._db_call(
+                _row_id, inserted = await self._db_call(
                     self.store.insert_check_in,
                     team=team, node=msg.node_id, time_s=msg.time_s, round_id=counted_round,
                     tag_id=solution.tag_id if solution.tag_id >= 0 else None, accepted=solution.accepted,
@@ -368,8 +368,10 @@ class GroundTruthCore:
             except StoreError:
                 self.stats["store_errors"] += 1
                 raise
-            # Committed: now the in-memory state may follow.
-            if updated is not None:
+            # Committed: now the in-memory state may follow (a duplicate changed nothing).
+            if not inserted:
+                self.stats["duplicates"] += 1
+            if updated is not None and inserted:
                 self.rounds[updated.round_id] = updated
                 self._notify(updated)
         if solution.accepted:

@@ -56,6 +56,7 @@ CREATE TABLE IF NOT EXISTS check_ins (
     request BLOB
 );
 CREATE INDEX IF NOT EXISTS check_ins_team_time ON check_ins (team, time_s);
+CREATE INDEX IF NOT EXISTS check_ins_team_node_time ON check_ins (team, node, time_s);
 CREATE TABLE IF NOT EXISTS rounds (
     round_id TEXT PRIMARY KEY,
     team TEXT NOT NULL,
@@ -178,11 +179,13 @@ class GroundTruthStore:
         distance_m: float | None = None,
         request: bytes = b"",
         round_message: tuple[str, str, int, float, float, bytes] | None = None,
-    ) -> int:
-        """Insert one check-in (and, in the same transaction, the round it updated); returns its id.
+    ) -> tuple[int, bool]:
+        """Insert one check-in (and, in the same transaction, the round it updated).
 
         ``round_message``: (round_id, team, state, opened_time_s, closes_time_s, CheckInRound bytes).
-        Returns only after COMMIT, i.e. once the check-in is durable.
+        Returns ``(id, inserted)`` only after COMMIT, i.e. once the check-in is durable. The same
+        check-in again (same team, node, time and request bytes: a client retrying after a lost reply,
+        an MQTT redelivery) is not stored twice: ``inserted`` is False and the round is left alone.
         """
         pos = [float(v) for v in position] if position is not None else [None] * 3
         quat = [float(v) for v in orientation] if orientation is not None else [None] * 4
@@ -192,6 +195,12 @@ class GroundTruthStore:
             int(bool(ambiguous)), resolved_by, _finite_or_none(tag_side_px), _finite_or_none(distance_m), request,
         )
         with self._transaction() as conn:
+            existing = conn.execute(
+                "SELECT id FROM check_ins WHERE team = ? AND node = ? AND time_s = ? AND request = ? LIMIT 1",
+                (team, node, float(time_s), request),
+            ).fetchone()
+            if existing is not None:
+                return int(existing[0]), False
             cursor = conn.execute(
                 "INSERT INTO check_ins (team, node, time_s, received_s, round_id, tag_id, accepted, reason, detail,"
                 " px, py, pz, qx, qy, qz, qw, reprojection_error_px, ambiguity_ratio, ambiguous, resolved_by,"
@@ -200,7 +209,7 @@ class GroundTruthStore:
             )
             if round_message is not None:
                 self._upsert_round(conn, *round_message)
-            return int(cursor.lastrowid)
+            return int(cursor.lastrowid), True
 
     def save_round(self, round_id: str, team: str, state: int, opened_time_s: float, closes_time_s: float, message: bytes) -> None:
         with self._transaction() as conn:

@@ -368,3 +368,14 @@ def test_tls_with_bearer_token(tmp_path, config):
             plain.check_in(request.check_in, timeout=3)
         assert err.value.code() == grpc.StatusCode.UNAVAILABLE
         plain.close()
+
+
+def test_a_retried_check_in_is_stored_once(client, config):
+    position, rotation = camera_pose_facing(1)
+    msg = corners_check_in("phone-a", 7.0, 1, position, rotation)
+    first, again = client.check_in(msg), client.check_in(msg)
+    assert first.status == again.status == ACCEPTED
+    assert first.ground_truth == again.ground_truth
+    msg.time_s = 8.0  # a new check-in
+    client.check_in(msg)
+    assert [r[1] for r in _rows(config.db)] == [7.0, 8.0]
