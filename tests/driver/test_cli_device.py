@@ -1,0 +1,45 @@
+"""``locar device`` end to end against a fake LocAR board on a real pty (conftest.FakeLocarBoard)."""
+
+import json
+
+from locar.cli.main import main
+from locar.io.recording import read_recording
+
+
+def test_device_config_sends_the_settings_and_prints_the_status(fake_board, capsys):
+    board = fake_board(board_id=4)
+    rc = main(["device", "config", str(board.link), "--id", "9", "--rate", "50", "--format", "binary",
+               "--timeout", "5000", "--antenna-delay", "16440", "--start"])
+    out = capsys.readouterr().out
+    assert rc == 0
+    assert board.board_id == 9 and board.rate_ms == 50 and board.fmt == 2 and board.timeout_ms == 5000
+    assert board.antenna_delay == 16440 and board.ranging
+    assert "board 0x0009" in out and "state active" in out and "period 50 ms" in out
+
+
+def test_device_config_reports_a_board_error_as_exit_1(fake_board, capsys):
+    board = fake_board()
+    rc = main(["device", "config", str(board.link), "--panid", "0x1234"])  # the fake has no AT+PANID
+    assert rc == 1
+    assert "AT+PANID 4660" in capsys.readouterr().err
+
+
+def test_device_ranges_prints_a_table_and_records(fake_board, tmp_path, capsys):
+    board = fake_board(board_id=7, peers={3: 2.5})
+    rc = main(["device", "ranges", str(board.link), "--duration", "0.8", "--interval", "0.3", "--record", str(tmp_path / "rec")])
+    out = capsys.readouterr().out
+    assert rc == 0
+    assert "AT+STARTUWB" in board.commands and "AT+STOPUWB" in board.commands
+    assert "0x0007" in out and "0x0003" in out and "2.500" in out
+    rec = read_recording(tmp_path / "rec")
+    assert len(rec.ranges) >= 5 and set(rec.ranges.range_m.tolist()) == {2.5}
+    # odd peers: exchanges the board initiated (the fake's rule)
+    assert set(rec.ranges.initiator.tolist()) == {"0x0007"} and set(rec.ranges.responder.tolist()) == {"0x0003"}
+    assert sorted(rec.node_ids) == ["0x0003", "0x0007"] and "t0_unix" in rec.meta
+    assert f"wrote {len(rec.ranges)} ranges" in out
+
+
+def test_device_list_json_without_boards_or_adapter(capsys):
+    assert main(["device", "list", "--no-ble", "--json"]) == 0
+    data = json.loads(capsys.readouterr().out)
+    assert data["devices"] == [] or all(d["kind"] == "serial" for d in data["devices"])
