@@ -119,6 +119,16 @@ void delay_us(uint32_t us)
     }
 }
 
+void watchdog_start(uint32_t timeout_ms)
+{
+    WDT_CONFIG = 1; /* keep running while the CPU sleeps, pause while halted by a debugger */
+    WDT_CRV = timeout_ms * 32768u / 1000u;
+    WDT_RREN = 1;   /* reload register 0 */
+    WDT_TASKS_START = 1;
+}
+
+void watchdog_feed(void) { WDT_RR0 = WDT_RELOAD; }
+
 /* ------------------------------------------------------------------ UARTE0 */
 
 #define UART_RX_RING 256

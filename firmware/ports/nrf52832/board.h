@@ -31,4 +31,7 @@ bool flash_read(uint32_t offset, void *buf, size_t len);
 bool flash_erase_write(uint32_t offset, const void *buf, size_t len);
 
 void delay_us(uint32_t us);
+/* watchdog: resets the chip unless fed within timeout_ms (reset reason "watchdog" in the banner) */
+void watchdog_start(uint32_t timeout_ms);
+void watchdog_feed(void);
 #endif

@@ -87,7 +87,9 @@ int main(void)
     board_device_address(addr);
     ble_init(addr);
     locar_node_init(&node, &hal, (reset_reason_t)board_reset_reason(), board_device_id16());
+    watchdog_start(2000);
     for (;;) {
+        watchdog_feed();
         uint8_t buf[64];
         size_t n = uart_read(buf, sizeof buf);
         if (n) locar_node_on_uart_rx(&node, buf, n);
