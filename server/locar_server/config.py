@@ -49,6 +49,11 @@ class ServerConfig:
     reorder_window_s: how far back in time one session's own samples may go (older: INVALID_ARGUMENT).
     max_clock_skew_s: a sample further than this from the team clock is rejected (one clock per team).
     stall_timeout_s: a phone silent this long no longer holds back its team's event release.
+    peer_vio_rate_hz: teammates' VIO is thinned to this rate before it enters a phone's filter (the
+        phone's own VIO is never thinned); 0 = every sample.
+    max_lag_s: load shedding: a range that waited longer than this in the server before its filters got
+        to it is dropped (counted, BACK_PRESSURE notice); 0 = never shed (exact reproducibility even
+        when the filters fall behind).
     outbox_batches: estimate batches buffered per session; when a client does not read, the oldest is
         dropped (and counted), so a slow reader never blocks the others.
     team_queue_items: bounded inbound queue per team; a full queue back-pressures the senders.
@@ -82,8 +87,10 @@ class ServerConfig:
     reorder_window_s: float = 0.25
     max_clock_skew_s: float = 30.0
     stall_timeout_s: float = 1.0
+    peer_vio_rate_hz: float = 10.0
+    max_lag_s: float = 2.0
     outbox_batches: int = 8
-    team_queue_items: int = 4096
+    team_queue_items: int = 1024
     max_pending_events: int = 100_000
     max_catchup_ticks: int = 50
     filter_workers: int = 2
@@ -116,7 +123,7 @@ class ServerConfig:
             value = getattr(self, name)
             if not isinstance(value, (int, float)) or not math.isfinite(value) or value <= 0:
                 raise ConfigError(name, f"must be a positive number, got {value!r}")
-        for name in ("reorder_window_s", "remote_hold_s", "grace_s"):
+        for name in ("reorder_window_s", "remote_hold_s", "grace_s", "peer_vio_rate_hz", "max_lag_s"):
             value = getattr(self, name)
             if not isinstance(value, (int, float)) or not math.isfinite(value) or value < 0:
                 raise ConfigError(name, f"must be >= 0, got {value!r}")

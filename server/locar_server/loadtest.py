@@ -1,12 +1,14 @@
 """Bounded load test of ``locar serve`` on loopback (a benchmark, not part of the test suite).
 
     python -m locar_server.loadtest [--teams 10] [--phones 5] [--duration 60] [--vio-hz 60] [--range-hz 10]
-                                    [--json load.json] [--mqtt-link-s 10]
+                                    [--instances 1] [--server-config extra.toml] [--json load.json]
+                                    [--mqtt-link-s 10] [--skip-server]
 
-Starts ``locar serve`` as a child process on 127.0.0.1 (port 0), connects ``teams x phones`` simulated
-phones, each streaming its VIO at ``vio_hz`` and its board's ranges at ``range_hz`` (round robin over its
-teammates, like the firmware's scheduler) in real time for ``duration`` seconds, and reads every estimate
-batch. Then it stops the server with SIGTERM and reports:
+Starts ``locar serve`` as child processes on 127.0.0.1 (port 0; ``--instances N`` puts team i on instance
+i mod N, the team affinity of a load balancer), connects ``teams x phones`` simulated phones, each
+streaming its VIO at ``vio_hz`` and its board's ranges at ``range_hz`` (round robin over its teammates,
+like the firmware's scheduler) in real time for ``duration`` seconds, and reads every estimate batch.
+Then it stops the servers with SIGTERM and reports:
 
 - throughput: samples sent and accepted per second, estimate batches received per second, drops;
 - end-to-end estimate latency: a batch for tick t_k can be computed once every phone of the team has sent
@@ -38,6 +40,7 @@ from typing import Any
 import numpy as np
 
 SETUP_TIMEOUT_S = 60.0
+DRAIN_TIMEOUT_S = 20.0
 
 
 def _qmul(a: tuple[float, ...], b: tuple[float, ...]) -> tuple[float, float, float, float]:
@@ -96,7 +99,7 @@ class PhoneResult:
     status: str = ""
 
 
-async def _run_phones(port: int, teams: int, phones: int, duration_s: float, vio_hz: float, range_hz: float,
+async def _run_phones(ports: list[int], teams: int, phones: int, duration_s: float, vio_hz: float, range_hz: float,
                       seed: int) -> tuple[dict[str, PhoneResult], float, list[Any]]:
     import grpc
 
@@ -112,7 +115,7 @@ async def _run_phones(port: int, teams: int, phones: int, duration_s: float, vio
     for team in range(teams):
         for p in range(phones):
             node = f"t{team}p{p}"
-            channel = grpc.aio.insecure_channel(f"127.0.0.1:{port}")
+            channel = grpc.aio.insecure_channel(f"127.0.0.1:{ports[team % len(ports)]}")
             channels.append(channel)
             call = svc_grpc.LocalizationServiceStub(channel).Session(metadata=[("authorization", f"Bearer token-{team}")])
             await call.write(svc_pb2.SessionRequest(join=svc_pb2.SessionJoin(team_id=f"team-{team}", node_id=node)))
@@ -191,13 +194,20 @@ async def _run_phones(port: int, teams: int, phones: int, duration_s: float, vio
     # Let the last ticks arrive, then read the server's own counters before closing.
     await asyncio.sleep(1.0)
     stats = []
-    stub = svc_grpc.LocalizationServiceStub(channels[0])
     for team in range(teams):
+        stub = svc_grpc.LocalizationServiceStub(channels[team * phones])  # a channel to the team's instance
         stats.append(await stub.GetSessionStats(svc_pb2.GetSessionStatsRequest(team_id=f"team-{team}"),
                                                 metadata=[("authorization", f"Bearer token-{team}")], timeout=10))
     for call in calls.values():
         await call.done_writing()
-    await asyncio.wait_for(asyncio.gather(*readers, return_exceptions=True), 30)
+    # The server drains what it still holds; a reader still open after the drain timeout is cancelled
+    # and reported as such (the run stays bounded even when the server fell behind).
+    done, pending = await asyncio.wait(readers, timeout=DRAIN_TIMEOUT_S)
+    for task in pending:
+        task.cancel()
+    for node, result in results.items():
+        if not result.status:
+            result.status = "drain-timeout"
     for channel in channels:
         await channel.close()
     return results, send_wall, stats
@@ -211,36 +221,56 @@ def _percentiles(values: list[float]) -> dict[str, float]:
 
 
 def run_server_load(*, teams: int, phones: int, duration_s: float, vio_hz: float, range_hz: float, seed: int = 0,
-                    workers: int = 2, extra_args: list[str] | None = None) -> dict[str, Any]:
-    """Run ``locar serve`` in a child process under the load described in the module docstring."""
+                    workers: int = 2, instances: int = 1, extra_args: list[str] | None = None) -> dict[str, Any]:
+    """Run ``instances`` ``locar serve`` child processes under the load described in the module docstring.
+
+    With several instances, team i goes to instance i mod N: the team affinity a load balancer would give
+    (docs/servers.md, "Scaling out"). Server CPU is the sum over the instances.
+    """
+    import resource
+
     with tempfile.TemporaryDirectory(prefix="locar-load-") as tmp:
-        port_file = Path(tmp) / "port"
         tokens = [arg for team in range(teams) for arg in ("--token", f"team-{team}=token-{team}")]
-        cmd = [sys.executable, "-m", "locar", "serve", "--address", "127.0.0.1:0", "--port-file", str(port_file),
-               "--workers", str(workers), "--seed", str(seed), *tokens, *(extra_args or [])]
-        server = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+        servers, port_files = [], []
+        for i in range(instances):
+            port_file = Path(tmp) / f"port{i}"
+            cmd = [sys.executable, "-m", "locar", "serve", "--address", "127.0.0.1:0", "--port-file", str(port_file),
+                   "--workers", str(workers), "--seed", str(seed), *tokens, *(extra_args or [])]
+            if os.environ.get("LOCAR_LOADTEST_PROFILE"):
+                # Profile the (first) server process; cProfile output file given by the variable.
+                cmd[1:3] = ["-m", "cProfile", "-o", f"{os.environ['LOCAR_LOADTEST_PROFILE']}.{i}", "-m", "locar"]
+            servers.append(subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE))
+            port_files.append(port_file)
+        usages = []
         try:
             deadline = time.monotonic() + SETUP_TIMEOUT_S
-            while not (port_file.exists() and port_file.read_text().strip()):
-                if server.poll() is not None:
-                    raise RuntimeError(f"locar serve exited: {server.stderr.read().decode()[-2000:]}")
-                if time.monotonic() > deadline:
-                    raise RuntimeError("locar serve did not start")
-                time.sleep(0.05)
-            port = int(port_file.read_text())
+            ports = []
+            for server, port_file in zip(servers, port_files):
+                while not (port_file.exists() and port_file.read_text().strip()):
+                    if server.poll() is not None:
+                        raise RuntimeError(f"locar serve exited: {server.stderr.read().decode()[-2000:]}")
+                    if time.monotonic() > deadline:
+                        raise RuntimeError("locar serve did not start")
+                    time.sleep(0.05)
+                ports.append(int(port_file.read_text()))
             wall_start = time.monotonic()
+            client_cpu_start = resource.getrusage(resource.RUSAGE_SELF)
             results, send_wall, stats = asyncio.run(
-                _run_phones(port, teams, phones, duration_s, vio_hz, range_hz, seed)
+                _run_phones(ports, teams, phones, duration_s, vio_hz, range_hz, seed)
             )
             wall = time.monotonic() - wall_start
+            client_usage = resource.getrusage(resource.RUSAGE_SELF)
+            client_cpu = (client_usage.ru_utime - client_cpu_start.ru_utime) + (client_usage.ru_stime - client_cpu_start.ru_stime)
         finally:
-            if server.poll() is None:
-                server.send_signal(signal.SIGTERM)
-            try:
-                _, _status, usage = os.wait4(server.pid, 0)
-                server.returncode = 0
-            except ChildProcessError:
-                usage = None
+            for server in servers:
+                if server.poll() is None:
+                    server.send_signal(signal.SIGTERM)
+            for server in servers:
+                try:
+                    usages.append(os.wait4(server.pid, 0)[2])
+                    server.returncode = 0
+                except ChildProcessError:
+                    pass
     latencies = [x for r in results.values() for x in r.latencies_s]
     sent_vio = sum(r.sent_vio for r in results.values())
     sent_ranges = sum(r.sent_ranges for r in results.values())
@@ -248,9 +278,10 @@ def run_server_load(*, teams: int, phones: int, duration_s: float, vio_hz: float
     dropped = sum(n.dropped for s in stats for n in s.nodes)
     batches = sum(r.batches for r in results.values())
     filter_cpu = sum(s.filter_cpu_s for s in stats)
-    server_cpu = (usage.ru_utime + usage.ru_stime) if usage is not None else float("nan")
+    server_cpu = sum(u.ru_utime + u.ru_stime for u in usages) if len(usages) == instances else float("nan")
     return {
         "teams": teams, "phones_per_team": phones, "phones": teams * phones, "duration_s": duration_s,
+        "instances": instances,
         "vio_hz": vio_hz, "range_hz": range_hz, "cpu_count": os.cpu_count(),
         "send_wall_s": round(send_wall, 2),
         "samples_sent_per_s": round((sent_vio + sent_ranges) / duration_s, 1),
@@ -262,6 +293,9 @@ def run_server_load(*, teams: int, phones: int, duration_s: float, vio_hz: float
         "server_cpu_s": round(server_cpu, 2),
         "server_cpu_percent_of_one_core": round(100.0 * server_cpu / wall, 1),
         "filter_cpu_s": round(filter_cpu, 2),
+        "server_estimate_batches_sent_per_s": round(sum(n.estimates_sent for s in stats for n in s.nodes) / duration_s, 1),
+        "load_generator_cpu_percent_of_one_core": round(100.0 * client_cpu / wall, 1),
+        "load_average_1min_after": round(os.getloadavg()[0], 2),
         "wall_s": round(wall, 2),
         "sessions_ended": sorted({r.status for r in results.values()}),
     }
@@ -329,15 +363,18 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--vio-hz", type=float, default=60.0)
     parser.add_argument("--range-hz", type=float, default=10.0)
     parser.add_argument("--workers", type=int, default=2, help="server filter threads")
+    parser.add_argument("--instances", type=int, default=1, help="locar serve processes (team i -> instance i mod N)")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--mqtt-link-s", type=float, default=10.0, help="duration of the MQTT link measurement (0 = skip)")
     parser.add_argument("--skip-server", action="store_true", help="only the MQTT link measurement")
+    parser.add_argument("--server-config", help="extra locar serve config file (e.g. [filter] overrides)")
     parser.add_argument("--json", help="write the results here")
     args = parser.parse_args(argv)
     report: dict[str, Any] = {"command": "python -m locar_server.loadtest " + " ".join(argv if argv is not None else sys.argv[1:])}
     if not args.skip_server:
         report["server"] = run_server_load(teams=args.teams, phones=args.phones, duration_s=args.duration,
-                                           vio_hz=args.vio_hz, range_hz=args.range_hz, seed=args.seed, workers=args.workers)
+                                           vio_hz=args.vio_hz, range_hz=args.range_hz, seed=args.seed, workers=args.workers,
+                                           instances=args.instances, extra_args=["--config", args.server_config] if args.server_config else None)
     if args.mqtt_link_s > 0:
         report["mqtt_link"] = measure_mqtt_link(args.mqtt_link_s, seed=args.seed)
     text = json.dumps(report, indent=2)

@@ -146,6 +146,8 @@ class TeamRuntime:
             remote_hold_s=config.remote_hold_s,
             max_pending_events=config.max_pending_events,
             max_catchup_ticks=config.max_catchup_ticks,
+            peer_vio_rate_hz=config.peer_vio_rate_hz,
+            max_lag_s=config.max_lag_s,
         )
         self.sessions: dict[str, PhoneSession] = {}
         self.counters: dict[str, NodeCounters] = {}
@@ -154,6 +156,7 @@ class TeamRuntime:
         self.remote_dropped = 0
         self.remote_events = 0
         self._mqtt_last_vio: dict[str, float] = {}
+        self._last_back_pressure = -math.inf
         self._sequence = itertools.count(1)
         self.started_wall = time.time()
         self.worker = asyncio.get_running_loop().create_task(self._work(), name=f"locar-team-{team}")
@@ -186,15 +189,15 @@ class TeamRuntime:
             except TimeoutError:
                 item = None
             items = [] if item is None else [item]
-            while len(items) < 4096:
+            while len(items) < self.server.config.team_queue_items:
                 try:
                     items.append(self.queue.get_nowait())
                 except asyncio.QueueEmpty:
                     break
             for kind, *args in items:
                 if kind == "event":
-                    source, event, local = args
-                    state.push(source, event, local=local)
+                    source, event, local, arrival = args
+                    state.push(source, event, local=local, arrival=arrival)
                     if local:
                         self._publish_event(source, event)
                 elif kind == "join":
@@ -205,7 +208,10 @@ class TeamRuntime:
                     state.remove_phone(session.node)
             if not state.pending:
                 continue
+            shed_before = state.stats.shed
             events, until = state.release()
+            if state.stats.shed > shed_before:
+                self._notify_back_pressure(state.stats.shed)
             if not events and not state.phones:
                 continue
             try:
@@ -217,6 +223,21 @@ class TeamRuntime:
                 continue
             for batch in ticks:
                 self._deliver(batch)
+
+    def _notify_back_pressure(self, shed_total: int) -> None:
+        """Tell the team's phones the server is shedding ranges (at most every NOTICE_INTERVAL_S x 5)."""
+        now = time.monotonic()
+        if now - self._last_back_pressure < 5 * NOTICE_INTERVAL_S:
+            return
+        self._last_back_pressure = now
+        log.warning("team %s: filters behind by more than %.1f s; %d ranges shed so far", self.team, self.server.config.max_lag_s, shed_total)
+        notice = types_pb2.SessionNotice(
+            kind=types_pb2.NOTICE_KIND_BACK_PRESSURE,
+            message=f"server overloaded: ranges older than {self.server.config.max_lag_s:g} s are shed ({shed_total} so far); lower the range or VIO rate",
+            dropped_count=shed_total, time_s=time.time(),
+        )
+        for session in self.sessions.values():
+            session.offer_notice(notice)
 
     def _process(self, events: list, until: float) -> list[types_pb2.EstimateBatch]:
         """Executor side: run the filters, convert their ticks to protobuf (CPU work off the loop)."""
@@ -259,7 +280,7 @@ class TeamRuntime:
         if source in self.sessions:
             return  # our own phone, echoed by the broker or another instance's stale copy
         try:
-            self.queue.put_nowait(("event", source, event, False))
+            self.queue.put_nowait(("event", source, event, False, time.monotonic()))
             self.remote_events += 1
         except asyncio.QueueFull:
             self.remote_dropped += 1
@@ -268,13 +289,14 @@ class TeamRuntime:
         nodes = []
         for node in sorted(self.counters):
             c = self.counters[node]
+            source = self.state.sources.get(node)
             nodes.append(
                 svc_pb2.NodeSessionStats(
                     node_id=node,
                     connected=node in self.sessions,
                     vio_received=c.vio_received,
                     ranges_received=c.ranges_received,
-                    dropped=c.dropped,
+                    dropped=c.dropped + (source.shed if source is not None else 0),
                     estimates_sent=c.estimates_sent,
                     last_time_s=c.last_time_s,
                 )
@@ -444,7 +466,7 @@ class LocalizationServicer(svc_grpc.LocalizationServiceServicer):
                     self._drop(session, LocarInputError("message", "empty SessionRequest"))
                     continue
                 if event is not None:
-                    await runtime.queue.put(("event", session.node, event, True))
+                    await runtime.queue.put(("event", session.node, event, True, time.monotonic()))
         except SessionAbort as abort:
             session.fail(abort)
             return

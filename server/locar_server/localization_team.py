@@ -8,7 +8,8 @@ result reproducible, so the team merges its sources by a watermark:
   that are not stalled (silent for less than ``stall_timeout_s`` of wall time; a phone that joined but
   sent nothing yet counts as -inf, so streaming may start in any order);
 - events with ``t < W`` are released sorted by ``(t, source, sequence)``; later ones wait;
-- each phone filter takes its released events (every node's VIO; ranges it is an end of) and, on its
+- each phone filter takes its released events (its own VIO; teammates' VIO thinned to
+  ``peer_vio_rate_hz``; ranges it is an end of) and, on its
   estimate grid ``t_k = k / rate_hz``, adds the events with ``t <= t_k``, calls ``flush(until_t=t_k)``
   and reads ``estimates()``: one estimate batch per tick.
 
@@ -89,6 +90,7 @@ class Source:
     sequence: int = 0
     events: int = 0
     late: int = 0
+    shed: int = 0
 
 
 @dataclass
@@ -103,10 +105,17 @@ class TickOutput:
 class PhoneFilter:
     """One connected phone's RelativeLocalizer with its estimate grid."""
 
-    def __init__(self, node: str, localizer: Any, rate_hz: float, *, max_catchup_ticks: int = 50) -> None:
+    def __init__(self, node: str, localizer: Any, rate_hz: float, *, max_catchup_ticks: int = 50,
+                 peer_vio_rate_hz: float = 0.0) -> None:
         self.node = node
         self.localizer = localizer
         self.rate_hz = float(rate_hz)
+        # Teammates' VIO is thinned to this rate (0 = every sample): the filter moves particles only when
+        # a range arrives, from the accumulated displacement, so 10 Hz (what field devices share) loses
+        # nothing measurable and costs a sixth of 60 Hz. The phone's own VIO always goes in at full rate.
+        self.peer_vio_period_s = 1.0 / peer_vio_rate_hz if peer_vio_rate_hz > 0 else 0.0
+        self._last_peer_vio_t: dict[str, float] = {}
+        self.events_thinned = 0
         self.max_catchup_ticks = max_catchup_ticks
         self.next_tick: int | None = None
         self.events_fed = 0
@@ -114,10 +123,22 @@ class PhoneFilter:
         self.ticks = 0
         self.skipped_ticks = 0
 
-    def relevant(self, event: Event) -> bool:
-        if isinstance(event, VioEvent):
+    def wants(self, event: Event) -> bool:
+        """Whether this filter takes ``event`` (updates the thinning state; call once per event, in order).
+
+        Ranges: only those this phone is an end of. VIO: the phone's own always; a teammate's when at
+        least one thinning period after that teammate's previous kept sample.
+        """
+        if isinstance(event, RangeEvent):
+            return self.node in (event.initiator, event.responder)
+        if event.node == self.node or self.peer_vio_period_s == 0.0:
             return True
-        return self.node in (event.initiator, event.responder)
+        last = self._last_peer_vio_t.get(event.node, -math.inf)
+        if event.t - last >= self.peer_vio_period_s - 1e-9:
+            self._last_peer_vio_t[event.node] = event.t
+            return True
+        self.events_thinned += 1
+        return False
 
     def _tick(self, out: list[TickOutput]) -> None:
         assert self.next_tick is not None
@@ -143,7 +164,7 @@ class PhoneFilter:
         """Feed released events (sorted) and emit every tick ``t_k < until_t``."""
         out: list[TickOutput] = []
         for event in events:
-            if not self.relevant(event):
+            if not self.wants(event):
                 continue
             if self.next_tick is None:
                 self.next_tick = first_tick_index(event.t, self.rate_hz)
@@ -179,6 +200,7 @@ class ReleaseStats:
     released: int = 0
     late: int = 0
     forced: int = 0
+    shed: int = 0
 
 
 class TeamState:
@@ -195,6 +217,8 @@ class TeamState:
         remote_hold_s: float = 0.15,
         max_pending_events: int = 100_000,
         max_catchup_ticks: int = 50,
+        peer_vio_rate_hz: float = 0.0,
+        max_lag_s: float = 0.0,
         clock: Callable[[], float] = time.monotonic,
     ) -> None:
         self.team = team
@@ -203,10 +227,12 @@ class TeamState:
         self.remote_hold_s = remote_hold_s
         self.max_pending_events = max_pending_events
         self.max_catchup_ticks = max_catchup_ticks
+        self.peer_vio_rate_hz = peer_vio_rate_hz
+        self.max_lag_s = max_lag_s
         self.clock = clock
         self.sources: dict[str, Source] = {}
         self.phones: dict[str, PhoneFilter] = {}
-        self._pending: list[tuple[float, str, int, Event]] = []
+        self._pending: list[tuple[float, str, int, Event, float]] = []
         self.released_until = -math.inf
         self.stats = ReleaseStats()
         self.filter_cpu_s = 0.0
@@ -215,7 +241,8 @@ class TeamState:
     # -- membership ------------------------------------------------------------------------------
 
     def add_phone(self, node: str, rate_hz: float) -> PhoneFilter:
-        phone = PhoneFilter(node, self.make_localizer(node), rate_hz, max_catchup_ticks=self.max_catchup_ticks)
+        phone = PhoneFilter(node, self.make_localizer(node), rate_hz, max_catchup_ticks=self.max_catchup_ticks,
+                            peer_vio_rate_hz=self.peer_vio_rate_hz)
         self.phones[node] = phone
         source = self.sources.get(node)
         if source is None or not source.local:
@@ -239,8 +266,11 @@ class TeamState:
                  if s.node != exclude and math.isfinite(s.latest_t) and now - s.last_wall <= self.stall_timeout_s]
         return max(times) if times else None
 
-    def push(self, source_node: str, event: Event, *, local: bool) -> bool:
-        """Queue one event from ``source_node``; returns False if it is late (already released time)."""
+    def push(self, source_node: str, event: Event, *, local: bool, arrival: float | None = None) -> bool:
+        """Queue one event from ``source_node``; returns False if it is late (already released time).
+
+        ``arrival``: when the server received it (``clock()`` seconds; default now), for load shedding.
+        """
         source = self.sources.get(source_node)
         if source is None:
             source = self.sources[source_node] = Source(source_node, local=local)
@@ -253,7 +283,8 @@ class TeamState:
         if late:
             source.late += 1
             self.stats.late += 1
-        heapq.heappush(self._pending, (event.t, source_node, source.sequence, event))
+        heapq.heappush(self._pending, (event.t, source_node, source.sequence, event,
+                                       source.last_wall if arrival is None else arrival))
         return not late
 
     @property
@@ -272,18 +303,29 @@ class TeamState:
         return w - self.remote_hold_s if has_remote else w
 
     def release(self) -> tuple[list[Event], float]:
-        """Pop the events below the watermark, sorted; returns (events, until_t) for ``process``."""
+        """Pop the events below the watermark, sorted; returns (events, until_t) for ``process``.
+
+        Load shedding (``max_lag_s`` > 0): a range that has waited longer than that in the server
+        (the filters cannot keep up) is dropped and counted in ``stats.shed``; VIO is always kept (it is
+        cheap and keeps every node's motion consistent). Ranges are what costs filter time.
+        """
         w = self.watermark()
         out: list[Event] = []
         pending = self._pending
-        if len(pending) > self.max_pending_events:
-            # A source far ahead of a stuck one must not grow memory without bound: force the oldest out.
-            excess = len(pending) - self.max_pending_events
-            self.stats.forced += excess
-            for _ in range(excess):
-                out.append(heapq.heappop(pending)[3])
-        while pending and pending[0][0] < w:
-            out.append(heapq.heappop(pending)[3])
+        shed_before = self.clock() - self.max_lag_s if self.max_lag_s > 0 else -math.inf
+        forced = max(0, len(pending) - self.max_pending_events)
+        # A source far ahead of a stuck one must not grow memory without bound: force the oldest out.
+        self.stats.forced += forced
+        while pending and (forced > 0 or pending[0][0] < w):
+            forced -= 1
+            _, source_node, _, event, arrival = heapq.heappop(pending)
+            if arrival < shed_before and isinstance(event, RangeEvent):
+                self.stats.shed += 1
+                source = self.sources.get(source_node)
+                if source is not None:
+                    source.shed += 1
+                continue
+            out.append(event)
         if math.isinf(w):
             until = out[-1].t if out else self.released_until
         else:

@@ -123,3 +123,19 @@ def test_watermark_orders_sources_and_waits_for_silent_joiners_until_they_stall(
     # A sample older than the release point is late (still delivered, counted).
     assert team.push("b", vio("b", 1.2), local=True) is False and team.stats.late == 1
     assert math.isfinite(until)
+
+
+def test_ranges_that_waited_too_long_are_shed_but_vio_is_kept():
+    from locar_server.localization_team import RangeEvent
+
+    clock = FakeClock()
+    team = TeamState("t", make_localizer=RecordingLocalizer, max_lag_s=2.0, clock=clock)
+    team.add_phone("a", 10.0)
+    team.push("a", vio("a", 1.0), local=True, arrival=0.0)
+    team.push("a", RangeEvent(1.0, "a", "b", 3.0), local=True, arrival=0.0)
+    team.push("a", RangeEvent(1.1, "a", "b", 3.0), local=True, arrival=2.5)
+    team.push("a", vio("a", 2.0), local=True, arrival=2.5)
+    clock.now = 3.0  # the first two waited 3 s, the others 0.5 s (a is silent: everything is released)
+    events, _ = team.release()
+    assert [(type(e).__name__, e.t) for e in events] == [("VioEvent", 1.0), ("RangeEvent", 1.1), ("VioEvent", 2.0)]
+    assert team.stats.shed == 1 and team.sources["a"].shed == 1

@@ -22,6 +22,7 @@ from locar_server.localization_team import phone_seed  # noqa: E402
 TEAM, TOKEN = "team-a", "token-a"
 NODES = ["alice", "bob", "carol"]
 RATE_HZ = 10.0
+PEER_VIO_HZ = 10.0
 
 
 def offline_ticks(display: str, stream, *, seed_base: int, rate_hz: float) -> dict[float, dict]:
@@ -37,9 +38,15 @@ def offline_ticks(display: str, stream, *, seed_base: int, rate_hz: float) -> di
     loc = RelativeLocalizer(display, config=FilterConfig(), seed=phone_seed(seed_base, TEAM, display))
     ticks: dict[float, dict] = {}
     k = None
-    for t, _node, _seq, request in keyed:
+    last_peer_vio: dict[str, float] = {}
+    for t, node, _seq, request in keyed:
         if request.HasField("range") and display not in (request.range.initiator_id, request.range.responder_id):
             continue
+        if request.HasField("vio") and node != display:
+            # Teammates' VIO reaches the filter at peer_vio_rate_hz (10 Hz by default).
+            if t - last_peer_vio.get(node, -math.inf) < 1.0 / PEER_VIO_HZ - 1e-9:
+                continue
+            last_peer_vio[node] = t
         if k is None:
             k = math.ceil(t * rate_hz)
         while k / rate_hz < t:
@@ -84,7 +91,9 @@ def run_and_compare(stream, nodes, *, last_tick: float, seed: int = 7) -> int:
     number of estimates compared."""
 
     async def main():
-        server, port = create_server("127.0.0.1:0", tokens={TEAM: (TOKEN,)}, outbox_batches=10_000, seed=seed)
+        # The phones stream far faster than real time here, so the filters lag on purpose: no shedding.
+        server, port = create_server("127.0.0.1:0", tokens={TEAM: (TOKEN,)}, outbox_batches=10_000, seed=seed,
+                                     max_lag_s=0.0)
         await server.start()
         try:
             return await stream_team(port, stream, until_tick=last_tick, nodes=nodes)

@@ -1,0 +1,17 @@
+"""Smoke run of the load-test script (the real run is a benchmark: docs/benchmarks.md, "Load")."""
+
+import pytest
+
+from locar_server.loadtest import measure_mqtt_link, run_server_load
+
+
+@pytest.mark.slow
+def test_loadtest_smoke_runs_bounded_and_reports():
+    report = run_server_load(teams=1, phones=2, duration_s=2.0, vio_hz=30.0, range_hz=5.0)
+    assert report["vio_sent"] == 2 * 60 and report["ranges_sent"] > 0
+    assert report["samples_accepted_per_s"] == report["samples_sent_per_s"]
+    assert report["estimate_batches_per_s"] > 0 and report["latency_ms"]["p50"] > 0
+    assert report["server_cpu_s"] > 0 and report["sessions_ended"] == ["StatusCode.OK"]
+    link = measure_mqtt_link(1.0)
+    assert link["vio_messages"] == pytest.approx(10, abs=2) and link["range_messages"] == pytest.approx(10, abs=2)
+    assert 0 < link["payload_bytes_per_s"] < link["mqtt_bytes_per_s"]
