@@ -159,3 +159,29 @@ def test_replay_link_yields_the_node_ranges_in_time_order():
     assert [(g.host_time_s, g.distance_m) for g in got] == [(0.1, 2.0), (0.2, 1.0)]
     with pytest.raises(DeviceNotFoundError):
         ReplayLink(rec, "zz")
+
+
+def test_resolve_board_by_name_or_address():
+    from locar.driver.ble import resolve_board
+
+    class Dev:
+        def __init__(self, name):
+            self.name = name
+
+    class Adv:
+        def __init__(self, rssi):
+            self.rssi, self.service_uuids, self.local_name = rssi, [], None
+
+    class FakeScanner:
+        @staticmethod
+        async def discover(timeout, return_adv):
+            return {"AA:00:00:00:00:01": (Dev("DW1A2B"), Adv(-60)), "AA:00:00:00:00:02": (Dev("DW1A2B-2"), Adv(-50)),
+                    "AA:00:00:00:00:03": (Dev("DWC0DE"), Adv(-70))}
+
+    assert resolve_board("DW1A2B", scanner=FakeScanner) == "AA:00:00:00:00:01"  # exact name wins
+    assert resolve_board("DWC0", scanner=FakeScanner) == "AA:00:00:00:00:03"  # unique prefix
+    assert resolve_board("12:34:56:78:9A:BC") == "12:34:56:78:9A:BC"  # an address needs no scan
+    with pytest.raises(DeviceNotFoundError, match="no board advertises"):
+        resolve_board("LocAR-7", scanner=FakeScanner)
+    with pytest.raises(DeviceNotFoundError, match="several boards match"):
+        resolve_board("DW", scanner=FakeScanner)

@@ -39,7 +39,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     p.add_argument("--reboot", action="store_true", help="reboot the board after configuring it")
 
     p = sub.add_parser("ranges", help="live table of a board's ranges; --record DIR writes a recording")
-    p.add_argument("port", help="serial port (locar, pans) or BLE address (ble)")
+    p.add_argument("port", help="serial port (locar, pans), or BLE address or advertised name (ble)")
     p.add_argument("--backend", choices=("locar", "pans", "ble"), default="locar",
                    help="locar: LocAR firmware over USB (default); pans: stock PANS over USB; ble: GATT location data")
     p.add_argument("--pans-mode", choices=("tlv", "lec"), default="tlv", help="PANS interface: binary TLV API or shell lec stream")
@@ -111,9 +111,9 @@ def _open_link(args):
         from locar.driver.pans_serial import PansSerialLink
 
         return PansSerialLink(args.port, mode=args.pans_mode, own_id=args.own_id)
-    from locar.driver.ble import BleLink
+    from locar.driver.ble import BleLink, resolve_board
 
-    return BleLink(args.port, own_id=args.own_id)
+    return BleLink(resolve_board(args.port), own_id=args.own_id or args.port)
 
 
 def _ranges(args) -> int:

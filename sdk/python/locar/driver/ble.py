@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import asyncio
 import logging
+import re
 import threading
 import time
 from typing import Any, Callable
@@ -42,6 +43,33 @@ async def scan_boards(timeout_s: float = 5.0, *, name_prefixes: tuple[str, ...] 
         if name.startswith(name_prefixes) or LOCATION_SERVICE_UUID in uuids:
             boards.append((address, name, adv.rssi))
     return sorted(boards, key=lambda b: -(b[2] or -999))
+
+
+_MAC = re.compile(r"^[0-9A-Fa-f]{2}(:[0-9A-Fa-f]{2}){5}$")
+_UUID = re.compile(r"^[0-9A-Fa-f]{8}-[0-9A-Fa-f]{4}-[0-9A-Fa-f]{4}-[0-9A-Fa-f]{4}-[0-9A-Fa-f]{12}$")
+
+
+def looks_like_address(text: str) -> bool:
+    """A BLE address: a MAC (Linux, Windows) or a CoreBluetooth UUID (macOS)."""
+    return bool(_MAC.match(text) or _UUID.match(text))
+
+
+def resolve_board(name_or_address: str, *, timeout_s: float = 5.0, scanner=None) -> str:
+    """The address of the board called ``name_or_address`` (an address is returned unchanged).
+
+    Scans like :func:`scan_boards` and matches the advertised name exactly, then as a prefix;
+    raises :class:`DeviceNotFoundError` naming what was seen when nothing (or several) match.
+    """
+    if looks_like_address(name_or_address):
+        return name_or_address
+    found = asyncio.run(scan_boards(timeout_s, scanner=scanner, name_prefixes=(name_or_address,)))
+    exact = [b for b in found if b[1] == name_or_address]
+    matches = exact or [b for b in found if b[1].startswith(name_or_address)]
+    if len(matches) == 1:
+        return matches[0][0]
+    seen = ", ".join(f"{name or '?'} ({address})" for address, name, _ in found) or "no board"
+    what = "several boards match" if matches else "no board advertises that name"
+    raise DeviceNotFoundError(name_or_address, f"BLE board {name_or_address!r}: {what}; seen: {seen}")
 
 
 class BleLink(RangingLink):
