@@ -34,3 +34,20 @@ def test_display_streams_follow_the_replay_rules():
 def test_stream_seeds_are_distinct_and_stable():
     assert stream_seed(0, 1, 2) == stream_seed(0, 1, 2)
     assert len({stream_seed(s, d, k) for s in range(3) for d in range(3) for k in (1, 2)}) == 18
+
+
+def test_network_of_a_recording_comes_from_its_meta():
+    from dataclasses import replace
+
+    import pytest
+
+    from locar.errors import ConfigError
+    from locar.eval.network import network_of_recording
+
+    rec = make_recording(duration_s=2.0)
+    assert network_of_recording(rec) == NetworkModel()
+    net = network_of_recording(replace(rec, meta={"network": {"latency_s": 0.2, "jitter_s": 0.01,
+                                                              "drop_rate": 0.0, "vio_rate_hz": 5.0}}))
+    assert net == NetworkModel(0.2, 0.01, 0.0, 5.0)
+    with pytest.raises(ConfigError, match="meta.network"):
+        network_of_recording(replace(rec, meta={"network": {"drop_rate": 3.0}}))

@@ -129,7 +129,7 @@ def load_source(
 
     if isinstance(source, Recording):
         rec = source if duration_s is None else truncate(source, duration_s)
-        return LoadedSource(source.name, rec, network or net.default_network(), 0 if seed is None else int(seed))
+        return LoadedSource(source.name, rec, network or net.network_of_recording(rec), 0 if seed is None else int(seed))
     path = Path(source)
     if path.is_file() and path.suffix == ".toml":
         from locar.sim import load_scenario, simulate
@@ -144,7 +144,7 @@ def load_source(
         rec = read_recording(path)
         if duration_s is not None:
             rec = truncate(rec, duration_s)
-        return LoadedSource(str(source), rec, network or net.default_network(), 0 if seed is None else int(seed))
+        return LoadedSource(str(source), rec, network or net.network_of_recording(rec), 0 if seed is None else int(seed))
     raise ConfigError(
         "source", f"{source}: not a scenario file (*.toml) nor a recording directory; check the path"
     )
