@@ -127,3 +127,39 @@ def test_from_dict_without_requirements_uses_defaults_and_replace_validates():
         s.replace(duration_s=-1.0)
     with pytest.raises(dataclasses.FrozenInstanceError):
         s.seed = 4  # type: ignore[misc]
+
+
+def _all_fields():
+    from locar.sim.scenario import _SECTIONS
+
+    out = []
+    for f in dataclasses.fields(Scenario):
+        if f.name in _SECTIONS:
+            out += [(f.name, g) for g in dataclasses.fields(_SECTIONS[f.name])]
+        else:
+            out.append((None, f))
+    return out
+
+
+@pytest.mark.parametrize("section, f", _all_fields(), ids=lambda x: getattr(x, "name", str(x)))
+def test_every_key_rejects_wrong_types_and_out_of_range_values(section, f):
+    key = f.name if section is None else f"{section}.{f.name}"
+
+    def refused(value) -> ScenarioError:
+        data = _reference_dict()
+        (data if section is None else data.setdefault(section, {}))[f.name] = value
+        with pytest.raises(ScenarioError) as err:
+            Scenario.from_dict(data, source="x.toml")
+        assert err.value.key == key
+        return err.value
+
+    wrong = {"int": "7", "float": "7.0", "str": 7}[f.type]
+    refused(wrong)
+    refused([1, 2])
+    meta = f.metadata
+    if meta.get("lo") is not None:
+        assert "out of range" in str(refused(meta["lo"] - 1 if f.type == "int" else meta["lo"] - 0.5))
+    if meta.get("hi") is not None:
+        assert "out of range" in str(refused(meta["hi"] + 1 if f.type == "int" else meta["hi"] * 1.5 + 1))
+    if meta.get("choices"):
+        refused("no-such-choice")

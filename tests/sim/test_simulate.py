@@ -60,7 +60,10 @@ def test_recording_layout(detail, short):
 def test_ranges_match_truth_plus_the_model(detail):
     rec = detail.recording
     truth = range_truth(rec)
-    assert np.allclose(truth, detail.ranges.true_m, atol=0.03)  # ground truth at 10 Hz, linear interpolation
+    # ground truth is at 10 Hz and interpolated linearly: off by at most a few cm where a walker turns
+    # (two walkers, 0.1 s, 1.5 m/s: the chord deviates by well under 0.075 m each)
+    deviation = np.abs(truth - detail.ranges.true_m)
+    assert deviation.max() < 0.075 and np.median(deviation) < 0.005
     ok = ~detail.ranges.outlier
     assert np.allclose(rec.ranges.range_m[ok], (detail.ranges.true_m + detail.ranges.noise_m + detail.ranges.bias_m)[ok])
     assert np.array_equal(rec.ranges.extras["walls"], detail.crossings.walls.astype(float))

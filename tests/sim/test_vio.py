@@ -103,3 +103,19 @@ def test_vio_only_on_the_reference_run_lands_near_the_papers_2_5_m(reference):
     errors = vio_only_errors(simulate(reference))
     assert errors.size > 3000
     assert 2.0 <= float(np.median(errors)) <= 3.3
+
+
+def test_fast_motion_degrades_vio():
+    from locar.sim.vio import _poisson_times, motion_stress
+
+    t, pos, quat, moving = _square_walk(seconds=120.0)
+    spec = VioSpec()
+    assert np.allclose(motion_stress(t, pos, spec)[120:-120], 1.0)  # 1 m/s: below the threshold
+    fast_pos = pos.copy()
+    fast_pos[:, [0, 2]] = 5.0 + (pos[:, [0, 2]] - 5.0) * 2.5  # same timing, 2.5 m/s
+    stress = motion_stress(t, fast_pos, spec)
+    assert np.allclose(np.median(stress), 1.0 + spec.fast_motion_gain_per_mps * (2.5 - spec.fast_motion_threshold_mps), atol=0.02)
+    rng = np.random.default_rng(0)
+    slow_events = sum(_poisson_times(rng, 10.0, t, np.ones(t.size)).size for _ in range(50))
+    fast_events = sum(_poisson_times(rng, 10.0, t, np.full(t.size, 2.0)).size for _ in range(50))
+    assert 1.7 < fast_events / slow_events < 2.3

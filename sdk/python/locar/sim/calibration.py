@@ -213,6 +213,8 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m locar.sim.calibration", description=__doc__.splitlines()[0])
     parser.add_argument("scenarios", nargs="*", help="scenario files")
     parser.add_argument("--mac", action="store_true", help="print the MAC's per-pair rate vs number of boards")
+    parser.add_argument("--exchanges", action="store_true",
+                        help="share of attempted exchanges that succeed / fail on the channel / collide")
     parser.add_argument("--vio-ablation", action="store_true",
                         help="vio-only median with each VIO error term switched off (over --seeds seeds)")
     parser.add_argument("--seed", type=int, default=None, help="first seed (default: each scenario's own)")
@@ -227,6 +229,19 @@ def main(argv: list[str] | None = None) -> int:
         for n in (2, 3, 5, 8, 10, 12, 15, 20):
             rate, coll = mac_pair_rate(n)
             print(f"| {n} | {rate:.2f} | {100 * coll:.1f} % |")
+    if args.exchanges:
+        from locar.sim import simulate_detailed
+        from locar.sim.mac import CHANNEL_FAILURE, COLLISION, OK
+
+        print("| scenario@seed | attempted | succeeded | channel failure | collision |")
+        print("|---|---|---|---|---|")
+        for path in args.scenarios:
+            scenario = load_scenario(path)
+            seed = scenario.seed if args.seed is None else args.seed
+            st = simulate_detailed(scenario, seed=seed, duration_s=args.duration).exchanges.status
+            print(f"| {scenario.name}@{seed} | {st.size} | {np.mean(st == OK):.2f} | {np.mean(st == CHANNEL_FAILURE):.2f} | "
+                  f"{np.mean(st == COLLISION):.2f} |")
+        return 0
     if args.vio_ablation:
         for path in args.scenarios:
             _print_vio_ablation(load_scenario(path), args.seed, args.seeds, args.duration)

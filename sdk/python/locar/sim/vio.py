@@ -18,6 +18,9 @@ Per node (all draws from the node's own generator):
   output during the loss (ARKit's "limited" state, the pose stalls); on recovery the pose resumes with
   an extra error of ``tracking_loss_error_m_per_s`` per second lost (IMU-only dead reckoning).
 
+- fast motion: above ``fast_motion_threshold_mps`` of horizontal speed, the white and per-metre noise and
+  the rates of jumps and losses grow by ``fast_motion_gain_per_mps`` per m/s (motion blur).
+
 The output pose is ``p_vio = o + Ry(-phi) P'``, ``q_vio = Ry(-phi) Ry(eps) q_world``, where ``P'`` is
 the accumulated erroneous displacement. Hence at t0 the true world pose and the VIO pose differ by the
 rigid yaw+translation (phi, o), which is what the ``vio-only`` baseline aligns from ground truth.
@@ -49,15 +52,36 @@ class VioTrack:
     loss_intervals: np.ndarray  # (L, 2) start, end (s)
 
 
-def _poisson_times(rng: np.random.Generator, mean_interval: float, t_end: float) -> np.ndarray:
-    if mean_interval <= 0.0:
+def _poisson_times(rng: np.random.Generator, mean_interval: float, t: np.ndarray, intensity: np.ndarray) -> np.ndarray:
+    """Event times of a Poisson process on grid ``t`` whose rate is ``intensity(t) / mean_interval``
+    (events placed on the clock ``integral of intensity dt``)."""
+    if mean_interval <= 0.0 or t.size < 2:
         return np.zeros(0)
+    dt = float(t[1] - t[0])
+    clock = np.r_[0.0, np.cumsum(intensity[1:] * dt)]
     out = []
-    t = float(rng.exponential(mean_interval))
-    while t < t_end:
-        out.append(t)
-        t += float(rng.exponential(mean_interval))
+    c = float(rng.exponential(mean_interval))
+    while c < clock[-1]:
+        out.append(float(np.interp(c, clock, t)))
+        c += float(rng.exponential(mean_interval))
     return np.asarray(out)
+
+
+def motion_stress(t: np.ndarray, position: np.ndarray, spec: VioSpec) -> np.ndarray:
+    """VIO degradation factor (T,) >= 1: ``1 + fast_motion_gain_per_mps * (speed - threshold)`` above
+    ``fast_motion_threshold_mps`` of horizontal speed (1 s average): motion blur and fewer tracked
+    features when moving fast."""
+    n = t.size
+    if n < 2 or spec.fast_motion_gain_per_mps == 0.0:
+        return np.ones(n)
+    dt = float(t[1] - t[0])
+    k = max(1, int(round(1.0 / dt)))
+    step = np.r_[0.0, np.linalg.norm(np.diff(position[:, [0, 2]], axis=0), axis=1)]
+    csum = np.r_[0.0, np.cumsum(step)]
+    lo = np.clip(np.arange(n) - k // 2, 0, n - 1)
+    hi = np.clip(np.arange(n) + k // 2, 0, n - 1)
+    speed = (csum[hi + 1] - csum[lo + 1]) / np.maximum((hi - lo) * dt, dt)
+    return 1.0 + spec.fast_motion_gain_per_mps * np.maximum(speed - spec.fast_motion_threshold_mps, 0.0)
 
 
 def simulate_vio(t: np.ndarray, position: np.ndarray, orientation: np.ndarray, moving: np.ndarray,
@@ -71,7 +95,8 @@ def simulate_vio(t: np.ndarray, position: np.ndarray, orientation: np.ndarray, m
     scale = float(rng.normal(0.0, spec.scale_error_std))
     drift = np.deg2rad(spec.yaw_drift_deg_per_min) / 60.0 * rng.uniform(0.5, 1.5) * rng.choice([-1.0, 1.0])
 
-    jump_times = _poisson_times(rng, spec.jump_interval_s, float(t[-1]) if n else 0.0)
+    stress = motion_stress(t, position, spec)
+    jump_times = _poisson_times(rng, spec.jump_interval_s, t, stress)
     jump_idx = np.searchsorted(t, jump_times)
     yaw_rw = np.deg2rad(spec.yaw_random_walk_deg_per_sqrt_min) / np.sqrt(60.0)
     deps = rng.standard_normal(n) * yaw_rw * np.sqrt(dt) + drift * dt
@@ -89,7 +114,7 @@ def simulate_vio(t: np.ndarray, position: np.ndarray, orientation: np.ndarray, m
     dist_rw = rng.standard_normal((n, 3)) * (spec.distance_noise_fraction * np.sqrt(step))[:, None]
     bias = np.cumsum(rng.standard_normal((n, 3)) * spec.velocity_bias_walk_m_per_s_per_sqrt_s * np.sqrt(dt), axis=0)
     walking = moving.astype(float)[:, None]
-    err = (white * walking + dist_rw + bias * dt * walking) * axis_gain
+    err = ((white * walking + dist_rw) * stress[:, None] + bias * dt * walking) * axis_gain
     err[0] = 0.0
     dp_err += err
 
@@ -101,7 +126,7 @@ def simulate_vio(t: np.ndarray, position: np.ndarray, orientation: np.ndarray, m
 
     tracking = np.ones(n, dtype=bool)
     losses = []
-    for start in _poisson_times(rng, spec.tracking_loss_interval_s, float(t[-1]) if n else 0.0):
+    for start in _poisson_times(rng, spec.tracking_loss_interval_s, t, stress):
         length = rng.uniform(spec.tracking_loss_min_s, spec.tracking_loss_max_s)
         a, b = np.searchsorted(t, [start, start + length])
         if b <= a or b >= n:
