@@ -268,6 +268,23 @@ static void calibrate_removes_the_antenna_delay_offset(void **state)
     p = sim_pair(s, 0, 1);
     printf("calibrated: bias %.4f m, max |error| %.4f m\n", p->sum_err / p->count, p->max_abs_err);
     assert_true(p->count > 10 && p->max_abs_err < 0.01);
+    /* an absurd calibration makes every result impossible: rejected at the source, reported once a second */
+    const char *r = sim_command(s, 1, "AT+CALIBRATE 30000");
+    assert_string_equal(r, "OK\r\n");
+    sim_run_until(s, S(6.3)); /* ranges measured before the change are still being reported for 100 ms */
+    sim_reset_pair_stats(s);
+    uint32_t rejected0 = sim_node(s, 1)->stats.rejected;
+    sim_run_until(s, S(8.0));
+    assert_int_equal(sim_pair(s, 0, 1)->count + sim_pair(s, 1, 0)->count, 0);
+    printf("after AT+CALIBRATE 30000: rejected %u (node 1), %u (node 0), failures %u/%u\n",
+           sim_node(s, 1)->stats.rejected - rejected0, sim_node(s, 0)->stats.rejected, sim_node(s, 0)->stats.failures,
+           sim_node(s, 1)->stats.failures);
+    assert_true(sim_node(s, 1)->stats.rejected - rejected0 + sim_node(s, 0)->stats.rejected > 10);
+    /* the failures back off exponentially, and node 101 says why, rate-limited to once a second */
+    assert_true(sim_node(s, 0)->stats.failures > 5);
+    assert_true(sim_errors(s, 1) >= 1 && sim_errors(s, 1) <= 3);
+    r = sim_command(s, 1, "AT+STATUS");
+    assert_non_null(strstr(r, "rejected="));
     sim_destroy(s);
 }
 

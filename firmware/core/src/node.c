@@ -47,6 +47,21 @@ static void emit_error(locar_node_t *n, uint8_t code, const char *text)
     }
 }
 
+/* A rejected TWR result as an asynchronous error, at most one per second (a badly wrong antenna delay
+ * would otherwise flood the UART). */
+static void report_rejected(locar_node_t *n, uint16_t peer, twr_result_t r)
+{
+    n->stats.rejected++;
+    uint32_t t = now_ms(n);
+    if (n->last_reject_report_ms && t - n->last_reject_report_ms < 1000u) return;
+    n->last_reject_report_ms = t ? t : 1;
+    char text[64];
+    textbuf_t tb;
+    textbuf_init(&tb, text, sizeof text);
+    textbuf_printf(&tb, "twr result with %u rejected: %s", peer, twr_result_name(r));
+    emit_error(n, ERR_TWR_REJECTED, text);
+}
+
 static void emit_drop(locar_node_t *n, uint16_t peer, uint8_t reason)
 {
     if (binary(n)) {
@@ -412,7 +427,7 @@ static void on_response(locar_node_t *n, const twr_msg_t *m, uint64_t raw_rx)
         uint8_t seq = n->ini.seq;
         if (r == TWR_OK) record_range(n, peer, mm, true);
         else {
-            n->stats.rejected++;
+            report_rejected(n, peer, r);
             mm = DISTANCE_REJECTED;
         }
         initiator_finish(n, r == TWR_OK);
@@ -448,7 +463,7 @@ static void on_final(locar_node_t *n, const twr_msg_t *m, uint64_t raw_rx)
     uint8_t seq = n->rsp.seq;
     if (r == TWR_OK) record_range(n, peer, mm, false);
     else {
-        n->stats.rejected++;
+        report_rejected(n, peer, r);
         mm = DISTANCE_REJECTED;
     }
     responder_finish(n);
@@ -610,6 +625,7 @@ static bool fail(ctx_t *c, const char *fmt, const char *detail)
 static bool save(ctx_t *c)
 {
     if (!settings_save(&c->n->store, &c->n->flash)) {
+        emit_error(c->n, ERR_FLASH, "settings flash write failed");
         textbuf_printf(c->tb, "ERROR %s: flash write failed, setting applied but not saved\r\n", c->cmd->name);
         return false;
     }

@@ -49,6 +49,7 @@ struct sim {
     sim_pair_t pairs[SIM_MAX_NODES][SIM_MAX_NODES];
     uint64_t discovered[SIM_MAX_NODES][SIM_MAX_NODES];
     uint32_t drops[SIM_MAX_NODES][SIM_MAX_NODES];
+    uint32_t errors[SIM_MAX_NODES];
     bool capturing;
     char capture[8192];
     size_t capture_len;
@@ -134,6 +135,8 @@ static void parse_line(sim_node_t *sn, const char *line)
         p->sum_err += err;
         p->sum_abs_err += fabs(err);
         if (fabs(err) > p->max_abs_err) p->max_abs_err = fabs(err);
+    } else if (strncmp(line, "+ERROR:1,", 9) == 0) {
+        s->errors[sn->index]++;
     } else if (sscanf(line, "+DROP:1,%lu,%u", &t, &peer) == 2) {
         int j = index_of_id(s, (uint16_t)peer);
         if (j >= 0) s->drops[sn->index][j]++;
@@ -434,5 +437,6 @@ locar_node_t *sim_node(sim_t *s, int node) { return &s->nodes[node].node; }
 const sim_pair_t *sim_pair(const sim_t *s, int a, int b) { return &s->pairs[a][b]; }
 uint64_t sim_discovered_ps(const sim_t *s, int a, int b) { return s->discovered[a][b]; }
 uint32_t sim_drops(const sim_t *s, int a, int b) { return s->drops[a][b]; }
+uint32_t sim_errors(const sim_t *s, int node) { return s->errors[node]; }
 void sim_set_echo(sim_t *s, bool echo) { s->echo = echo; }
 void sim_reset_pair_stats(sim_t *s) { memset(s->pairs, 0, sizeof s->pairs); }

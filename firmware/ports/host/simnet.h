@@ -42,6 +42,8 @@ const sim_pair_t *sim_pair(const sim_t *sim, int a, int b);
 /* first time node a listed node b as a neighbour (0 = never) */
 uint64_t sim_discovered_ps(const sim_t *sim, int a, int b);
 uint32_t sim_drops(const sim_t *sim, int a, int b);
+/* +ERROR reports node printed */
+uint32_t sim_errors(const sim_t *sim, int node);
 /* echo every node's UART output to stdout, prefixed with its id */
 void sim_set_echo(sim_t *sim, bool echo);
 void sim_reset_pair_stats(sim_t *sim);

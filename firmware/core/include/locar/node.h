@@ -79,6 +79,7 @@ typedef struct locar_node {
     range_entry_t pending[NT_CAPACITY];
     uint8_t npending;
     uint64_t pb_sequence;
+    uint32_t last_reject_report_ms;
     bool any_update;
     node_stats_t stats;
     char reply[REPLY_MAX];

@@ -33,6 +33,7 @@ enum {
 
 enum { RANGE_FLAG_INITIATOR = 0x01, RANGE_FLAG_DSTWR = 0x02 };
 enum { DROP_TIMEOUT = 0, DROP_EVICTED = 1 };
+/* asynchronous error codes (1 is reserved for UART overflow, which only the port sees: not emitted) */
 enum { ERR_UART_OVERFLOW = 1, ERR_FLASH = 2, ERR_UWB = 3, ERR_TWR_REJECTED = 4 };
 
 typedef struct {
