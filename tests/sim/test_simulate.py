@@ -130,3 +130,28 @@ def test_cli_simulate_writes_a_readable_recording(tmp_path, capsys):
     bad.write_text(scenario.read_text().replace("[uwb]", "[uwb]\nsigma = 0.1"))
     assert main(["simulate", str(bad), "--out", str(out)]) == 1
     assert "uwb.sigma" in capsys.readouterr().err
+
+
+@pytest.mark.slow
+def test_deterministic_across_processes(short):
+    """Same digest in a fresh interpreter with another hash seed (no dependence on set/dict order)."""
+    import hashlib
+    import os
+    import subprocess
+    import sys
+
+    code = (
+        "import hashlib, sys\n"
+        "from locar.sim import load_scenario, simulate\n"
+        "r = simulate(load_scenario(sys.argv[1]), seed=3, duration_s=12.0)\n"
+        "h = hashlib.sha256(r.ranges.range_m.tobytes() + r.vio.position.tobytes() + ''.join(r.ranges.initiator).encode())\n"
+        "print(h.hexdigest())\n"
+    )
+    from pathlib import Path
+
+    path = str(Path(__file__).resolve().parents[2] / "scenarios" / "paper-3floor-5users.toml")
+    env = dict(os.environ, PYTHONHASHSEED="12345")
+    out = subprocess.run([sys.executable, "-c", code, path], capture_output=True, text=True, check=True, env=env, timeout=120)
+    r = simulate(short, seed=3, duration_s=12.0)
+    h = hashlib.sha256(r.ranges.range_m.tobytes() + r.vio.position.tobytes() + "".join(r.ranges.initiator).encode())
+    assert out.stdout.strip() == h.hexdigest()
