@@ -46,3 +46,7 @@ if(PYTHON3)
   add_test(NAME pb_contract COMMAND ${PYTHON3} ${CMAKE_CURRENT_SOURCE_DIR}/test_pb_contract.py $<TARGET_FILE:pb_vectors>)
   set_tests_properties(pb_contract PROPERTIES TIMEOUT 30 SKIP_RETURN_CODE 77)
 endif()
+
+# The T_UWB table compiled into the firmware is what the simulation derives (docs/firmware.md quotes it).
+add_test(NAME tuwb_table_reproducible COMMAND locar_sim table --seconds 20 --seed 1 --check)
+set_tests_properties(tuwb_table_reproducible PROPERTIES TIMEOUT 120)

@@ -3,9 +3,10 @@
  *   locar_sim run [--nodes N] [--spacing M] [--seconds S] [--rate MS|auto] [--seed X] [--drift PPM] [--echo]
  *       N nodes on a grid (spacing M metres, all in one collision domain), prints per-neighbour rate,
  *       ranging success and distance error.
- *   locar_sim table [--seconds S] [--seed X] [--min-success F]
+ *   locar_sim table [--seconds S] [--seed X] [--min-success F] [--check]
  *       derives the T_UWB lookup table: for each density the smallest T_UWB whose exchanges succeed at
- *       least F (default 0.9) of the time, and the per-neighbour rate it gives. Prints a C table. */
+ *       least F (default 0.9) of the time, and the per-neighbour rate it gives. Prints a C table.
+ *       --check: exit 1 unless the result equals the table compiled into the firmware (tuwb_table.c). */
 #include <math.h>
 #include <stdio.h>
 #include <stdlib.h>
@@ -133,6 +134,8 @@ int main(int argc, char **argv)
         return 0;
     }
     double min_success = arg_d(argc, argv, "--min-success", 0.9);
+    bool check = flag(argc, argv, "--check");
+    int mismatches = 0;
     static const int densities[] = {2, 3, 4, 6, 8, 10, 12, 16, 20, 24, 32};
     static const uint16_t periods[] = {20, 25, 30, 40, 50, 60, 70, 80, 100, 120, 150, 200, 250, 300, 400, 500};
     printf("/* locar_sim table --seconds %g --seed %llu --min-success %g */\n", seconds, (unsigned long long)seed,
@@ -144,16 +147,29 @@ int main(int argc, char **argv)
         uint16_t best_t = periods[sizeof periods / sizeof periods[0] - 1];
         for (size_t k = 0; k < sizeof periods / sizeof periods[0]; k++) {
             run_result_t r = run(n, 3.0, seconds, periods[k], seed, 10000, false);
-            fprintf(stderr, "  n=%d T=%u success=%.3f rate=%.3f\n", n, periods[k], r.success, r.neighbor_rate_hz);
+            if (!check) fprintf(stderr, "  n=%d T=%u success=%.3f rate=%.3f\n", n, periods[k], r.success, r.neighbor_rate_hz);
             if (r.success >= min_success) {
                 best = r;
                 best_t = periods[k];
                 break;
             }
         }
-        printf("    {%d, %u, %u}, /* success %.3f */\n", n, best_t, (unsigned)lround(best.neighbor_rate_hz * 1000),
-               best.success);
+        unsigned rate_mhz = (unsigned)lround(best.neighbor_rate_hz * 1000);
+        printf("    {%d, %u, %u}, /* success %.3f */\n", n, best_t, rate_mhz, best.success);
         fflush(stdout);
+        if (check) {
+            const tuwb_entry_t *e = d < TUWB_TABLE_LEN ? &TUWB_TABLE[d] : NULL;
+            if (!e || e->max_nodes != n || e->t_uwb_ms != best_t ||
+                fabs((double)e->neighbor_rate_mhz - rate_mhz) > 0.02 * rate_mhz) {
+                fprintf(stderr, "mismatch for %d nodes: firmware table has {%d, %u, %u}\n", n, e ? e->max_nodes : 0,
+                        e ? e->t_uwb_ms : 0, e ? (unsigned)e->neighbor_rate_mhz : 0);
+                mismatches++;
+            }
+        }
+    }
+    if (check && (mismatches || TUWB_TABLE_LEN != sizeof densities / sizeof densities[0])) {
+        fprintf(stderr, "the compiled T_UWB table is not what the simulation gives: regenerate tuwb_table.c\n");
+        return 1;
     }
     return 0;
 }
