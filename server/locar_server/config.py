@@ -72,6 +72,8 @@ class ServerConfig:
     remote_hold_s: while a team has remote (MQTT) sources, release events this much later so that
         remote samples (which arrive with broker latency) are still in time order.
     max_message_bytes: largest request message; larger ones fail with RESOURCE_EXHAUSTED.
+    receive_window_bytes: HTTP/2 receive window per stream (BDP probing off), so a phone faster than the
+        server feels back-pressure after about this many bytes in flight, not after megabytes.
     keepalive_time_s / keepalive_timeout_s: HTTP/2 keepalive pings to detect dead phones.
     max_connection_idle_s: idle connections are closed after this long.
     grace_s: graceful shutdown: in-flight calls get this long to finish.
@@ -107,6 +109,7 @@ class ServerConfig:
     mqtt_publish_estimates: bool = True
     remote_hold_s: float = 0.15
     max_message_bytes: int = 64 * 1024
+    receive_window_bytes: int = 16 * 1024
     keepalive_time_s: float = 20.0
     keepalive_timeout_s: float = 10.0
     max_connection_idle_s: float = 600.0
@@ -131,6 +134,8 @@ class ServerConfig:
             value = getattr(self, name)
             if not isinstance(value, int) or value < 1:
                 raise ConfigError(name, f"must be an integer >= 1, got {value!r}")
+        if not 4096 <= self.receive_window_bytes <= 64 * 1024 * 1024:
+            raise ConfigError("receive_window_bytes", f"must be in 4 KiB .. 64 MiB, got {self.receive_window_bytes!r}")
         if not 1024 <= self.max_message_bytes <= 64 * 1024 * 1024:
             raise ConfigError("max_message_bytes", f"must be in 1 KiB .. 64 MiB, got {self.max_message_bytes!r}")
         if not self.min_estimate_rate_hz <= self.estimate_rate_hz <= self.max_estimate_rate_hz:

@@ -96,6 +96,8 @@ class PhoneResult:
     estimates: int = 0
     sent_vio: int = 0
     sent_ranges: int = 0
+    skipped_vio: int = 0
+    skipped_ranges: int = 0
     status: str = ""
 
 
@@ -149,10 +151,17 @@ async def _run_phones(ports: list[int], teams: int, phones: int, duration_s: flo
     for node in calls:
         readers.append(loop.create_task(read(node)))
 
-    async def write_in_order(call: Any, requests: list) -> None:
+    busy: set[str] = set()
+    in_flight: set[asyncio.Task] = set()
+
+    async def write_in_order(node: str, requests: list) -> None:
         # One write at a time per call (gRPC allows a single outstanding write per stream).
-        for request in requests:
-            await call.write(request)
+        try:
+            for request in requests:
+                await calls[node].write(request)
+        finally:
+            busy.discard(node)
+            in_flight.discard(asyncio.current_task())
 
     async def team_sender(team: int) -> None:
         nodes = [f"t{team}p{p}" for p in range(phones)]
@@ -167,8 +176,15 @@ async def _run_phones(ports: list[int], teams: int, phones: int, duration_s: flo
             wait = t - session_time()
             if wait > 0:
                 await asyncio.sleep(wait)
-            writes = []
             for i, node in enumerate(nodes):
+                result = results[node]
+                ranging = phones > 1 and (k + i * per_range // phones) % per_range == 0
+                if node in busy:
+                    # Like a real-time app: while the previous write still waits on flow control, this
+                    # frame is skipped (a phone sends the latest pose, it does not queue old ones).
+                    result.skipped_vio += 1
+                    result.skipped_ranges += int(ranging)
+                    continue
                 position, orientation = walkers[i].vio(t)
                 sample = types_pb2.VioSample(
                     node_id=node, time_s=t, position_m=types_pb2.Vec3(x=position[0], y=position[1], z=position[2]),
@@ -176,20 +192,22 @@ async def _run_phones(ports: list[int], teams: int, phones: int, duration_s: flo
                     tracking_state=types_pb2.TRACKING_STATE_NORMAL,
                 )
                 requests = [svc_pb2.SessionRequest(vio=sample)]
-                results[node].sent_vio += 1
+                result.sent_vio += 1
                 # Stagger the phones' range slots inside each 1/range_hz period.
-                if phones > 1 and (k + i * per_range // phones) % per_range == 0:
+                if ranging:
                     j = (i + 1 + (k // per_range) % (phones - 1)) % phones
                     d = float(np.linalg.norm(walkers[i].world(t) - walkers[j].world(t)) + noise.normal(0, 0.1))
                     rs = types_pb2.RangeSample(initiator_id=node, responder_id=nodes[j], time_s=t, distance_m=max(d, 0.0))
                     requests.append(svc_pb2.SessionRequest(range=rs))
-                    results[node].sent_ranges += 1
-                writes.append(write_in_order(calls[node], requests))
-            await asyncio.gather(*writes)
+                    result.sent_ranges += 1
+                busy.add(node)
+                in_flight.add(loop.create_task(write_in_order(node, requests)))
             k += 1
 
     senders = [loop.create_task(team_sender(team)) for team in range(teams)]
     await asyncio.wait_for(asyncio.gather(*senders), duration_s + SETUP_TIMEOUT_S)
+    if in_flight:
+        await asyncio.wait(list(in_flight), timeout=DRAIN_TIMEOUT_S)
     send_wall = session_time()
     # Let the last ticks arrive, then read the server's own counters before closing.
     await asyncio.sleep(1.0)
@@ -286,6 +304,8 @@ def run_server_load(*, teams: int, phones: int, duration_s: float, vio_hz: float
         "send_wall_s": round(send_wall, 2),
         "samples_sent_per_s": round((sent_vio + sent_ranges) / duration_s, 1),
         "vio_sent": sent_vio, "ranges_sent": sent_ranges,
+        "vio_skipped_by_phones": sum(r.skipped_vio for r in results.values()),
+        "ranges_skipped_by_phones": sum(r.skipped_ranges for r in results.values()),
         "samples_accepted_per_s": round(accepted / duration_s, 1), "samples_dropped": dropped,
         "estimate_batches_per_s": round(batches / duration_s, 1),
         "estimates_per_s": round(sum(r.estimates for r in results.values()) / duration_s, 1),

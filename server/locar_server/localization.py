@@ -672,6 +672,10 @@ class LocalizationServer:
             ("grpc.http2.min_recv_ping_interval_without_data_ms", 10_000),
             ("grpc.http2.max_ping_strikes", 3),
             ("grpc.max_connection_idle_ms", int(c.max_connection_idle_s * 1000)),
+            # A fixed receive window: without it BDP probing grows the window to megabytes and a phone
+            # faster than the server buffers many seconds of samples before it notices.
+            ("grpc.http2.bdp_probe", 0),
+            ("grpc.http2.lookahead_bytes", c.receive_window_bytes),
         ]
 
     def bind(self, address: str) -> int:

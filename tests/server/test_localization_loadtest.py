@@ -8,7 +8,8 @@ from locar_server.loadtest import measure_mqtt_link, run_server_load
 @pytest.mark.slow
 def test_loadtest_smoke_runs_bounded_and_reports():
     report = run_server_load(teams=1, phones=2, duration_s=2.0, vio_hz=30.0, range_hz=5.0)
-    assert report["vio_sent"] == 2 * 60 and report["ranges_sent"] > 0
+    # Every frame was either sent or skipped by its phone (skipped while the previous write waited).
+    assert report["vio_sent"] + report["vio_skipped_by_phones"] == 2 * 60 and report["ranges_sent"] > 0
     assert report["samples_accepted_per_s"] == report["samples_sent_per_s"]
     assert report["estimate_batches_per_s"] > 0 and report["latency_ms"]["p50"] > 0
     assert report["server_cpu_s"] > 0 and report["sessions_ended"] == ["StatusCode.OK"]
