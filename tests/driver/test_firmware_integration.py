@@ -31,7 +31,7 @@ from locar.driver.serial_link import SerialLink
 REPO = Path(__file__).resolve().parents[2]
 POSITIONS = {1: (0.0, 0.0, 0.0), 2: (3.0, 4.0, 0.0), 3: (0.5, -2.0, 1.5)}
 DRIFT_PPM = {1: 0.0, 2: 12.0, 3: -20.0}  # crystal offsets: DS-TWR must cancel them
-FORMATS = {1: "text", 2: "json", 3: "binary"}
+FORMATS = {1: "text", 2: "json", 3: "protobuf"}  # FORMAT 2 ("binary"): the other tests
 
 pytestmark = pytest.mark.slow
 
@@ -180,6 +180,8 @@ def test_unplug_and_replug_of_a_firmware_node_keeps_the_stream(air):
             link.open(timeout_s=5)
             link.set_format("binary")
             link.set_rate(100)
+            # boots with BLE only: after the restart, ranging resumes only because the link restarts it
+            link.set_boot_mode("ble")
             link.start_uwb()
         before = _drain(links, 1.5)
         assert any(isinstance(e, RangeReading) for e in before[2])

@@ -43,6 +43,46 @@ def test_binary_range_frame_written_out_by_hand_from_report_h():
     assert decoder.skipped_bytes == 0 and decoder.crc_errors == 0
 
 
+def _hex(text: str) -> bytes:
+    return bytes.fromhex(text.replace("|", " "))
+
+
+def test_byte_examples_of_docs_firmware_md_decode():
+    # the byte-level examples of docs/firmware.md (asserted on the C side by firmware test_report)
+    stream = _hex("40 01 02 1F 00 | 01 00  40 06 00 00  02 | 02 00 C4 0B 00 00 BB 03 DC 05 00 00 | 03 00 A7 0F 00 00 B9 02 FE 05 00 00 | 89 79")
+    stream += _hex("40 01 04 0C 00 | 01 00 00 01 00 01 02 01 00 00 00 00 | 74 3E")
+    stream += _hex("40 01 03 07 00 | E0 2E 00 00 03 00 00 | 3A F8")
+    stream += _hex("40 01 01 0B 00 | 2B 49 44 3A 31 0D 0A 4F 4B 0D 0A | 14 05")
+    items, decoder = _decode(stream)
+    assert items == [
+        RangeReport(1, 2, 3.012, -69, 1500, True, True),
+        RangeReport(1, 3, 4.007, -71, 1534, False, True),
+        BootReport(1, "0.1.0", "software", "defaults-corrupt", 0),
+        DropReport(3, "timeout", 12000),
+        ReplyLine("+ID:1"),
+        ReplyLine("OK"),
+    ]
+    assert decoder.skipped_bytes == 0 and decoder.crc_errors == 0
+
+
+def test_format3_envelope_records_decode_to_ranges():
+    # docs/firmware.md's FORMAT 3 record: self 1, seq 5, report 1.6 s, 1 -> 2 at 1.5 s, 3.012 m, -69 dBm
+    record = _hex("31 12 01 31 18 05 21 9A 99 99 99 99 99 F9 3F 5A 21 0A 01 31 12 01 32 19 00 00 00 00 00 00 F8 3F"
+                  "21 7F 6A BC 74 93 18 08 40 29 00 00 00 00 00 40 51 C0")
+    # and one built with the contract's generated code: board 2 answered 1's poll, no RSSI known
+    from locar.v1 import envelope_pb2, types_pb2
+
+    env = envelope_pb2.Envelope(sender_id="2", sequence=6, sent_time_s=1.7,
+                                range=types_pb2.RangeSample(initiator_id="1", responder_id="2", time_s=1.625, distance_m=3.5))
+    body = env.SerializeToString()
+    frame = framing.encode_frame(framing.FRAME_RANGE_PB, record + bytes([len(body)]) + body)
+    items, decoder = _decode(frame)
+    assert items == [RangeReport(1, 2, 3.012, -69, 1500, True), RangeReport(2, 1, 3.5, -128, 1625, False)]
+    bad = framing.encode_frame(framing.FRAME_RANGE_PB, record[:-3])  # a record cut short
+    items, decoder = _decode(bad)
+    assert items == [] and decoder.bad_frames == 1
+
+
 def test_captured_firmware_output_decodes():
     # bytes read from the firmware host build (locar_node, AT+FORMAT 2 issued mid-stream)
     captured = (

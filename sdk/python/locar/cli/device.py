@@ -26,7 +26,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     p.add_argument("port", help="serial port of the board, e.g. /dev/ttyACM0")
     p.add_argument("--id", type=int, help="node id 1..65534")
     p.add_argument("--rate", help="ranging period T_UWB in ms (10..10000), 0 = listen only, or 'auto'")
-    p.add_argument("--format", choices=("text", "json", "binary"), help="report format")
+    p.add_argument("--format", choices=("text", "json", "binary", "protobuf"), help="report format")
     p.add_argument("--timeout", type=int, metavar="MS", help="neighbour eviction timeout (1000..60000 ms)")
     p.add_argument("--channel", type=int, choices=(1, 2, 3, 4, 5, 7), help="UWB channel")
     p.add_argument("--twr-mode", choices=("ss", "ds"), help="single- or double-sided two-way ranging")

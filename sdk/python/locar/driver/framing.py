@@ -10,7 +10,8 @@ three at once:
 - **JSON lines**: ``{"v":1,"type":"range"|"boot"|"drop"|"error",...}`` with the same fields;
 - **binary frames**: ``'@'`` (0x40), version (1), type, uint16 LE payload length, payload,
   CRC-16/CCITT-FALSE (LE) over version..payload. Types: 1 command reply (the reply text),
-  2 ranges, 3 neighbour drop, 4 boot banner, 5 asynchronous error.
+  2 ranges, 3 neighbour drop, 4 boot banner, 5 asynchronous error, 6 ranges as varint-length-delimited
+  protobuf ``locar.v1.Envelope`` records (``AT+FORMAT 3``; ids in decimal, times since boot).
 
 Command replies (``+NAME:...`` lines, then ``OK`` or ``ERROR ...``) are plain text in the text and
 JSON formats and a type-1 frame in the binary format; both come out as :class:`ReplyLine` items.
@@ -40,7 +41,7 @@ FRAME_OVERHEAD = 7
 FRAME_MAX_PAYLOAD = 512
 MAX_LINE = 1024  # longest reply line is +STATUS (about 330 characters)
 
-FRAME_REPLY, FRAME_RANGE, FRAME_DROP, FRAME_BOOT, FRAME_ERROR = 1, 2, 3, 4, 5
+FRAME_REPLY, FRAME_RANGE, FRAME_DROP, FRAME_BOOT, FRAME_ERROR, FRAME_RANGE_PB = 1, 2, 3, 4, 5, 6
 RANGE_FLAG_INITIATOR, RANGE_FLAG_DSTWR = 0x01, 0x02
 RESET_REASONS = {0: "power-on", 1: "software", 2: "watchdog", 3: "pin", 4: "lockup", 5: "other"}
 DROP_REASONS = {0: "timeout", 1: "evicted"}
@@ -244,7 +245,54 @@ def parse_frame(kind: int, payload: bytes) -> list[Report]:
             raise _BadLine("error frame shorter than its header")
         t_ms, code = _ERROR_HEAD.unpack_from(payload)
         return [ErrorReport(code, payload[_ERROR_HEAD.size :].decode("ascii", errors="replace"), t_ms)]
+    if kind == FRAME_RANGE_PB:
+        return _parse_envelopes(payload)
     raise _BadLine(f"unknown frame type {kind}")
+
+
+def _varint(data: bytes, pos: int) -> tuple[int, int]:
+    value, shift = 0, 0
+    while True:
+        if pos >= len(data) or shift > 63:
+            raise _BadLine("truncated or overlong varint")
+        byte = data[pos]
+        pos += 1
+        value |= (byte & 0x7F) << shift
+        shift += 7
+        if not byte & 0x80:
+            return value, pos
+
+
+def _parse_envelopes(payload: bytes) -> list[Report]:
+    """FORMAT 3 range frames: ``locar.v1.Envelope`` records, each behind its varint length."""
+    from google.protobuf.message import DecodeError
+
+    from locar.v1 import envelope_pb2  # lazy: protobuf only for boards set to FORMAT 3
+
+    out: list[Report] = []
+    pos = 0
+    while pos < len(payload):
+        length, pos = _varint(payload, pos)
+        if pos + length > len(payload):
+            raise _BadLine(f"envelope record of {length} bytes overruns the frame")
+        env = envelope_pb2.Envelope()
+        try:
+            env.ParseFromString(payload[pos : pos + length])
+        except DecodeError as err:
+            raise _BadLine(f"envelope record does not parse: {err}") from err
+        pos += length
+        if env.WhichOneof("payload") != "range":
+            raise _BadLine(f"a FORMAT 3 record carries {env.WhichOneof('payload')!r}, not a range")
+        r = env.range
+        try:
+            board, a, b = int(env.sender_id), int(r.initiator_id), int(r.responder_id)
+        except ValueError as err:
+            raise _BadLine(f"board ids must be decimal numbers: {err}") from err
+        if board not in (a, b):
+            raise _BadLine(f"board {board} is neither end of the range {a} -> {b}")
+        rssi = round(r.rssi_dbm) if r.HasField("rssi_dbm") else -128
+        out.append(RangeReport(board, b if board == a else a, r.distance_m, rssi, round(r.time_s * 1000), board == a))
+    return out
 
 
 # ----------------------------------------------------------------------------------------------- decoder

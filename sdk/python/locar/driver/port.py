@@ -33,6 +33,11 @@ def open_serial(port: str, baudrate: int = DEFAULT_BAUDRATE, *, read_timeout_s: 
     class _KeepInputSerial(serial.Serial):
         _opening = False
 
+        # pyserial 3.5's POSIX open() calls _reset_input_buffer() (tcflush) after configuring the port
+        def _reset_input_buffer(self) -> None:
+            if not self._opening:
+                super()._reset_input_buffer()
+
         def reset_input_buffer(self) -> None:
             if not self._opening:
                 super().reset_input_buffer()

@@ -31,7 +31,7 @@ from locar.errors import CommandError, DeviceError, LocarInputError
 
 log = logging.getLogger(__name__)
 
-FORMATS = {"text": 0, "json": 1, "binary": 2}
+FORMATS = {"text": 0, "json": 1, "binary": 2, "protobuf": 3}
 TWR_MODES = {"ss": 0, "ds": 1}
 BOOT_MODES = {"off": 0, "ble": 1, "ble+uwb": 2}
 RSSI_UNKNOWN = -128  # the firmware's "no advertisement heard yet"
@@ -258,7 +258,8 @@ class SerialLink(PortLink):
         self.command(f"AT+RATE {value}")
 
     def set_format(self, fmt: str | int) -> None:
-        """``"text"``, ``"json"`` or ``"binary"``; this link decodes all three."""
+        """``"text"``, ``"json"``, ``"binary"`` or ``"protobuf"`` (binary frames with contract range
+        records); this link decodes all four."""
         self.command(f"AT+FORMAT {_choice('format', fmt, FORMATS)}")
 
     def set_timeout(self, timeout_ms: int) -> None:
