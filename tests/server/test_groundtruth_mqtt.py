@@ -115,3 +115,23 @@ def test_timed_round_over_mqtt_check_ins_and_logging(tmp_path, make_mosquitto_br
     conn.close()
     assert vio_rows == 10
     assert check_ins == [("phone-a", 101.0, 1), ("phone-b", 101.0, 1)]
+
+
+def test_a_check_in_published_while_the_server_is_down_is_stored_when_it_returns(tmp_path, mosquitto_broker):
+    config = GroundTruthConfig(tag_map=write_tag_map(tmp_path / "tags.json"), db=str(tmp_path / "gt.sqlite"),
+                               tokens=TOKENS, broker_url=mosquitto_broker.url)
+    with GroundTruthServerThread(config):
+        pass  # the first run leaves a persistent check-in session (and its subscription) at the broker
+    position, rotation = camera_pose_facing(1)
+    with MqttTransport(mosquitto_broker.url, client_id="phone-a") as device:
+        device.publish("alpha", "phone-a", "checkin", envelope_pb2.Envelope(check_in=corners_check_in("phone-a", 42.0, 1, position, rotation)))
+        time.sleep(0.3)  # QoS 1: the broker has it (and holds it for the absent server)
+    with GroundTruthServerThread(config) as srv:
+        deadline = time.monotonic() + 10.0
+        while time.monotonic() < deadline and srv.server.bridge.stats["check_ins"] < 1:
+            time.sleep(0.05)
+        time.sleep(0.2)
+    conn = sqlite3.connect(config.db)
+    rows = conn.execute("SELECT node, time_s, accepted FROM check_ins").fetchall()
+    conn.close()
+    assert rows == [("phone-a", 42.0, 1)]

@@ -20,12 +20,12 @@ from locar.v1 import types_pb2
 REPO = Path(__file__).resolve().parents[2]
 
 
-def _start(tmp_path: Path, tag_map: str, db: Path, name: str) -> tuple[subprocess.Popen, int]:
+def _start(tmp_path: Path, tag_map: str, db: Path, name: str, *extra: str) -> tuple[subprocess.Popen, int]:
     port_file = tmp_path / f"{name}.port"
     log = open(tmp_path / f"{name}.log", "wb")  # noqa: SIM115 - kept open for the child's lifetime
     proc = subprocess.Popen(
         [sys.executable, "-m", "locar", "groundtruth", "serve", "--tag-map", tag_map, "--db", str(db),
-         "--address", "127.0.0.1:0", "--token", "alpha=alpha-token", "--port-file", str(port_file)],
+         "--address", "127.0.0.1:0", "--token", "alpha=alpha-token", "--port-file", str(port_file), *extra],
         stdout=log, stderr=subprocess.STDOUT, cwd=REPO, start_new_session=True,
     )
     deadline = time.monotonic() + 30.0
@@ -107,3 +107,61 @@ def test_sigkill_loses_no_acknowledged_check_in(tmp_path):
         except subprocess.TimeoutExpired:
             os.killpg(proc.pid, signal.SIGKILL)
     assert proc.returncode == 0
+
+
+def _stored(db: Path) -> list[float]:
+    conn = sqlite3.connect(db)
+    try:
+        return sorted(row[0] for row in conn.execute("SELECT time_s FROM check_ins"))
+    finally:
+        conn.close()
+
+
+def test_sigkill_loses_no_check_in_sent_over_mqtt(tmp_path, mosquitto_broker):
+    import paho.mqtt.client as paho
+    from paho.mqtt.enums import CallbackAPIVersion
+
+    from locar.v1 import envelope_pb2
+
+    tag_map = write_tag_map(tmp_path / "tags.json")
+    db = tmp_path / "gt.sqlite"
+    position, rotation = camera_pose_facing(1)
+    device = paho.Client(CallbackAPIVersion.VERSION2, client_id="phone-a")
+    device.connect(mosquitto_broker.host, mosquitto_broker.port)
+    device.loop_start()
+    proc, _port = _start(tmp_path, tag_map, db, "first", "--broker", mosquitto_broker.url)
+    sent: list[float] = []
+    try:
+        infos = []
+        for k in range(80):
+            t = 100.0 + k
+            payload = envelope_pb2.Envelope(check_in=corners_check_in("phone-a", t, 1, position, rotation)).SerializeToString()
+            infos.append(device.publish("locar/v1/alpha/phone-a/checkin", payload, qos=1))
+            sent.append(t)
+        for info in infos:
+            info.wait_for_publish(5.0)  # the broker has acknowledged every one to the phone
+        # Kill the server while it works through the backlog: delivered but uncommitted check-ins
+        # must come back from the broker.
+        deadline = time.monotonic() + 20.0
+        while time.monotonic() < deadline and len(_stored(db)) < 10:
+            time.sleep(0.005)
+        os.killpg(proc.pid, signal.SIGKILL)
+        proc.wait(timeout=10)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+    assert len(_stored(db)) < len(sent)
+    proc, _port = _start(tmp_path, tag_map, db, "second", "--broker", mosquitto_broker.url)
+    try:
+        deadline = time.monotonic() + 20.0
+        while time.monotonic() < deadline and len(_stored(db)) < len(sent):
+            time.sleep(0.1)
+        assert _stored(db) == sent  # every one, exactly once
+    finally:
+        device.loop_stop()
+        device.disconnect()
+        proc.send_signal(signal.SIGTERM)
+        try:
+            proc.wait(timeout=10)
+        except subprocess.TimeoutExpired:
+            os.killpg(proc.pid, signal.SIGKILL)
