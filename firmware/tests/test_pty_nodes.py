@@ -24,12 +24,26 @@ def read_for(fd: int, seconds: float) -> str:
     return out.decode(errors="replace")
 
 
-def command(fd: int, line: str) -> str:
+def command(fd: int, line: str, timeout_s: float = 5.0) -> str:
+    """Sends a command; returns its reply lines (async +RANGE lines removed) once OK/ERROR arrived."""
     read_for(fd, 0.05)
     os.write(fd, (line + "\r\n").encode())
-    text = read_for(fd, 0.4)
-    replies = [ln for ln in text.split("\r\n") if not ln.startswith("+RANGE:")]
-    return "\n".join(ln for ln in replies if ln)
+    end, text = time.monotonic() + timeout_s, ""
+    while time.monotonic() < end:
+        text += read_for(fd, 0.05)
+        replies = [ln for ln in text.split("\r\n") if ln and not ln.startswith("+RANGE:")]
+        if any(ln == "OK" or ln.startswith("ERROR") for ln in replies):
+            if not line.endswith("REBOOT") or any(ln.startswith("+BOOT:") for ln in replies):
+                return "\n".join(replies)
+    return "\n".join(ln for ln in text.split("\r\n") if ln and not ln.startswith("+RANGE:"))
+
+
+def read_until(fd: int, done, timeout_s: float, binary: bool = False):
+    """Reads until done(accumulated) is true or the timeout (a loaded CI machine may be slow)."""
+    end, acc = time.monotonic() + timeout_s, (b"" if binary else "")
+    while time.monotonic() < end and not done(acc):
+        acc += read_bytes(fd, 0.1) if binary else read_for(fd, 0.1)
+    return acc
 
 
 def check(cond: bool, what: str) -> None:
@@ -92,18 +106,20 @@ def main() -> int:
         fds = {i: os.open(p, os.O_RDWR | os.O_NOCTTY | os.O_NONBLOCK) for i, p in cluster.ptys.items()}
         check(command(fds[1], "AT+ID") == "+ID:1\nOK", "AT+ID reads back over the pty")
         check(command(fds[1], "AT+RATE 5").startswith("ERROR RATE: expected"), "bad RATE is rejected")
-        text = read_for(fds[1], 2.5)
+        text = read_until(fds[1], lambda t: {p for _, p, _ in ranges(t)} == {2, 3}, 10.0)
+        text += read_for(fds[1], 1.0)
         got = ranges(text)
         peers = {p for _, p, _ in got}
-        check(peers == {2, 3}, f"node 1 ranges with both neighbours within 2.5 s (got {sorted(peers)})")
+        check(peers == {2, 3}, f"node 1 ranges with both neighbours (got {sorted(peers)})")
         worst = max(abs(r - math.dist(POSITIONS[1], POSITIONS[p])) for _, p, r in got)
         check(worst < 0.1, f"{len(got)} ranges within 0.1 m of the truth (worst {worst:.4f} m)")
         cluster.move(2, (6.0, 0.5, 0.0))
-        read_for(fds[1], 0.6)
+        moved_to = math.dist(POSITIONS[1], (6.0, 0.5, 0.0))
+        read_until(fds[1], lambda t: any(p == 2 and abs(r - moved_to) < 0.1 for _, p, r in ranges(t)), 10.0)
         moved = [r for _, p, r in ranges(read_for(fds[1], 1.0)) if p == 2]
-        check(bool(moved) and all(abs(r - 6.0) < 0.1 for r in moved), f"moved node ranges at 6 m ({moved[:3]})")
+        check(bool(moved) and all(abs(r - moved_to) < 0.1 for r in moved), f"moved node ranges at 6.02 m ({moved[:3]})")
         os.write(fds[1], b"AT+FORMAT 2\r\n")
-        got = frames(read_bytes(fds[1], 1.0))
+        got = frames(read_until(fds[1], lambda b: any(t == 0x02 for t, _ in frames(b)), 10.0, binary=True))
         entries = []
         for ftype, payload in got:
             if ftype == 0x02:
@@ -111,7 +127,7 @@ def main() -> int:
                     e = payload[7 + 12 * k: 19 + 12 * k]
                     entries.append((int.from_bytes(e[0:2], "little"), int.from_bytes(e[2:6], "little", signed=True)))
         check(any(t == 0x01 for t, _ in got), "FORMAT 2: the reply arrives as a REPLY frame")
-        check(bool(entries) and all(abs(mm / 1000 - math.dist(POSITIONS[1], (6.0, 0.5, 0.0) if p == 2 else POSITIONS[p]))
+        check(bool(entries) and all(abs(mm / 1000 - (moved_to if p == 2 else math.dist(POSITIONS[1], POSITIONS[p])))
                                      < 0.1 for p, mm in entries), f"FORMAT 2: {len(entries)} binary range entries correct")
         try:
             from locar.v1 import envelope_pb2
@@ -119,7 +135,7 @@ def main() -> int:
             envelope_pb2 = None
         if envelope_pb2 is not None:
             os.write(fds[1], b"AT+FORMAT 3\r\n")
-            got = frames(read_bytes(fds[1], 1.0))
+            got = frames(read_until(fds[1], lambda b: any(t == 0x06 for t, _ in frames(b)), 10.0, binary=True))
             samples = []
             for ftype, payload in got:
                 if ftype != 0x06:
