@@ -80,3 +80,12 @@ def test_pans_link_refuses_rates_pans_cannot_deliver():
         PansSerialLink("/dev/null", poll_interval_s=0.05)
     with pytest.raises(LocarInputError, match="mode"):
         PansSerialLink("/dev/null", mode="uci")
+
+
+def test_the_locar_backend_on_a_pans_board_says_which_backend_to_use(fake_pans_board):
+    from locar.driver.serial_link import SerialLink
+    from locar.errors import CommandError
+
+    board = fake_pans_board(distances=[(5, 2.0, 100)])
+    with pytest.raises(CommandError, match="--backend pans"):
+        SerialLink(str(board.link), command_timeout_s=0.3).open(timeout_s=2)

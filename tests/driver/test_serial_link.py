@@ -168,6 +168,6 @@ def test_open_fails_clearly_when_nothing_answers_like_a_locar_board(fake_board):
     board = fake_board()
     board.mute = True
     link = SerialLink(str(board.link), command_timeout_s=0.3)
-    with pytest.raises(CommandError, match="AT\\+ID"):
+    with pytest.raises(CommandError, match="AT\\+ID.*LocAR firmware.*--backend pans"):
         link.open(timeout_s=2)
     assert link._thread is None

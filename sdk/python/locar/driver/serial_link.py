@@ -120,6 +120,10 @@ class SerialLink(PortLink):
         if first and self._probe:
             try:
                 self.get_id()
+            except CommandError as err:
+                self.close()
+                raise CommandError(err.command, f"{err.reply}; is the board running the LocAR firmware? (boards as shipped run "
+                                   "PANS: use PansSerialLink, or locar device ranges --backend pans)") from err
             except DeviceError:
                 self.close()
                 raise
