@@ -100,11 +100,11 @@ static void start_rx(void)
     rx_running = true;
 }
 
-void ble_poll(uint64_t now_us, uint32_t random, ble_advert_cb cb)
+void ble_poll(uint64_t now_us, uint32_t (*random)(void), ble_advert_cb cb)
 {
     if (adv_len && now_us >= next_adv_us) {
         advertise();
-        next_adv_us = now_us + adv_interval_ms * 1000u + random % 10000u; /* advDelay 0..10 ms */
+        next_adv_us = now_us + adv_interval_ms * 1000u + random() % 10000u; /* advDelay 0..10 ms */
     }
     if (!scan_on) return;
     if (rx_running && RADIO_EVENTS_DISABLED) { /* a packet ended (END -> DISABLE short) */

@@ -13,6 +13,6 @@ void ble_init(const uint8_t address[6]);
 void ble_set_advert(const uint8_t *ad, size_t len, uint32_t interval_ms, uint64_t now_us);
 void ble_set_scan(bool on);
 /* runs due advertising events (blocking ~1.5 ms each) and delivers received adverts */
-void ble_poll(uint64_t now_us, uint32_t random, ble_advert_cb cb);
+void ble_poll(uint64_t now_us, uint32_t (*random)(void), ble_advert_cb cb);
 
 #endif

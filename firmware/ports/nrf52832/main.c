@@ -31,7 +31,17 @@ static bool h_flash_write(void *ctx, uint32_t off, const void *buf, size_t len)
     return flash_erase_write(off, buf, len);
 }
 static void h_led(void *ctx, uint8_t led, bool on) { board_led(led, on); }
-static uint32_t h_rng(void *ctx) { return board_random(); }
+/* xorshift32 seeded once from the hardware RNG: the RNG peripheral needs ~0.5 ms per 32-bit value,
+ * too slow for the main loop */
+static uint32_t rng_state;
+static uint32_t fast_random(void)
+{
+    rng_state ^= rng_state << 13;
+    rng_state ^= rng_state >> 17;
+    rng_state ^= rng_state << 5;
+    return rng_state;
+}
+static uint32_t h_rng(void *ctx) { return fast_random(); }
 static void h_reboot(void *ctx) { reboot_requested = true; }
 static bool h_uwb_power(void *ctx, bool on, const uwb_config_t *c)
 {
@@ -81,6 +91,7 @@ static void on_advert(const uint8_t *ad, size_t len, int8_t rssi) { locar_node_o
 int main(void)
 {
     board_init();
+    rng_state = board_random() | 1u;
     uart_init();
     spim_init(SPIM_FREQ_M2);
     uint8_t addr[6];
@@ -102,7 +113,7 @@ int main(void)
             }
         }
         uint64_t now = board_now_us();
-        ble_poll(now, board_random(), on_advert);
+        ble_poll(now, fast_random, on_advert);
         for (int t = 0; t < TIMER_COUNT; t++) {
             if (timer_deadline[t] && timer_deadline[t] <= now) {
                 timer_deadline[t] = 0;
