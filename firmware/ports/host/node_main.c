@@ -325,7 +325,7 @@ int main(int argc, char **argv)
         int timeout_ms = next > now ? (int)((next - now + 999) / 1000) : 0;
         int r = poll(fds, p.hub >= 0 ? 2 : 1, timeout_ms);
         if (r < 0 && errno != EINTR) break;
-        if (r > 0 && (fds[0].revents & POLLIN)) {
+        if (r > 0 && (fds[0].revents & (POLLIN | POLLHUP))) { /* a pipe at EOF only says POLLHUP */
             uint8_t buf[256];
             ssize_t n = read(p.uart_in, buf, sizeof buf);
             if (n > 0) locar_node_on_uart_rx(&p.node, buf, (size_t)n);
