@@ -164,6 +164,9 @@ def test_real_case4_test1_mapping_and_peers():
     assert all(m["ratio"] >= 2.0 for b, m in ev["body_margins"].items() if b != "turtlebot5")
     assert ev["body_margins"]["turtlebot5"]["next_node"] == "n_8"
     assert rec.node("n_8").kind == "static" and not rec.node("n_8").scored
+    # Every robot is parked in test1: marking them all static would leave no display, so they stay mobile.
+    assert info["parked_robots_as_static"] == []
+    assert rec.node("turtlebot1").kind == "mobile"
     assert info["mirrored_ranges_merged"] > 7000
     assert len(rec.ranges) > 7000
     assert 33.0 < rec.duration_s < 36.0
@@ -179,6 +182,10 @@ def test_real_shortbag_mapping_and_odometry():
     assert set(info["vio_source"].values()) == {f"/cali/turtle0{k}/odom" for k in (1, 3, 4, 5)}
     assert info["clock"]["fallback_topics"] == ["/cali/turtle05/odom"]
     assert sorted(n.id for n in rec.nodes if not n.scored) == ["n_1", "n_2", "n_6", "n_8"]
+    # The /cali odometry keeps its first orientation while turtlebot1 and 3 drive arcs.
+    assert info["odometry_heading_from_track"] == ["turtlebot1", "turtlebot3"]
+    # turtlebot4 and 5 stay parked: static tags; the two driving robots are the displays.
+    assert sorted(n.id for n in rec.nodes if n.kind == "mobile") == ["turtlebot1", "turtlebot3"]
 
 
 def test_layout_discovery_on_real_bag():
@@ -240,3 +247,34 @@ def test_cli_import_writes_a_recording_and_report(tmp_path, capsys):
     assert rec.meta["import"]["vio_seed"] == 4
     assert main(["import", "rosbag", str(tmp_path / "nowhere"), "--out", str(tmp_path / "x")]) == 1
     assert "no such bag" in capsys.readouterr().err
+
+
+def test_frozen_odometry_orientation_is_replaced_by_the_track_heading(tmp_path):
+    from locar.eval.geometry import quat_to_matrix, yaw_of_matrix
+
+    bag = write_tiers_bag(tmp_path / "bag", odometry=(1, 2, 3), frozen_odometry=True, duration_s=12.0)
+    result = import_tiers_bag_report(bag)
+    assert result.report["odometry_heading_from_track"] == ["turtlebot1", "turtlebot2", "turtlebot3"]
+    rec = result.recording
+    for node in ("turtlebot1", "turtlebot3"):
+        v, g = rec.vio.for_node(node), rec.groundtruth.for_node(node)
+        yv = np.array([yaw_of_matrix(quat_to_matrix(q)) for q in v.orientation[::20]])
+        yg = np.interp(v.t[::20], g.t, np.unwrap([yaw_of_matrix(quat_to_matrix(q)) for q in g.orientation]))
+        diff = np.angle(np.exp(1j * (yg - yv)))
+        assert np.max(np.abs(diff - np.median(diff))) < np.deg2rad(5)  # one constant offset at most
+    ok = import_tiers_bag_report(write_tiers_bag(tmp_path / "ok", odometry=(1, 2, 3)))
+    assert ok.report["odometry_heading_from_track"] == []
+
+
+def test_parked_robots_become_static_tags_and_node_subsets(tmp_path):
+    bag = write_tiers_bag(tmp_path / "bag", odometry=(1, 2, 3), parked=(2,))
+    rec = import_tiers_bag(bag)
+    assert rec.node("turtlebot2").kind == "static" and rec.node("turtlebot2").scored
+    assert rec.node("turtlebot1").kind == "mobile"
+    assert import_tiers_bag(bag, static_nodes="none").node("turtlebot2").kind == "mobile"
+    sub = import_tiers_bag(bag, keep_nodes=["turtlebot1", "turtlebot2"])
+    assert [n.id for n in sub.nodes] == ["turtlebot1", "turtlebot2"]
+    assert set(sub.ranges.initiator) | set(sub.ranges.responder) == {"turtlebot1", "turtlebot2"}
+    assert set(sub.vio.node) <= {"turtlebot1", "turtlebot2"}
+    with pytest.raises(DatasetError, match="--nodes: no node"):
+        import_tiers_bag(bag, keep_nodes=["turtlebot9"])

@@ -32,6 +32,12 @@ def _pose(p, yaw: float):
     return T["geometry_msgs/msg/Pose"](position=T["geometry_msgs/msg/Point"](x=p[0], y=p[1], z=p[2]), orientation=q)
 
 
+def heading(k: int, t: float) -> float:
+    """Yaw (ROS, about z) of robot k driving its circle counter-clockwise: tangent direction."""
+    w = 0.3 + 0.05 * k
+    return w * t + k + np.pi / 2
+
+
 def robot_position(k: int, t: float) -> np.ndarray:
     """Robot k drives a circle of radius 0.5 + 0.2 k around its own centre (z up, metres)."""
     centre = np.array([2.0 * k, 1.0 * (k % 2), 0.1])
@@ -53,6 +59,8 @@ def write_tiers_bag(
     sigma: float = 0.03,
     seed: int = 0,
     range_type: str = "sensor_msgs/msg/Range",
+    frozen_odometry: bool = False,
+    parked: tuple[int, ...] = (),
 ) -> Path:
     """Write a TIERS-layout bag to ``path`` (a new directory) and return it."""
     rng = np.random.default_rng(seed)
@@ -66,6 +74,7 @@ def write_tiers_bag(
         odom = {k: w.add_connection(f"/cali/turtle{k:02d}/odom", "nav_msgs/msg/Odometry", typestore=STORE) for k in odometry}
         nodes = [node_of_robot[k] for k in robots] + list(extra_nodes)
         where = {node_of_robot[k]: (lambda t, k=k: robot_position(k, t)) for k in robots}
+        robot_of = {node_of_robot[k]: k for k in robots}
         where.update({n: (lambda t, p=p: p) for n, p in static_pos.items()})
         pairs = [(a, b) for i, a in enumerate(nodes) for b in nodes[i + 1:]]
         uwb = {}
@@ -89,18 +98,18 @@ def write_tiers_bag(
             ts = T0 + t
             ns = int(round((ts + 0.02) * 1e9))  # recorder receives 20 ms after the source stamp
             if kind == "mocap":
-                p = robot_position(key, t)
-                msg = T["geometry_msgs/msg/PoseStamped"](header=_header(ts), pose=_pose(p, 0.3 * t))
+                p = robot_position(key, 0.0 if key in parked else t)
+                msg = T["geometry_msgs/msg/PoseStamped"](header=_header(ts), pose=_pose(p, heading(key, 0.0 if key in parked else t)))
                 w.write(mocap[key], ns, STORE.serialize_cdr(msg, "geometry_msgs/msg/PoseStamped"))
             elif kind == "chair":
                 msg = T["geometry_msgs/msg/PoseStamped"](header=_header(ts), pose=_pose([9.0, 9.0, 0.4], 0.0))
                 w.write(chair, ns, STORE.serialize_cdr(msg, "geometry_msgs/msg/PoseStamped"))
             elif kind == "odom":
-                p = robot_position(key, t)
+                p = robot_position(key, 0.0 if key in parked else t)
                 cov = np.zeros(36)
                 msg = T["nav_msgs/msg/Odometry"](
                     header=_header(ts, "odom"), child_frame_id="base_link",
-                    pose=T["geometry_msgs/msg/PoseWithCovariance"](pose=_pose(p, 0.3 * t), covariance=cov),
+                    pose=T["geometry_msgs/msg/PoseWithCovariance"](pose=_pose(p, heading(key, 0.0 if frozen_odometry else t)), covariance=cov),
                     twist=T["geometry_msgs/msg/TwistWithCovariance"](
                         twist=T["geometry_msgs/msg/Twist"](linear=T["geometry_msgs/msg/Vector3"](x=0.0, y=0.0, z=0.0),
                                                            angular=T["geometry_msgs/msg/Vector3"](x=0.0, y=0.0, z=0.0)),
@@ -109,7 +118,8 @@ def write_tiers_bag(
                 w.write(odom[key], ns, STORE.serialize_cdr(msg, "nav_msgs/msg/Odometry"))
             else:
                 a, b = key
-                d = float(np.linalg.norm(where[a](t) - where[b](t)))
+                d = float(np.linalg.norm(where[a](0.0 if robot_of.get(a) in parked else t)
+                                         - where[b](0.0 if robot_of.get(b) in parked else t)))
                 z = d + bias.get(a, 0.0) + bias.get(b, 0.0) + sigma * rng.standard_normal()
                 if range_type == "sensor_msgs/msg/Range":
                     msg = T["sensor_msgs/msg/Range"](header=_header(ts, ""), radiation_type=1, field_of_view=0.0,

@@ -29,6 +29,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     bag.add_argument("--body-pattern", default=r"^turtlebot\d+", help="regex of mocap bodies carrying UWB nodes")
     bag.add_argument("--name", default=None, help="recording name (default: the bag directory's name)")
+    bag.add_argument("--static-nodes", choices=("auto", "none"), default="auto",
+                     help="auto: robots that never move become static tags (default); none: all robots mobile")
+    bag.add_argument("--nodes", default=None, metavar="ID,...", help="keep only these nodes (and their ranges)")
     bag.add_argument("--up-axis", choices=("z", "y"), default="z", help="frame of the written files (default z, as recorded)")
     table = sub.add_parser("range-table", help="CSV range tables with true distances -> generic pairs CSV")
     table.add_argument("tables", type=Path, nargs="+")
@@ -80,6 +83,8 @@ def run(args: argparse.Namespace) -> int:
         node_map=_parse_map(args.node_map),
         body_pattern=args.body_pattern,
         name=args.name,
+        static_nodes=args.static_nodes,
+        keep_nodes=args.nodes.split(",") if args.nodes else None,
     )
     rec, info = result.recording, result.report
     write_recording(rec, args.out, up_axis=args.up_axis)
@@ -96,4 +101,8 @@ def run(args: argparse.Namespace) -> int:
     print("pair residuals (median, MAD over time, m): " + ", ".join(
         f"{k} {v['median_m']:+.2f}/{v['mad_m']:.2f}" for k, v in evidence["pair_residuals"].items()))
     print("VIO: " + ", ".join(f"{n} <- {s}" for n, s in info["vio_source"].items()))
+    if info["odometry_heading_from_track"]:
+        print("odometry orientation frozen in the bag; heading from the track for: "
+              + ", ".join(info["odometry_heading_from_track"]))
+    print("nodes: " + ", ".join(f"{n.id} ({n.kind}{'' if n.scored else ', unscored'})" for n in rec.nodes))
     return 0

@@ -40,6 +40,7 @@ ODOM_TOPIC = re.compile(r"^(?P<cali>/cali)?/(?P<robot>[^/]+)/odom$")
 ROBOT_NUMBER = re.compile(r"^turtle(?:bot)?0*(?P<k>\d+)(?:_cap)?$")
 NODE_NUMBER = re.compile(r"^n_?0*(?P<k>\d+)$")
 MIRROR_WINDOW_S = 0.02
+STATIC_PATH_M = 0.3
 
 
 @dataclass(frozen=True)
@@ -96,6 +97,55 @@ def discover_layout(path: str | Path) -> BagLayout:
     return BagLayout(ranges, mocap, odometry, other)
 
 
+def _yaw_about_y(q: np.ndarray) -> np.ndarray:
+    """Heading (N,) rad about +y of body frames whose x axis is the robot's forward (y-up world)."""
+    x, y, z, w = q[:, 0], q[:, 1], q[:, 2], q[:, 3]
+    fx = 1 - 2 * (y * y + z * z)  # body x axis in the world: first column of R
+    fz = 2 * (x * z - y * w)
+    return np.arctan2(-fz, fx)
+
+
+def frozen_orientation(p: np.ndarray, q: np.ndarray, *, min_path_m: float = 0.5, turn_deg: float = 20.0) -> bool:
+    """True when a track visibly turns (its travel direction sweeps > ``turn_deg``) over > ``min_path_m``
+    while its reported orientation stays within 1 degree: the orientation was not recorded."""
+    step = np.diff(p[:, [0, 2]], axis=0)
+    length = np.linalg.norm(step, axis=1)
+    moving = length > 1e-3
+    if length.sum() < min_path_m or moving.sum() < 5:
+        return False
+    travel = np.unwrap(np.arctan2(-step[moving, 1], step[moving, 0]))
+    yaw = np.unwrap(_yaw_about_y(q))
+    return bool(np.ptp(travel) > np.deg2rad(turn_deg) and np.ptp(yaw) < np.deg2rad(1.0))
+
+
+def heading_from_track(t: np.ndarray, p: np.ndarray, q: np.ndarray, *, min_speed_mps: float = 0.05,
+                       smooth_s: float = 0.5) -> np.ndarray:
+    """Orientations (N,4) about +y from the direction of travel of positions ``p`` (N,3), y-up, body x
+    forward. The velocity is smoothed over ``smooth_s``; while slower than ``min_speed_mps`` the heading
+    is held (before the first motion: the first motion's heading, so the offset to the true body stays one
+    constant, absorbed by the VIO frame's yaw)."""
+    n = len(t)
+    heading = np.full(n, np.nan)
+    k = max(1, int(round(smooth_s / max(np.median(np.diff(t)) if n > 1 else 1.0, 1e-3) / 2)))
+    for i in range(n):
+        a, b = max(0, i - k), min(n - 1, i + k)
+        dt = t[b] - t[a]
+        if dt > 0:
+            v = (p[b, [0, 2]] - p[a, [0, 2]]) / dt
+            if np.hypot(*v) >= min_speed_mps:
+                heading[i] = float(np.arctan2(-v[1], v[0]))
+    known = np.flatnonzero(np.isfinite(heading))
+    if known.size == 0:
+        return q
+    heading[: known[0]] = heading[known[0]]
+    for i in range(known[0] + 1, n):  # hold through stops
+        if not np.isfinite(heading[i]):
+            heading[i] = heading[i - 1]
+    half = 0.5 * heading
+    z = np.zeros(n)
+    return np.stack([z, np.sin(half), z, np.cos(half)], axis=1)
+
+
 def _merge_mirrored(
     t: np.ndarray, i: np.ndarray, j: np.ndarray, z: np.ndarray
 ) -> tuple[np.ndarray, int]:
@@ -144,6 +194,8 @@ def import_tiers_bag_report(
     node_map: dict[str, str] | None = None,
     body_pattern: str = r"^turtlebot\d+",
     name: str | None = None,
+    static_nodes: str = "auto",
+    keep_nodes: list[str] | None = None,
 ) -> "TiersImport":
     """Import one TIERS-layout ROS 2 bag as a y-up :class:`Recording`, with its import report.
 
@@ -151,7 +203,10 @@ def import_tiers_bag_report(
     used for mocap-tracked nodes without odometry (all of them with ``replace_odometry``); without it such
     nodes raise DatasetError. ``seed`` seeds that synthesis. ``node_map``: explicit body -> UWB node map
     (skips the search, still scored and reported). ``body_pattern``: which mocap bodies carry UWB nodes
-    (others, e.g. chairs, are reported and left out).
+    (others, e.g. chairs, are reported and left out). ``static_nodes``: "auto" makes robots whose ground
+    truth stays within ``STATIC_PATH_M`` static tags (unless that leaves no mobile node), "none" keeps every
+    robot mobile. ``keep_nodes``: keep only these node ids (and the ranges among them), e.g. to study the
+    effect of the number of peers.
     """
     path = Path(path)
     layout = discover_layout(path)
@@ -247,6 +302,7 @@ def import_tiers_bag_report(
     vio_t, vio_n, vio_p, vio_q = [], [], [], []
     vio_source: dict[str, str] = {}
     need_synth: list[str] = []
+    frozen: list[str] = []
     for body in sorted(node_of_body):
         nid = node_id(node_of_body[body])
         k = robot_number(body)
@@ -254,6 +310,11 @@ def import_tiers_bag_report(
         if topic is not None and not replace_odometry:
             p, q = robot_poses_to_sdk(arrays[topic].values["position"], arrays[topic].values["orientation"])
             tv = times[topic] - t0
+            if frozen_orientation(p, q):
+                # The published /cali odometry moves the position but keeps the first orientation forever;
+                # a wheeled robot drives where it points, so its heading is taken from its own track.
+                q = heading_from_track(tv, p, q)
+                frozen.append(nid)
             vio_t.append(tv)
             vio_n.append(np.full(len(p), nid, dtype=object))
             vio_p.append(p)
@@ -282,12 +343,39 @@ def import_tiers_bag_report(
             vio_source[nid] = f"synthesized:{synthesize_vio_preset if isinstance(synthesize_vio_preset, str) else 'custom'}"
     vio = sort_poses(*map(np.concatenate, (vio_t, vio_n, vio_p, vio_q)))
 
+    # Robots that never move in this sequence are static tags (scored as targets, not as displays: a
+    # display that never moves cannot observe directions, design.md 3.3), unless none would stay mobile.
+    parked = []
+    if static_nodes == "auto":
+        for uwb in uwb_nodes:
+            if uwb in body_of_node:
+                g = groundtruth.for_node(node_id(uwb))
+                if float(np.max(np.linalg.norm(g.position[:, [0, 2]] - g.position[0, [0, 2]], axis=1))) < STATIC_PATH_M:
+                    parked.append(node_id(uwb))
+        if len(parked) == len(body_of_node):
+            parked = []
+    elif static_nodes != "none":
+        raise DatasetError(f"static_nodes must be 'auto' or 'none', got {static_nodes!r}")
     nodes = []
     for uwb in uwb_nodes:
         if uwb in body_of_node:
-            nodes.append(NodeInfo(node_id(uwb), "mobile", None, True))
+            nid = node_id(uwb)
+            nodes.append(NodeInfo(nid, "static" if nid in parked else "mobile", None, True))
         else:
             nodes.append(NodeInfo(uwb, "static", None, False))
+    if keep_nodes is not None:
+        unknown = sorted(set(keep_nodes) - {n.id for n in nodes})
+        if unknown:
+            raise DatasetError(f"--nodes: no node {', '.join(unknown)} (nodes: {', '.join(n.id for n in nodes)})")
+        keep = set(keep_nodes)
+        nodes = [n for n in nodes if n.id in keep]
+        rmask = np.array([a in keep and b in keep for a, b in zip(ranges.initiator, ranges.responder)], dtype=bool)
+        ranges = RangeTable(ranges.t[rmask], ranges.initiator[rmask], ranges.responder[rmask], ranges.range_m[rmask])
+        gmask = np.isin(groundtruth.node, list(keep))
+        groundtruth = PoseTable(groundtruth.t[gmask], groundtruth.node[gmask], groundtruth.position[gmask],
+                                groundtruth.orientation[gmask])
+        vmask = np.isin(vio.node, list(keep))
+        vio = PoseTable(vio.t[vmask], vio.node[vmask], vio.position[vmask], vio.orientation[vmask])
     report = {
         "source": str(path),
         "format": "tiers-ros2-bag",
@@ -299,6 +387,8 @@ def import_tiers_bag_report(
         "mapping_evidence": evidence.to_dict(),
         "unused_mocap_bodies": unused_bodies,
         "vio_source": vio_source,
+        "odometry_heading_from_track": frozen,
+        "parked_robots_as_static": parked,
         "vio_model": None if model is None else model.to_dict(),
         "seed": seed,
         "mirrored_ranges_merged": int(mirrored),
