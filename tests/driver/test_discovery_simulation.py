@@ -43,8 +43,10 @@ def test_list_devices_without_a_ble_adapter_still_lists_serial_boards():
 @pytest.mark.slow
 def test_simulated_link_delivers_the_nodes_ranges_near_the_truth():
     from locar.driver.simulation import SimulatedLink
+    from locar.sim import load_scenario, simulate
 
-    link = SimulatedLink(Path(__file__).parents[2] / "scenarios" / "collab-1user-1tags.toml", "u1", seed=3, duration_s=10.0, speed=0)
+    scenario = load_scenario(Path(__file__).parents[2] / "scenarios" / "collab-1user-1tags.toml")
+    link = SimulatedLink(scenario, "u1", simulate=simulate, seed=3, duration_s=10.0, speed=0)
     link.open()
     readings = list(link.events(timeout=0.5))
     link.close()
