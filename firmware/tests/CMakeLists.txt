@@ -17,7 +17,8 @@ target_compile_options(test_sim PRIVATE -Wall -Wextra -Wno-unused-parameter)
 foreach(scenario five_nodes_discover_within_2s_and_range_within_10cm silent_neighbour_is_evicted_after_the_timeout
         ten_nodes_rate_matches_the_tuwb_table rate_auto_picks_the_period_of_the_table collision_heavy_network_keeps_ranging_without_outliers
         ranging_wish_wakes_idle_neighbours_and_they_fall_back_to_idle reboot_is_announced_and_the_network_recovers
-        ss_twr_mode_also_ranges_with_matched_clocks calibrate_removes_the_antenna_delay_offset)
+        ss_twr_mode_also_ranges_with_matched_clocks calibrate_removes_the_antenna_delay_offset
+        lossy_noisy_air_still_discovers_and_ranges full_table_keeps_the_32_strongest)
   add_test(NAME sim_${scenario} COMMAND test_sim ${scenario})
   set_tests_properties(sim_${scenario} PROPERTIES TIMEOUT 60)
 endforeach()

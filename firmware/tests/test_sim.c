@@ -288,6 +288,67 @@ static void calibrate_removes_the_antenna_delay_offset(void **state)
     sim_destroy(s);
 }
 
+static void lossy_noisy_air_still_discovers_and_ranges(void **state)
+{
+    const double pos[5][3] = {{0, 0, 0}, {4.2, 0.5, 1.0}, {1.0, 1.7, 7.3}, {8.8, 0.0, 2.5}, {3.1, 1.2, 4.4}};
+    sim_node_cfg_t cfg[5];
+    memset(cfg, 0, sizeof cfg);
+    for (int i = 0; i < 5; i++) {
+        cfg[i] = (sim_node_cfg_t){.id = (uint16_t)(100 + i), .bootmode = BOOTMODE_BLE_UWB, .rate_ms = 100,
+                                  .drift_ppb = (i - 2) * 5000, .boot_ps = S(0.01 * i)};
+        memcpy(cfg[i].pos, pos[i], sizeof pos[i]);
+    }
+    air_params_t p = air_default_params();
+    p.ble_drop = 0.3;       /* 30 % of adverts lost */
+    p.uwb_drop = 0.05;      /* 5 % of UWB frames lost: an exchange has 4, so ~19 % of exchanges fail */
+    p.range_noise_m = 0.05; /* 5 cm path noise per reception */
+    sim_t *s = sim_create(&p, cfg, 5, 61);
+    sim_run_until(s, S(3.0));
+    for (int a = 0; a < 5; a++)
+        for (int b = 0; b < 5; b++)
+            if (a != b) assert_true(sim_discovered_ps(s, a, b) > 0);
+    sim_reset_pair_stats(s);
+    sim_run_until(s, S(13.0));
+    double worst_bias = 0, rate_sum = 0;
+    for (int a = 0; a < 5; a++)
+        for (int b = 0; b < 5; b++) {
+            if (a == b) continue;
+            const sim_pair_t *pr = sim_pair(s, a, b);
+            assert_true(pr->count > 10);
+            double bias = fabs(pr->sum_err / pr->count);
+            if (bias > worst_bias) worst_bias = bias;
+            rate_sum += pr->count / 10.0;
+            assert_true(pr->max_abs_err < 0.5); /* noise, never a gross outlier */
+        }
+    printf("lossy air: per-neighbour %.2f Hz, worst pair bias %.4f m\n", rate_sum / 20, worst_bias);
+    assert_true(worst_bias < 0.03); /* noise averages out: no systematic error */
+    sim_destroy(s);
+}
+
+static void full_table_keeps_the_32_strongest(void **state)
+{
+    enum { N = 36 };
+    double pos[N][3];
+    for (int i = 0; i < N; i++) { /* a line 1 m apart: node 0 hears the others at 1..35 m */
+        pos[i][0] = (double)i;
+        pos[i][1] = 0;
+        pos[i][2] = 0;
+    }
+    sim_t *s = make(N, pos, BOOTMODE_BLE, 100, 71);
+    sim_run_until(s, S(0.02 * N + 0.1));
+    for (int i = 0; i < N; i++) assert_string_equal(sim_command(s, i, "AT+RSSI -100"), "OK\r\n");
+    sim_run_until(s, S(8.0));
+    locar_node_t *n0 = sim_node(s, 0);
+    assert_int_equal(n0->nt.count, NT_CAPACITY);
+    /* EVICT 0 (weakest): the farthest neighbours are the ones left out */
+    for (int j = 1; j <= NT_CAPACITY - 2; j++) assert_non_null(nt_find(&n0->nt, (uint16_t)(100 + j)));
+    int far_missing = 0;
+    for (int j = NT_CAPACITY + 1; j < N; j++) far_missing += nt_find(&n0->nt, (uint16_t)(100 + j)) == NULL;
+    printf("node 100: %u neighbours, %d of the %d farthest left out\n", n0->nt.count, far_missing, N - 1 - NT_CAPACITY);
+    assert_true(far_missing >= 2);
+    sim_destroy(s);
+}
+
 static void ss_twr_mode_also_ranges_with_matched_clocks(void **state)
 {
     double pos[2][3] = {{0, 0, 0}, {6, 0, 0}};
@@ -317,6 +378,8 @@ int main(int argc, char **argv)
         cmocka_unit_test(reboot_is_announced_and_the_network_recovers),
         cmocka_unit_test(ss_twr_mode_also_ranges_with_matched_clocks),
         cmocka_unit_test(calibrate_removes_the_antenna_delay_offset),
+        cmocka_unit_test(lossy_noisy_air_still_discovers_and_ranges),
+        cmocka_unit_test(full_table_keeps_the_32_strongest),
     };
     if (argc > 1) cmocka_set_test_filter(argv[1]);
     return cmocka_run_group_tests(tests, NULL, NULL);
