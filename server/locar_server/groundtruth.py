@@ -344,7 +344,8 @@ class GroundTruthCore:
             updated = None
             if target is not None:
                 updated = copy.deepcopy(target)
-                if not updated.record(msg.node_id, solution.accepted, msg.time_s, f"{solution.reason}: {solution.detail}"):
+                if not updated.record(msg.node_id, solution.accepted, msg.time_s, f"{solution.reason}: {solution.detail}",
+                                      now_s=self.clock()):
                     updated = None
             counted_round = target.round_id if target is not None and target.is_open and msg.node_id in target.nodes else ""
             stored_request = types_pb2.CheckIn()

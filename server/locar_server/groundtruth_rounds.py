@@ -72,8 +72,10 @@ class Round:
     def complete(self) -> bool:
         return bool(self.nodes) and all(s.status == ACCEPTED for s in self.nodes.values())
 
-    def record(self, node: str, accepted: bool, time_s: float, detail: str) -> bool:
-        """Count a check-in of ``node``; True if the round's state changed (closes when complete)."""
+    def record(self, node: str, accepted: bool, time_s: float, detail: str, *, now_s: float) -> bool:
+        """Count a check-in of ``node`` taken at ``time_s`` (the device's session clock) and received at
+        ``now_s`` (the server clock of ``opened_s``/``closes_s``); True if the round's state changed
+        (it closes when complete)."""
         status = self.nodes.get(node)
         if status is None or not self.is_open or status.status == ACCEPTED:
             return False
@@ -81,7 +83,7 @@ class Round:
         status.time_s = float(time_s)
         status.detail = "" if accepted else detail
         if self.complete:
-            self.close(time_s, "complete")
+            self.close(now_s, "complete")
         return True
 
     def close(self, now_s: float, reason: str, *, cancel: bool = False) -> None:

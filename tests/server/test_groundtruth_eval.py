@@ -1,9 +1,11 @@
 """A field session through the ground-truth server becomes a recording that locar.eval scores.
 
 Three walkers with perfect VIO (their VIO frames yawed and shifted from the building frame) and exact
-ranges; every 5 s a round: each checks in at a tag 1 m in front of it. The exported recording's sparse
-ground truth must equal the truth, and the vio-only baseline, aligned at the first check-in, must then
-score (near) zero error at every check-in instant.
+ranges; every 5 s a round: each stops at a tag 1 m in front of it and checks in, one after the other
+(0.6 s apart), and waits until the round is complete. The exported recording's ground truth must equal
+the truth -- the measured check-ins and the rows synchronized to each round's last check-in -- and the
+vio-only baseline, aligned at the first check-in, must then score (near) zero error, with every pair
+scored at every round thanks to the synchronized rows.
 """
 
 from __future__ import annotations
@@ -24,13 +26,24 @@ from locar_server.groundtruth import GroundTruthConfig, GroundTruthServerThread
 from locar_server.groundtruth_export import export_recording
 
 NODES = ("u1", "u2", "u3")
-CHECK_IN_TIMES = (5.0, 10.0, 15.0)
+ROUND_TIMES = (5.0, 10.0, 15.0)
+STAGGER_S = 0.6  # node i checks in at round time + i * STAGGER_S
+PAUSES = tuple((t - 0.1, t + 1.5) for t in ROUND_TIMES)  # everyone stands still at the tags
+
+
+def _walked_time(t: float) -> float:
+    """Time spent walking up to t (pauses removed)."""
+    return t - sum(max(0.0, min(t, b) - a) for a, b in PAUSES)
+
+
+def _check_in_time(node_index: int, round_time: float) -> float:
+    return round_time + node_index * STAGGER_S
 
 
 def _truth(node_index: int, t: float):
     """Camera pose (ARKit) of a walker at time t: walking a circle of radius 4 m, looking ahead."""
     phase = 2.0 * math.pi * node_index / len(NODES)
-    angle = phase + 0.08 * t
+    angle = phase + 0.08 * _walked_time(t)
     center = np.array([10.0 + 6.0 * node_index, 1.4, 10.0])
     position = center + 4.0 * np.array([math.cos(angle), 0.0, math.sin(angle)])
     heading = np.array([-math.sin(angle), 0.0, math.cos(angle)])  # direction of travel
@@ -58,8 +71,8 @@ def _tag_map():
     line of sight (how users are told to hold the device: square-on views are the weak case)."""
     tags, ids = [], {}
     for i, node in enumerate(NODES):
-        for t in CHECK_IN_TIMES:
-            position, rotation = _truth(i, t)
+        for t in ROUND_TIMES:
+            position, rotation = _truth(i, _check_in_time(i, t))
             forward = -rotation[:, 2]
             center = position + forward
             side = 0.5 * np.cross([0.0, 1.0, 0.0], forward)
@@ -97,14 +110,15 @@ def test_exported_session_is_scored_by_eval_against_the_check_ins(tmp_path):
                             initiator_id=NODES[a], responder_id=NODES[b], time_s=t, distance_m=d)))
         assert c.log(envs).dropped_count == 0
         time.sleep(0.3)
-        for t in CHECK_IN_TIMES:
+        for t in ROUND_TIMES:
             opened = c.open_round(duration_s=60.0)
             assert [s.node_id for s in opened.node_statuses] == list(NODES)
             for i, node in enumerate(NODES):
-                position, rotation = _truth(i, t)
+                t_check_in = _check_in_time(i, t)
+                position, rotation = _truth(i, t_check_in)
                 tag = tag_map.tags[ids[(node, t)]]
                 corners = project_points(tag.corners, position, rotation, CAMERA) + rng.normal(0.0, 0.1, (4, 2))
-                msg = types_pb2.CheckIn(node_id=node, time_s=t, tag_id=tag.id, intrinsics=intrinsics_proto())
+                msg = types_pb2.CheckIn(node_id=node, time_s=t_check_in, tag_id=tag.id, intrinsics=intrinsics_proto())
                 for x, y in corners:
                     msg.corners_px.add(x=float(x), y=float(y))
                 response = c.check_in(msg)
@@ -112,17 +126,23 @@ def test_exported_session_is_scored_by_eval_against_the_check_ins(tmp_path):
             assert c.get_round(opened.round_id).close_reason == "complete"
         c.close()
     export_recording(config.db, tmp_path / "rec")
+    export_recording(config.db, tmp_path / "unsynced", sync_rounds=False)
     rec = read_recording(tmp_path / "rec")
     assert sorted(rec.ids_of_kind("mobile")) == list(NODES)
-    assert len(rec.groundtruth) == len(NODES) * len(CHECK_IN_TIMES)
+    measured = len(NODES) * len(ROUND_TIMES)
+    assert len(read_recording(tmp_path / "unsynced").groundtruth) == measured
+    # Synchronized: each round's check-ins all moved to its last check-in's instant.
+    assert len(rec.groundtruth) == measured
+    for t in ROUND_TIMES:
+        t_sync = _check_in_time(len(NODES) - 1, t)
+        assert sorted(rec.groundtruth.node[np.isclose(rec.groundtruth.t, t_sync)].tolist()) == list(NODES)
     for row in range(len(rec.groundtruth)):
         node, t = rec.groundtruth.node[row], rec.groundtruth.t[row]
         true_position, _ = _truth(NODES.index(node), t)
         assert np.linalg.norm(rec.groundtruth.position[row] - true_position) < 0.02
 
-    result = evaluate(tmp_path / "rec", methods=["vio-only"])
-    scores = json.loads(json.dumps(result.to_json()))["methods"]["vio-only"]
-    # Check-ins at 5, 10, 15 s; vio-only is aligned at the first, scored at the later two:
-    # every ordered pair of the 3 walkers at each.
-    assert scores["samples"] >= 2 * len(NODES) * (len(NODES) - 1)
+    scores = evaluate(tmp_path / "rec", methods=["vio-only"]).to_json()["methods"]["vio-only"]
+    unsynced = evaluate(tmp_path / "unsynced", methods=["vio-only"]).to_json()["methods"]["vio-only"]
+    # Synchronized rows: every ordered pair of the 3 walkers is scored at every round's sync instant.
+    assert scores["samples"] >= len(ROUND_TIMES) * len(NODES) * (len(NODES) - 1) > unsynced["samples"]
     assert scores["error_3d_m"]["p90"] < 0.05
