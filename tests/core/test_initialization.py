@@ -51,7 +51,7 @@ def test_height_prior_table_prefers_floor_multiples():
 
 
 def test_bias_is_taken_off_the_radius():
-    cfg = FilterConfig(range_model="paper", nlos_prob=0.2, height_prior="none")
+    cfg = FilterConfig(range_model="paper", nlos_prob=0.2, height_prior="none", range_sigma_m=0.1)
     bias = np.full((1, 500), 0.5)
     parts = sample_shell(np.random.default_rng(4), np.zeros((1, 3)), 500, 5.0, cfg, bias=bias, static=True)
     r = _radii(parts, np.zeros((1, 3)))

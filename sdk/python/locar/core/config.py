@@ -50,9 +50,18 @@ class FilterConfig:
     Resampling: resampling scheme, resample_threshold (ESS/N), roughening coefficient and floors.
     Height prior (design.md 3.3): height_prior, floor_height_m, floor_levels (levels above and below),
         height_sigma_m (device height spread), height_prior_weight (exponent applied per range update).
+        floor_constraint: with multi_floor, the building has floor_levels + 1 floors, so a vertical offset
+        that would put the display or the target outside the building (given how many floors each has
+        climbed since it started) costs floor_constraint_penalty nats per range.
     Recovery (augmented MCL): recovery_alpha_slow/fast averages of the predictive density; when
         w_fast / w_slow drops below recovery_ratio, a fraction up to recovery_max_fraction of every set is
         replaced by particles from the current range shell.
+    Window re-seeding (locar.core.reseed): every reseed_interval ranges of a target (0 disables), score
+        hypotheses on the ranges of the last reseed_window_s (at least reseed_min_ranges, an even subsample
+        of at most reseed_max_ranges); when the best
+        beats the filter's estimate by reseed_margin_nats, replace reseed_fraction of every set by particles
+        around the best hypotheses. A runner-up within reseed_ambiguity_nats marks the target ambiguous
+        (not converged).
     Outputs: converged_position_m (sqrt of covariance trace), converged_yaw_rad, min_display_baseline_m.
     Range-bias self-calibration: estimate_range_bias adds a per-target bias dimension with a uniform prior
         on [0, range_bias_prior_max_m] and random walk range_bias_sigma_per_sqrt_s.
@@ -66,11 +75,11 @@ class FilterConfig:
     independent_particles: int = 0
 
     range_model: str = "mixture"
-    range_sigma_m: float = 0.10
+    range_sigma_m: float = 0.15
     range_band_m: float = 0.10
     range_bias_m: float = 0.0
-    nlos_prob: float = 0.25
-    nlos_bias_mean_m: float = 0.8
+    nlos_prob: float = 0.4
+    nlos_bias_mean_m: float = 1.2
     outlier_prob: float = 0.02
     outlier_range_m: float = 300.0
     range_tempering: bool = True
@@ -78,7 +87,7 @@ class FilterConfig:
     range_decorrelation_m: float = 1.0
     tempering_min_exponent: float = 0.1
 
-    vio_sigma_per_sqrt_m: float = 0.03
+    vio_sigma_per_sqrt_m: float = 0.02
     vio_sigma_per_sqrt_s: float = 0.01
     vio_vertical_noise_ratio: float = 0.2
     vio_yaw_sigma_per_sqrt_s: float = 0.01
@@ -99,11 +108,21 @@ class FilterConfig:
     floor_levels: int = 2
     height_sigma_m: float = 0.3
     height_prior_weight: float = 0.05
+    floor_constraint: bool = True
+    floor_constraint_penalty: float = 2.0
 
     recovery_alpha_slow: float = 0.01
     recovery_alpha_fast: float = 0.2
     recovery_max_fraction: float = 0.05
     recovery_ratio: float = 0.3
+
+    reseed_interval: int = 8
+    reseed_min_ranges: int = 12
+    reseed_max_ranges: int = 48
+    reseed_window_s: float = 90.0
+    reseed_margin_nats: float = 3.0
+    reseed_fraction: float = 0.3
+    reseed_ambiguity_nats: float = 2.0
 
     converged_position_m: float = 1.0
     converged_yaw_rad: float = 0.3
@@ -147,7 +166,7 @@ class FilterConfig:
         positive = (
             "range_sigma_m", "nlos_bias_mean_m", "outlier_range_m", "range_correlation_s",
             "range_decorrelation_m", "vio_max_speed_mps", "floor_height_m", "height_sigma_m",
-            "converged_position_m", "converged_yaw_rad", "range_bias_prior_max_m",
+            "converged_position_m", "converged_yaw_rad", "range_bias_prior_max_m", "reseed_window_s",
         )
         for name in positive:
             if getattr(self, name) <= 0.0:
@@ -157,7 +176,7 @@ class FilterConfig:
             "vio_yaw_sigma_per_sqrt_m", "vio_reset_min_jump_m", "tracking_loss_speed_mps",
             "extrapolation_max_s", "roughening", "roughening_min_m", "roughening_min_rad",
             "height_prior_weight", "min_display_baseline_m", "range_bias_sigma_per_sqrt_s",
-            "reorder_window_s",
+            "reorder_window_s", "reseed_margin_nats", "reseed_ambiguity_nats", "floor_constraint_penalty",
         )
         for name in non_negative:
             if getattr(self, name) < 0.0:
@@ -182,6 +201,14 @@ class FilterConfig:
             raise ConfigError("recovery_ratio", "must be in (0, 1]")
         if not 0.0 <= self.recovery_max_fraction <= 0.5:
             raise ConfigError("recovery_max_fraction", "must be in [0, 0.5]")
+        if self.reseed_interval < 0:
+            raise ConfigError("reseed_interval", "must be >= 0 (0 disables re-seeding)")
+        if self.reseed_max_ranges < self.reseed_min_ranges:
+            raise ConfigError("reseed_max_ranges", "must be >= reseed_min_ranges")
+        if self.reseed_min_ranges < 4:
+            raise ConfigError("reseed_min_ranges", "must be >= 4")
+        if not 0.0 < self.reseed_fraction <= 0.9:
+            raise ConfigError("reseed_fraction", "must be in (0, 0.9]")
         if self.floor_levels < 0:
             raise ConfigError("floor_levels", "must be >= 0")
 

@@ -29,6 +29,7 @@ from locar.core.config import FilterConfig
 from locar.core.initialization import build_height_prior, sample_shell
 from locar.core.motion import STATE_DIM, Displacement, motion_noise, move_target_particles
 from locar.core.range_models import MODEL_TABLE, PairTempering, build_range_likelihood, range_loglik
+from locar.core.reseed import _window_cost, best_hypotheses
 from locar.core.resampling import (
     normalize_logweights,
     resample_rows,
@@ -38,15 +39,22 @@ from locar.core.resampling import (
 )
 
 
+def _rot(theta: float) -> np.ndarray:
+    c, s = math.cos(theta), math.sin(theta)
+    return np.array([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]])
+
+
 @njit(cache=True)
 def range_update_kernel(
-    parts, logw, display_pos, z, model_id, params, table, alpha, h_params, h_table, h_weight, marginal, ess
+    parts, logw, display_pos, z, model_id, params, table, alpha, h_params, h_table, h_weight, y_lo, y_hi,
+    y_penalty, marginal, ess
 ):
     """Weight update of one target's sets for one range (in place).
 
     parts (M, K, 5) float32; logw (M, K) float64 normalised per row; display_pos (M, 3) float64;
     z: range (m) minus the configured constant bias; alpha: tempering exponent; h_*: height prior table
-    and its exponent. Writes marginal (M,) = log sum_k w_mk p(z|mk)^alpha (+ height term) and ess (M,).
+    and its exponent; a particle whose vertical offset to the display lies outside [y_lo, y_hi] (the floor
+    levels the building allows, see ``floor_constraint``) loses y_penalty nats. Writes marginal (M,) = log sum_k w_mk p(z|mk)^alpha (+ height term) and ess (M,).
     """
     m_count, k_count = parts.shape[0], parts.shape[1]
     for m in range(m_count):
@@ -62,6 +70,8 @@ def range_update_kernel(
             ll = alpha * range_loglik(model_id, params, table, z - predicted - parts[m, k, 4])
             if h_weight > 0.0:
                 ll += h_weight * range_loglik(MODEL_TABLE, h_params, h_table, dy)
+            if dy < y_lo or dy > y_hi:
+                ll -= y_penalty
             v = logw[m, k] + ll
             logw[m, k] = v
             if v > mx:
@@ -128,6 +138,9 @@ def estimate_kernel(parts, logw, display_logw, display_pos, d_target, d_display,
     out[10] = out[8]
 
 
+HISTORY = 256  # ranges kept per target for window re-seeding
+
+
 @dataclass
 class TargetSet:
     """One target's particle sets (one per display particle) and its bookkeeping."""
@@ -142,6 +155,17 @@ class TargetSet:
     last_t: float = -math.inf
     resamples: int = 0
     injected: int = 0
+    # Window of recent ranges for re-seeding: z, display mean position, target's cumulative VIO, time.
+    cumulative: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    hist_z: np.ndarray = field(default_factory=lambda: np.zeros(HISTORY))
+    hist_display: np.ndarray = field(default_factory=lambda: np.zeros((HISTORY, 3)))
+    hist_cumulative: np.ndarray = field(default_factory=lambda: np.zeros((HISTORY, 3)))
+    hist_t: np.ndarray = field(default_factory=lambda: np.full(HISTORY, -np.inf))
+    hist_count: int = 0
+    ambiguous: bool = True
+    reseeds: int = 0
+    cumulative_y_min: float = 0.0
+    cumulative_y_max: float = 0.0
 
     @property
     def particles_per_set(self) -> int:
@@ -149,7 +173,18 @@ class TargetSet:
 
     @property
     def nbytes(self) -> int:
-        return int(self.parts.nbytes + self.logw.nbytes)
+        return int(
+            self.parts.nbytes + self.logw.nbytes + self.hist_z.nbytes + self.hist_display.nbytes
+            + self.hist_cumulative.nbytes + self.hist_t.nbytes
+        )
+
+    def record(self, t: float, z: float, display_mean: np.ndarray) -> None:
+        i = self.hist_count % HISTORY
+        self.hist_z[i] = z
+        self.hist_display[i] = display_mean
+        self.hist_cumulative[i] = self.cumulative
+        self.hist_t[i] = t
+        self.hist_count += 1
 
 
 @dataclass(frozen=True)
@@ -174,6 +209,7 @@ class FilterCounters:
     particle_updates: int = 0
     shrinks: int = 0
     grows: int = 0
+    reseeds: int = 0
     extra: dict = field(default_factory=dict)
 
 
@@ -208,6 +244,9 @@ class CollaborativeRBPF:
         self.scheme = resampling_scheme(config.resampling)
         self.targets: dict[str, TargetSet] = {}
         self.counters = FilterCounters()
+        self.display_cumulative = np.zeros(3)
+        self.display_y_min = 0.0
+        self.display_y_max = 0.0
         self._marginal = np.empty(display_particles)
         self._ess = np.empty(display_particles)
 
@@ -216,6 +255,10 @@ class CollaborativeRBPF:
     def move_display(self, disp: Displacement) -> None:
         """Move every display particle by the display's displacement (internal frame), with VIO noise."""
         self.display_pos += disp.d[None, :]
+        self.display_cumulative = self.display_cumulative + disp.d
+        y = float(self.display_cumulative[1])
+        self.display_y_min = min(self.display_y_min, y)
+        self.display_y_max = max(self.display_y_max, y)
         if self.display_noise:
             sigma, _ = self._noise(disp)
             if sigma > 0.0:
@@ -269,14 +312,21 @@ class CollaborativeRBPF:
             )
             moved += target_disp.path_m
             force_inject = target_disp.reset
+            ts.cumulative = ts.cumulative + target_disp.d
+        if not static:
+            ts.cumulative_y_min = min(ts.cumulative_y_min, float(ts.cumulative[1]))
+            ts.cumulative_y_max = max(ts.cumulative_y_max, float(ts.cumulative[1]))
+        y_lo, y_hi = self.allowed_vertical_offsets(ts)
         alpha = ts.tempering.exponent(t, moved)
         marginal, ess = self._marginal, self._ess
         range_update_kernel(
             ts.parts, ts.logw, self.display_pos, z_eff, self.likelihood.model_id, self.likelihood.params,
-            self.likelihood.table, alpha, self.height.params, self.height.table, self.height.weight, marginal, ess,
+            self.likelihood.table, alpha, self.height.params, self.height.table, self.height.weight, y_lo, y_hi,
+            c.floor_constraint_penalty, marginal, ess,
         )
         ts.updates += 1
         ts.last_t = t
+        ts.record(t, z_eff, self.display_mean())
         self.counters.ranges_applied += 1
         self.counters.particle_updates += self.m_count * k_count
 
@@ -312,8 +362,127 @@ class CollaborativeRBPF:
             if 1.0 / float(np.dot(w, w)) < c.resample_threshold * self.m_count:
                 self._resample_display(w)
 
+        if c.reseed_interval > 0 and ts.updates % c.reseed_interval == 0:
+            self._reseed(ts, t)
+
         if c.adaptive_particles and self.k_min < self.k_max and ts.updates % 8 == 0:
             self._adapt(ts, inject_fraction > 0.01 or force_inject)
+
+    def allowed_vertical_offsets(self, ts: TargetSet) -> tuple[float, float]:
+        """Range (m) of the target's vertical offset to the display that the building allows now.
+
+        With F = floor_levels + 1 floors, a node whose VIO height went from c_min to c_max floors (relative
+        to its start) started on a floor in [-c_min, F - 1 - c_max]; the offset between two nodes is then
+        bounded by the combinations of both start floors plus their current levels, with half a floor of
+        slack for stairs and hand-held height differences. (-inf, inf) when the prior is not multi_floor."""
+        c = self.config
+        if c.height_prior != "multi_floor" or not c.floor_constraint:
+            return -math.inf, math.inf
+        h = c.floor_height_m
+        top = c.floor_levels
+        d_min, d_max = round(self.display_y_min / h), round(self.display_y_max / h)
+        d_now = round(float(self.display_cumulative[1]) / h)
+        if ts.static:
+            t_min = t_max = t_now = 0
+        else:
+            t_min, t_max = round(ts.cumulative_y_min / h), round(ts.cumulative_y_max / h)
+            t_now = round(float(ts.cumulative[1]) / h)
+        d_lo, d_hi = -d_min, top - d_max
+        t_lo, t_hi = -t_min, top - t_max
+        if d_lo > d_hi or t_lo > t_hi:  # more floors travelled than the building has: no constraint
+            return -math.inf, math.inf
+        lo = (t_lo + t_now) - (d_hi + d_now)
+        hi = (t_hi + t_now) - (d_lo + d_now)
+        return (lo - 0.5) * h, (hi + 0.5) * h
+
+    def display_mean(self) -> np.ndarray:
+        """(3,) weighted mean of the display particles (internal frame, m)."""
+        w = np.exp(self.display_logw)
+        return (w[:, None] * self.display_pos).sum(axis=0) / w.sum()
+
+    def _height_levels(self) -> np.ndarray:
+        c = self.config
+        if c.height_prior == "multi_floor":
+            return c.floor_height_m * np.arange(-c.floor_levels, c.floor_levels + 1, dtype=np.float64)
+        return np.zeros(1)
+
+    def _reseed(self, ts: TargetSet, t: float) -> None:
+        """Window re-seeding (see ``locar.core.reseed``): score hypotheses on the recent ranges and, when
+        the best beats the filter's own estimate clearly, inject particles around the best few."""
+        c = self.config
+        n = min(ts.hist_count, HISTORY)
+        if n < c.reseed_min_ranges:
+            return
+        mask = ts.hist_t[:n] >= t - c.reseed_window_s if n == HISTORY else ts.hist_t[:n] >= t - c.reseed_window_s
+        if int(mask.sum()) < c.reseed_min_ranges:
+            return
+        chosen = np.flatnonzero(mask)
+        if chosen.size > c.reseed_max_ranges:  # bound the cost: an even subsample of the window
+            chosen = chosen[np.linspace(0, chosen.size - 1, c.reseed_max_ranges).round().astype(np.int64)]
+        z = ts.hist_z[chosen]
+        display = ts.hist_display[chosen]
+        cumulative = ts.hist_cumulative[chosen]
+        levels = self._height_levels()
+        y_lo, y_hi = self.allowed_vertical_offsets(ts)
+        if math.isfinite(y_lo):
+            # Level l puts the window-mean vertical offset near l; keep the levels allowed now (+ slack).
+            drift = float(ts.cumulative[1] - self.display_mean()[1]) - float(np.mean(cumulative[:, 1] - display[:, 1]))
+            keep = (levels + drift >= y_lo - 1.0) & (levels + drift <= y_hi + 1.0)
+            levels = levels[keep] if keep.any() else levels
+        hyps = best_hypotheses(z, display, cumulative, levels, c.range_sigma_m, self.likelihood,
+                               static=ts.static, count=6)
+        if hyps.shape[0] and math.isfinite(y_lo):
+            y_now = hyps[:, 3] + ts.cumulative[1] - self.display_mean()[1]
+            hyps = hyps[(y_now >= y_lo) & (y_now <= y_hi)]
+        if hyps.shape[0] == 0:
+            return
+        ts.ambiguous = hyps.shape[0] > 1 and hyps[1, 0] - hyps[0, 0] < c.reseed_ambiguity_nats
+        # The filter's own estimate, scored on the same window.
+        moments = self.moments(ts, np.zeros(3), np.zeros(3))
+        d_mean = self.display_mean()
+        theta = moments.theta
+        r = _rot(theta)
+        now_pf = moments.mean + d_mean
+        p0_pf = now_pf - r @ ts.cumulative
+        anchors = display - cumulative @ r.T
+        cost_pf = _window_cost(anchors[:, 0].copy(), anchors[:, 1].copy(), anchors[:, 2].copy(), z, p0_pf[0],
+                               p0_pf[1], p0_pf[2], self.likelihood.model_id, self.likelihood.params,
+                               self.likelihood.table)
+        gain = cost_pf - hyps[0, 0]
+        if gain < c.reseed_margin_nats:
+            return
+        fraction = c.reseed_fraction
+        k_count = ts.particles_per_set
+        n_inject = max(1, int(round(fraction * k_count)))
+        hyps = hyps[:3]
+        weights = np.exp(-(hyps[:, 0] - hyps[0, 0]))
+        weights /= weights.sum()
+        which = self.rng.choice(hyps.shape[0], size=n_inject, p=weights)
+        idx = self.rng.choice(k_count, size=n_inject, replace=False)
+        fresh = np.empty((self.m_count, n_inject, STATE_DIM), dtype=np.float32)
+        for h in range(hyps.shape[0]):
+            sel = which == h
+            if not sel.any():
+                continue
+            th = hyps[h, 1]
+            pos_now = hyps[h, 2:5] + _rot(th) @ ts.cumulative
+            count = int(sel.sum())
+            offset = self.display_pos - d_mean  # keep each display particle's relative geometry
+            noise = self.rng.standard_normal((self.m_count, count, 4))
+            fresh[:, sel, 0] = pos_now[0] + offset[:, None, 0] + 0.3 * noise[..., 0]
+            fresh[:, sel, 1] = pos_now[1] + offset[:, None, 1] + 0.1 * noise[..., 1]
+            fresh[:, sel, 2] = pos_now[2] + offset[:, None, 2] + 0.3 * noise[..., 2]
+            fresh[:, sel, 3] = 0.0 if ts.static else np.remainder(th + 0.03 * noise[..., 3] + math.pi, 2 * math.pi) - math.pi
+        if c.estimate_range_bias:
+            fresh[..., 4] = self.rng.uniform(0.0, c.range_bias_prior_max_m, size=(self.m_count, n_inject))
+        else:
+            fresh[..., 4] = 0.0
+        ts.parts[:, idx, :] = fresh
+        ts.logw[:, idx] = -math.log(k_count)
+        lse = np.logaddexp.reduce(ts.logw, axis=1)
+        ts.logw -= lse[:, None]
+        ts.reseeds += 1
+        self.counters.reseeds += 1
 
     def _initialize(self, target_id: str, t: float, z_eff: float, static: bool) -> None:
         c = self.config

@@ -1,0 +1,243 @@
+"""Window re-seeding: a data-driven proposal that keeps the particle filter out of wrong modes.
+
+A particle filter on (x, y, z, theta) fed by sparse, NLOS-biased ranges (0.5 Hz per pair in the reference
+scenario) can collapse early onto a mode that fits the last few ranges but not the whole history; once no
+particle is left near the truth, no amount of reweighting brings it back (design.md 3.3 "recovery").
+This module scores hypotheses against the recent *window* of ranges instead.
+
+Over a window of n ranges of one pair, with the display's positions D_j (internal frame) and the target's
+cumulative anchored VIO positions C_j, a hypothesis (theta, p0) predicts the target at p0 + R(theta) C_j,
+so the range is |p0 - a_j| with virtual anchors a_j = D_j - R(theta) C_j. For each theta on a grid and each
+floor level of the height prior, p0's vertical part follows from the level and the horizontal part is a
+2-D multilateration (linear least squares, then robust Gauss-Newton, from the solution and its mirror image
+across the anchors' principal axis). Each candidate's cost is the negative log-likelihood of the window
+under the filter's own range model. The best candidates are injected into every set around their current
+position, and the filter's weights decide between them and the particles already there.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+from locar.core.range_models import range_loglik
+
+
+@njit(cache=True)
+def _solve_horizontal(ax, ay, az, z, p0y, start_x, start_z, sigma, iterations):
+    """Robust Gauss-Newton for the horizontal position (x, z) given the vertical p0y; Huber weights."""
+    n = ax.shape[0]
+    x = start_x
+    zz = start_z
+    huber = 3.0 * sigma
+    for _ in range(iterations):
+        h00 = 0.0
+        h01 = 0.0
+        h11 = 0.0
+        g0 = 0.0
+        g1 = 0.0
+        for j in range(n):
+            dx = x - ax[j]
+            dy = p0y - ay[j]
+            dz = zz - az[j]
+            d = math.sqrt(dx * dx + dy * dy + dz * dz)
+            if d < 1e-6:
+                continue
+            r = z[j] - d
+            w = 1.0 if abs(r) <= huber else huber / abs(r)
+            if r > huber:
+                w *= 0.5  # long ranges are often NLOS: trust them even less
+            jx = dx / d
+            jz = dz / d
+            h00 += w * jx * jx
+            h01 += w * jx * jz
+            h11 += w * jz * jz
+            g0 += w * jx * r
+            g1 += w * jz * r
+        h00 += 1e-6
+        h11 += 1e-6
+        det = h00 * h11 - h01 * h01
+        if det <= 1e-12:
+            break
+        sx = (h11 * g0 - h01 * g1) / det
+        sz = (h00 * g1 - h01 * g0) / det
+        # Limit steps: far from the solution the linearisation is poor.
+        norm = math.sqrt(sx * sx + sz * sz)
+        if norm > 5.0:
+            sx *= 5.0 / norm
+            sz *= 5.0 / norm
+        x += sx
+        zz += sz
+        if norm < 1e-3:
+            break
+    return x, zz
+
+
+@njit(cache=True)
+def _window_cost(ax, ay, az, z, px, py, pz, model_id, params, table):
+    cost = 0.0
+    for j in range(ax.shape[0]):
+        dx = px - ax[j]
+        dy = py - ay[j]
+        dz = pz - az[j]
+        cost -= range_loglik(model_id, params, table, z[j] - math.sqrt(dx * dx + dy * dy + dz * dz))
+    return cost
+
+
+@njit(cache=True)
+def search_window(z, display, cumulative, thetas, levels, sigma, model_id, params, table, out):
+    """Score (theta, level, start) candidates on a window of ranges.
+
+    z (n,) ranges minus the constant bias; display (n, 3) display positions; cumulative (n, 3) target's
+    cumulative anchored VIO positions; thetas (G,); levels (L,) relative heights (m).
+    out (G * L * 2, 5): rows (cost, theta, p0x, p0y, p0z).
+    """
+    n = z.shape[0]
+    ax = np.empty(n)
+    ay = np.empty(n)
+    az = np.empty(n)
+    row = 0
+    for gi in range(thetas.shape[0]):
+        th = thetas[gi]
+        c = math.cos(th)
+        s = math.sin(th)
+        mean_x = 0.0
+        mean_y = 0.0
+        mean_z = 0.0
+        for j in range(n):
+            cx = cumulative[j, 0]
+            cy = cumulative[j, 1]
+            cz = cumulative[j, 2]
+            ax[j] = display[j, 0] - (cx * c + cz * s)
+            ay[j] = display[j, 1] - cy
+            az[j] = display[j, 2] - (cz * c - cx * s)
+            mean_x += ax[j]
+            mean_y += ay[j]
+            mean_z += az[j]
+        mean_x /= n
+        mean_y /= n
+        mean_z /= n
+        # Principal horizontal axis of the anchors (for the mirror start).
+        sxx = 0.0
+        sxz = 0.0
+        szz = 0.0
+        for j in range(n):
+            ux = ax[j] - mean_x
+            uz = az[j] - mean_z
+            sxx += ux * ux
+            sxz += ux * uz
+            szz += uz * uz
+        angle = 0.5 * math.atan2(2.0 * sxz, sxx - szz)
+        ex = math.cos(angle)
+        ez = math.sin(angle)
+        for li in range(levels.shape[0]):
+            p0y = mean_y + levels[li]
+            # Linear multilateration: -2 q.p + s = e - |q|^2, unknowns (px, pz, s), centred on the mean.
+            m00 = 0.0
+            m01 = 0.0
+            m02 = 0.0
+            m11 = 0.0
+            m12 = 0.0
+            m22 = 0.0
+            b0 = 0.0
+            b1 = 0.0
+            b2 = 0.0
+            for j in range(n):
+                qx = ax[j] - mean_x
+                qz = az[j] - mean_z
+                dy = p0y - ay[j]
+                e = z[j] * z[j] - dy * dy
+                if e < 0.0:
+                    e = 0.0
+                rhs = e - qx * qx - qz * qz
+                r0 = -2.0 * qx
+                r1 = -2.0 * qz
+                m00 += r0 * r0
+                m01 += r0 * r1
+                m02 += r0
+                m11 += r1 * r1
+                m12 += r1
+                m22 += 1.0
+                b0 += r0 * rhs
+                b1 += r1 * rhs
+                b2 += rhs
+            m00 += 1e-3
+            m11 += 1e-3
+            m22 += 1e-3
+            # Solve the symmetric 3x3 system by Cramer's rule.
+            det = (m00 * (m11 * m22 - m12 * m12) - m01 * (m01 * m22 - m12 * m02) + m02 * (m01 * m12 - m11 * m02))
+            if abs(det) > 1e-9:
+                px = (b0 * (m11 * m22 - m12 * m12) - m01 * (b1 * m22 - m12 * b2) + m02 * (b1 * m12 - m11 * b2)) / det
+                pz = (m00 * (b1 * m22 - m12 * b2) - b0 * (m01 * m22 - m12 * m02) + m02 * (m01 * b2 - b1 * m02)) / det
+            else:
+                px = 0.0
+                pz = 0.0
+            # Mirror start: reflect the solution across the anchors' principal axis.
+            dot = px * ex + pz * ez
+            mx = 2.0 * dot * ex - px
+            mz = 2.0 * dot * ez - pz
+            for start in range(2):
+                sx = px if start == 0 else mx
+                sz = pz if start == 0 else mz
+                fx, fz = _solve_horizontal(ax, ay, az, z, p0y, sx + mean_x, sz + mean_z, sigma, 12)
+                cost = _window_cost(ax, ay, az, z, fx, p0y, fz, model_id, params, table)
+                out[row, 0] = cost
+                out[row, 1] = th
+                out[row, 2] = fx
+                out[row, 3] = p0y
+                out[row, 4] = fz
+                row += 1
+
+
+def best_hypotheses(
+    z: np.ndarray,
+    display: np.ndarray,
+    cumulative: np.ndarray,
+    levels: np.ndarray,
+    sigma: float,
+    likelihood,
+    *,
+    static: bool,
+    count: int = 3,
+    coarse_step_rad: float = math.radians(5.0),
+) -> np.ndarray:
+    """The ``count`` best distinct hypotheses, rows (cost, theta, p0x, p0y, p0z), best first.
+
+    A coarse theta grid is refined around the best few candidates (1 degree steps). Static targets have no
+    theta (a single theta = 0)."""
+    if static:
+        thetas = np.zeros(1)
+    else:
+        thetas = np.arange(-math.pi, math.pi, coarse_step_rad)
+    out = np.empty((thetas.size * levels.size * 2, 5))
+    search_window(z, display, cumulative, thetas, levels, sigma, likelihood.model_id, likelihood.params,
+                  likelihood.table, out)
+    order = np.argsort(out[:, 0])
+    if not static:
+        refine = []
+        for row in out[order[: 3 * count]]:
+            refine.append(row[1] + np.radians(np.arange(-4.0, 4.5, 1.0)))
+        fine = np.unique(np.concatenate(refine))
+        out_fine = np.empty((fine.size * levels.size * 2, 5))
+        search_window(z, display, cumulative, fine, levels, sigma, likelihood.model_id, likelihood.params,
+                      likelihood.table, out_fine)
+        out = np.concatenate([out, out_fine])
+        order = np.argsort(out[:, 0])
+    chosen: list[np.ndarray] = []
+    for idx in order:
+        row = out[idx]
+        if not np.isfinite(row[0]):
+            continue
+        distinct = True
+        for other in chosen:
+            dtheta = abs(math.remainder(row[1] - other[1], 2.0 * math.pi))
+            if np.linalg.norm(row[2:5] - other[2:5]) < 1.0 and dtheta < math.radians(10.0):
+                distinct = False
+                break
+        if distinct:
+            chosen.append(row.copy())
+            if len(chosen) >= count:
+                break
+    return np.array(chosen) if chosen else np.empty((0, 5))
