@@ -6,6 +6,7 @@ set(LOCAR_CORE_SOURCES
     ${LOCAR_CORE_DIR}/src/crc.c
     ${LOCAR_CORE_DIR}/src/neighbors.c
     ${LOCAR_CORE_DIR}/src/node.c
+    ${LOCAR_CORE_DIR}/src/node_commands.c
     ${LOCAR_CORE_DIR}/src/pbenc.c
     ${LOCAR_CORE_DIR}/src/power.c
     ${LOCAR_CORE_DIR}/src/report.c

@@ -1,49 +1,48 @@
-/* The node application: discovery, power states, ranging exchanges, reports and the AT commands. */
+/* The node application: discovery, power states, ranging exchanges, reports and boot.
+ * The AT command handlers are in node_commands.c. */
 #include "locar/node.h"
 
 #include <string.h>
 
 #include "locar/advert.h"
 #include "locar/pbenc.h"
+#include "node_internal.h"
 
-#ifndef LOCAR_PLATFORM_NAME
-#define LOCAR_PLATFORM_NAME "unknown"
-#endif
 #define REPLY_DELAY_TICKS ((uint64_t)(TWR_REPLY_DELAY_US * DW_TICKS_PER_US))
 #define DISTANCE_REJECTED INT32_MIN
 
-static uint32_t now_ms(const locar_node_t *n) { return (uint32_t)(n->hal->now_us(n->hal->ctx) / 1000u); }
-static uint64_t now_us(const locar_node_t *n) { return n->hal->now_us(n->hal->ctx); }
-static settings_t *cfg(locar_node_t *n) { return &n->store.values; }
+uint32_t node_now_ms(const locar_node_t *n) { return (uint32_t)(n->hal->now_us(n->hal->ctx) / 1000u); }
+uint64_t node_now_us(const locar_node_t *n) { return n->hal->now_us(n->hal->ctx); }
+settings_t *node_cfg(locar_node_t *n) { return &n->store.values; }
 
 /* ---------------------------------------------------------------- output */
 
-static void emit_frame(locar_node_t *n, uint8_t type, const uint8_t *payload, size_t len)
+void node_emit_frame(locar_node_t *n, uint8_t type, const uint8_t *payload, size_t len)
 {
     size_t total = frame_encode(type, payload, len, n->out, sizeof n->out);
     if (total) n->hal->uart_write(n->hal->ctx, n->out, total);
 }
 
-static void emit_text(locar_node_t *n, const char *text, size_t len)
+void node_emit_text(locar_node_t *n, const char *text, size_t len)
 {
     n->hal->uart_write(n->hal->ctx, (const uint8_t *)text, len);
 }
 
-static bool binary(locar_node_t *n) { return cfg(n)->format >= FORMAT_BINARY; }
-static bool json(locar_node_t *n) { return cfg(n)->format == FORMAT_JSON; }
+bool node_binary(locar_node_t *n) { return node_cfg(n)->format >= FORMAT_BINARY; }
+static bool json(locar_node_t *n) { return node_cfg(n)->format == FORMAT_JSON; }
 
-static void emit_error(locar_node_t *n, uint8_t code, const char *text)
+void node_emit_error(locar_node_t *n, uint8_t code, const char *text)
 {
-    if (binary(n)) {
+    if (node_binary(n)) {
         uint8_t p[96];
-        size_t len = payload_error(now_ms(n), code, text, p, sizeof p);
-        emit_frame(n, FRAME_ERROR, p, len);
+        size_t len = payload_error(node_now_ms(n), code, text, p, sizeof p);
+        node_emit_frame(n, FRAME_ERROR, p, len);
     } else {
         char buf[160];
         textbuf_t tb;
         textbuf_init(&tb, buf, sizeof buf);
-        text_error(&tb, json(n), now_ms(n), code, text);
-        emit_text(n, buf, tb.len);
+        text_error(&tb, json(n), node_now_ms(n), code, text);
+        node_emit_text(n, buf, tb.len);
     }
 }
 
@@ -52,91 +51,91 @@ static void emit_error(locar_node_t *n, uint8_t code, const char *text)
 static void report_rejected(locar_node_t *n, uint16_t peer, twr_result_t r)
 {
     n->stats.rejected++;
-    uint32_t t = now_ms(n);
+    uint32_t t = node_now_ms(n);
     if (n->last_reject_report_ms && t - n->last_reject_report_ms < 1000u) return;
     n->last_reject_report_ms = t ? t : 1;
     char text[64];
     textbuf_t tb;
     textbuf_init(&tb, text, sizeof text);
     textbuf_printf(&tb, "twr result with %u rejected: %s", peer, twr_result_name(r));
-    emit_error(n, ERR_TWR_REJECTED, text);
+    node_emit_error(n, ERR_TWR_REJECTED, text);
 }
 
 static void emit_drop(locar_node_t *n, uint16_t peer, uint8_t reason)
 {
-    if (binary(n)) {
+    if (node_binary(n)) {
         uint8_t p[8];
-        size_t len = payload_drop(now_ms(n), peer, reason, p, sizeof p);
-        emit_frame(n, FRAME_DROP, p, len);
+        size_t len = payload_drop(node_now_ms(n), peer, reason, p, sizeof p);
+        node_emit_frame(n, FRAME_DROP, p, len);
     } else {
         char buf[96];
         textbuf_t tb;
         textbuf_init(&tb, buf, sizeof buf);
-        text_drop(&tb, json(n), now_ms(n), peer, reason);
-        emit_text(n, buf, tb.len);
+        text_drop(&tb, json(n), node_now_ms(n), peer, reason);
+        node_emit_text(n, buf, tb.len);
     }
 }
 
 static void emit_boot(locar_node_t *n)
 {
-    boot_info_t b = {.id = cfg(n)->id,
+    boot_info_t b = {.id = node_cfg(n)->id,
                      .fw_major = FW_VERSION_MAJOR,
                      .fw_minor = FW_VERSION_MINOR,
                      .fw_patch = FW_VERSION_PATCH,
                      .reset_reason = (uint8_t)n->reset_reason,
                      .settings_status = (uint8_t)n->store.status,
-                     .t_ms = now_ms(n)};
-    if (binary(n)) {
+                     .t_ms = node_now_ms(n)};
+    if (node_binary(n)) {
         uint8_t p[12];
         size_t len = payload_boot(&b, p, sizeof p);
-        emit_frame(n, FRAME_BOOT, p, len);
+        node_emit_frame(n, FRAME_BOOT, p, len);
     } else {
         char buf[160];
         textbuf_t tb;
         textbuf_init(&tb, buf, sizeof buf);
         text_boot(&tb, json(n), &b);
-        emit_text(n, buf, tb.len);
+        node_emit_text(n, buf, tb.len);
     }
 }
 
 static void emit_ranges(locar_node_t *n, const range_entry_t *e, size_t count)
 {
     if (count == 0) return;
-    if (cfg(n)->format == FORMAT_PROTOBUF) {
+    if (node_cfg(n)->format == FORMAT_PROTOBUF) {
         uint8_t p[FRAME_MAX_PAYLOAD];
         size_t len = 0;
         for (size_t i = 0; i < count; i++) {
             uint8_t rec[112];
-            size_t k = pb_range_record(cfg(n)->id, ++n->pb_sequence, now_ms(n), &e[i], rec, sizeof rec);
+            size_t k = pb_range_record(node_cfg(n)->id, ++n->pb_sequence, node_now_ms(n), &e[i], rec, sizeof rec);
             if (len + k > sizeof p) { /* frame full: send it and start the next */
-                emit_frame(n, FRAME_RANGE_PB, p, len);
+                node_emit_frame(n, FRAME_RANGE_PB, p, len);
                 len = 0;
             }
             memcpy(p + len, rec, k);
             len += k;
         }
-        emit_frame(n, FRAME_RANGE_PB, p, len);
+        node_emit_frame(n, FRAME_RANGE_PB, p, len);
         return;
     }
-    if (binary(n)) {
+    if (node_binary(n)) {
         uint8_t p[7 + 12 * NT_CAPACITY];
-        size_t len = payload_range(cfg(n)->id, now_ms(n), e, count, p, sizeof p);
-        emit_frame(n, FRAME_RANGE, p, len);
+        size_t len = payload_range(node_cfg(n)->id, node_now_ms(n), e, count, p, sizeof p);
+        node_emit_frame(n, FRAME_RANGE, p, len);
         return;
     }
     for (size_t i = 0; i < count; i++) {
         char buf[160];
         textbuf_t tb;
         textbuf_init(&tb, buf, sizeof buf);
-        text_range(&tb, json(n), cfg(n)->id, &e[i]);
-        emit_text(n, buf, tb.len);
+        text_range(&tb, json(n), node_cfg(n)->id, &e[i]);
+        node_emit_text(n, buf, tb.len);
     }
 }
 
 static void flush_reports(locar_node_t *n)
 {
     if (!n->any_update) return;
-    if (cfg(n)->streammode == 1) {
+    if (node_cfg(n)->streammode == 1) {
         emit_ranges(n, n->pending, n->npending);
     } else {
         range_entry_t all[NT_CAPACITY];
@@ -147,7 +146,7 @@ static void flush_reports(locar_node_t *n)
             all[count++] = (range_entry_t){.peer = nb->id,
                                            .range_mm = nb->range_mm,
                                            .rssi = nb->rssi,
-                                           .flags = RANGE_FLAG_DSTWR * (cfg(n)->twrmode == 1),
+                                           .flags = RANGE_FLAG_DSTWR * (node_cfg(n)->twrmode == 1),
                                            .t_ms = nb->range_ms};
         }
         emit_ranges(n, all, count);
@@ -160,7 +159,7 @@ static void flush_reports(locar_node_t *n)
 static void record_range(locar_node_t *n, uint16_t peer, int32_t mm, bool initiator)
 {
     neighbor_t *nb = nt_find(&n->nt, peer);
-    uint32_t t = now_ms(n);
+    uint32_t t = node_now_ms(n);
     int8_t rssi = -128;
     if (nb) {
         nb->range_mm = mm;
@@ -182,22 +181,22 @@ static void record_range(locar_node_t *n, uint16_t peer, int32_t mm, bool initia
     n->any_update = true;
     if (initiator) n->stats.ranges_initiator++;
     else n->stats.ranges_responder++;
-    if (cfg(n)->ledmode == 2) n->hal->led_set(n->hal->ctx, 1, (n->stats.ranges_initiator + n->stats.ranges_responder) & 1);
+    if (node_cfg(n)->ledmode == 2) n->hal->led_set(n->hal->ctx, 1, (n->stats.ranges_initiator + n->stats.ranges_responder) & 1);
 }
 
 /* ---------------------------------------------------------------- radios and power states */
 
-static void update_advert(locar_node_t *n)
+void node_update_advert(locar_node_t *n)
 {
     if (n->power.state == PWR_OFF) {
         if (n->adv_valid) n->hal->ble_advertise(n->hal->ctx, NULL, 0, 0);
         n->adv_valid = false;
         return;
     }
-    advert_t a = {.id = cfg(n)->id, .flags = 0, .panid = cfg(n)->panid};
+    advert_t a = {.id = node_cfg(n)->id, .flags = 0, .panid = node_cfg(n)->panid};
     if (n->uwb_wish) a.flags |= ADV_FLAG_WANTS_RANGING;
     if (n->uwb_powered) a.flags |= ADV_FLAG_UWB_ON;
-    if (cfg(n)->rate_ms == 0) a.flags |= ADV_FLAG_LISTEN_ONLY;
+    if (node_cfg(n)->rate_ms == 0) a.flags |= ADV_FLAG_LISTEN_ONLY;
     uint8_t payload[ADV_PAYLOAD_LEN];
     size_t len = advert_build(&a, payload, sizeof payload);
     /* re-programming an unchanged advertisement would reset its timing on some ports */
@@ -230,15 +229,15 @@ static void abort_exchanges(locar_node_t *n)
     n->hal->timer_stop(n->hal->ctx, TIMER_RESP_TIMEOUT);
 }
 
-static void uwb_apply(locar_node_t *n, bool on)
+void node_uwb_apply(locar_node_t *n, bool on)
 {
     if (on && !n->uwb_powered) {
-        uwb_config_t c = {.channel = cfg(n)->channel,
-                          .txpower = cfg(n)->txpower,
-                          .panid = cfg(n)->panid,
-                          .short_addr = cfg(n)->id};
+        uwb_config_t c = {.channel = node_cfg(n)->channel,
+                          .txpower = node_cfg(n)->txpower,
+                          .panid = node_cfg(n)->panid,
+                          .short_addr = node_cfg(n)->id};
         if (!n->hal->uwb_power(n->hal->ctx, true, &c)) {
-            emit_error(n, ERR_UWB, "uwb radio did not start");
+            node_emit_error(n, ERR_UWB, "uwb radio did not start");
             return;
         }
         n->uwb_powered = true;
@@ -251,57 +250,57 @@ static void uwb_apply(locar_node_t *n, bool on)
     }
 }
 
-static void arm_poll(locar_node_t *n, uint32_t delay_us)
+void node_arm_poll(locar_node_t *n, uint32_t delay_us)
 {
     n->polling = true;
     n->hal->timer_start(n->hal->ctx, TIMER_POLL, delay_us);
 }
 
-static void stop_polling(locar_node_t *n)
+void node_stop_polling(locar_node_t *n)
 {
     n->polling = false;
     n->hal->timer_stop(n->hal->ctx, TIMER_POLL);
 }
 
-static void update_leds(locar_node_t *n)
+void node_update_leds(locar_node_t *n)
 {
-    bool on = cfg(n)->ledmode != 0;
+    bool on = node_cfg(n)->ledmode != 0;
     n->hal->led_set(n->hal->ctx, 0, on && n->power.state != PWR_OFF);
-    if (cfg(n)->ledmode != 2) n->hal->led_set(n->hal->ctx, 1, on && n->power.state == PWR_ACTIVE);
+    if (node_cfg(n)->ledmode != 2) n->hal->led_set(n->hal->ctx, 1, on && n->power.state == PWR_ACTIVE);
 }
 
 /* Brings radios, scanning and timers in line with the wanted power state. */
-static void apply_state(locar_node_t *n)
+void node_apply_state(locar_node_t *n)
 {
-    bool woken = (int32_t)(n->wake_until_ms - now_ms(n)) > 0;
+    bool woken = (int32_t)(n->wake_until_ms - node_now_ms(n)) > 0;
     pwr_state_t want = power_decide(n->ble_on, n->uwb_wish, woken);
-    bool changed = power_set(&n->power, want, now_us(n));
+    bool changed = power_set(&n->power, want, node_now_us(n));
     switch (want) {
     case PWR_OFF:
-        uwb_apply(n, false);
+        node_uwb_apply(n, false);
         set_scan(n, false);
         n->hal->timer_stop(n->hal->ctx, TIMER_SCAN);
-        stop_polling(n);
+        node_stop_polling(n);
         break;
     case PWR_IDLE:
-        uwb_apply(n, false);
-        stop_polling(n);
+        node_uwb_apply(n, false);
+        node_stop_polling(n);
         if (changed) { /* start the scan duty cycle with a window */
             set_scan(n, true);
             n->hal->timer_start(n->hal->ctx, TIMER_SCAN, IDLE_SCAN_WINDOW_MS * 1000u);
         }
         break;
     case PWR_ACTIVE:
-        uwb_apply(n, true);
+        node_uwb_apply(n, true);
         n->hal->timer_stop(n->hal->ctx, TIMER_SCAN);
         set_scan(n, true);
         /* also when already ACTIVE (woken by a neighbour) and the wish comes now */
-        if (!n->polling && n->uwb_wish && cfg(n)->rate_ms != 0)
-            arm_poll(n, n->hal->rng(n->hal->ctx) % (locar_node_period_ms(n) * 1000u + 1u));
+        if (!n->polling && n->uwb_wish && node_cfg(n)->rate_ms != 0)
+            node_arm_poll(n, n->hal->rng(n->hal->ctx) % (locar_node_period_ms(n) * 1000u + 1u));
         break;
     }
-    update_advert(n);
-    update_leds(n);
+    node_update_advert(n);
+    node_update_leds(n);
 }
 
 /* ---------------------------------------------------------------- ranging */
@@ -329,8 +328,8 @@ static void initiator_finish(locar_node_t *n, bool success)
         neighbor_t *nb = nt_find(&n->nt, peer);
         if (nb) nb->ranges_failed++;
         /* back off from now: replaces the regular next-period timer */
-        if (n->uwb_wish && cfg(n)->rate_ms != 0)
-            arm_poll(n, sched_next_delay_us(&n->sched, locar_node_period_ms(n), n->hal->rng(n->hal->ctx)));
+        if (n->uwb_wish && node_cfg(n)->rate_ms != 0)
+            node_arm_poll(n, sched_next_delay_us(&n->sched, locar_node_period_ms(n), n->hal->rng(n->hal->ctx)));
     }
 }
 
@@ -349,24 +348,24 @@ static void start_poll(locar_node_t *n)
         return;
     }
     if (n->ini.phase != TWR_IDLE || n->rsp.phase != TWR_IDLE ||
-        now_us(n) - n->last_foreign_us < SCHED_BUSY_WINDOW_US) {
+        node_now_us(n) - n->last_foreign_us < SCHED_BUSY_WINDOW_US) {
         /* channel busy (own exchange or overheard one): defer without counting a failure */
         n->sched.deferrals++;
         n->stats.deferrals++;
-        arm_poll(n, sched_defer_us(rnd));
+        node_arm_poll(n, sched_defer_us(rnd));
         return;
     }
     int idx = sched_pick(&n->sched, &n->nt);
-    arm_poll(n, sched_next_delay_us(&n->sched, period, rnd));
+    node_arm_poll(n, sched_next_delay_us(&n->sched, period, rnd));
     if (idx < 0) return;
     n->ini = (twr_session_t){.phase = TWR_I_POLL_SENT,
                              .peer = n->nt.entries[idx].id,
                              .seq = n->next_seq++,
-                             .mode = cfg(n)->twrmode};
+                             .mode = node_cfg(n)->twrmode};
     twr_msg_t m = {.seq = n->ini.seq,
-                   .panid = cfg(n)->panid,
+                   .panid = node_cfg(n)->panid,
                    .dst = n->ini.peer,
-                   .src = cfg(n)->id,
+                   .src = node_cfg(n)->id,
                    .function = TWR_FC_POLL,
                    .mode = n->ini.mode};
     n->stats.polls++;
@@ -383,7 +382,7 @@ static void on_poll(locar_node_t *n, const twr_msg_t *m, uint64_t raw_rx)
         n->stats.busy_ignored++; /* half duplex: the initiator will time out and back off */
         return;
     }
-    uint16_t delay = cfg(n)->antenna_delay;
+    uint16_t delay = node_cfg(n)->antenna_delay;
     uint64_t at = dw_add(raw_rx, REPLY_DELAY_TICKS) & DW_DELAYED_TX_MASK;
     n->rsp = (twr_session_t){.phase = TWR_R_RESP_SENT,
                              .peer = m->src,
@@ -391,7 +390,7 @@ static void on_poll(locar_node_t *n, const twr_msg_t *m, uint64_t raw_rx)
                              .mode = m->mode ? 1 : 0,
                              .poll_rx = dw_rx_compensate(raw_rx, delay),
                              .resp_tx = dw_tx_compensate(at, delay)};
-    twr_msg_t r = {.seq = m->seq, .panid = cfg(n)->panid, .dst = m->src, .src = cfg(n)->id,
+    twr_msg_t r = {.seq = m->seq, .panid = node_cfg(n)->panid, .dst = m->src, .src = node_cfg(n)->id,
                    .function = TWR_FC_RESPONSE};
     if (n->rsp.mode == 0) {
         r.has_times = true;
@@ -408,7 +407,7 @@ static void on_poll(locar_node_t *n, const twr_msg_t *m, uint64_t raw_rx)
 
 static void send_report(locar_node_t *n, uint16_t peer, uint8_t seq, int32_t mm)
 {
-    twr_msg_t rep = {.seq = seq, .panid = cfg(n)->panid, .dst = peer, .src = cfg(n)->id,
+    twr_msg_t rep = {.seq = seq, .panid = node_cfg(n)->panid, .dst = peer, .src = node_cfg(n)->id,
                      .function = TWR_FC_REPORT, .distance_mm = mm};
     send_frame(n, &rep, UWB_TX_NOW, TX_REPORT);
 }
@@ -417,7 +416,7 @@ static void on_response(locar_node_t *n, const twr_msg_t *m, uint64_t raw_rx)
 {
     if (n->ini.phase != TWR_I_POLL_SENT || !n->ini.tx_stamped || m->src != n->ini.peer || m->seq != n->ini.seq)
         return;
-    uint16_t delay = cfg(n)->antenna_delay;
+    uint16_t delay = node_cfg(n)->antenna_delay;
     n->ini.resp_rx = dw_rx_compensate(raw_rx, delay);
     if (n->ini.mode == 0) { /* SS-TWR: done after the response */
         int32_t mm = DISTANCE_REJECTED;
@@ -436,7 +435,7 @@ static void on_response(locar_node_t *n, const twr_msg_t *m, uint64_t raw_rx)
     }
     uint64_t at = dw_add(raw_rx, REPLY_DELAY_TICKS) & DW_DELAYED_TX_MASK;
     n->ini.final_tx = dw_tx_compensate(at, delay);
-    twr_msg_t f = {.seq = n->ini.seq, .panid = cfg(n)->panid, .dst = n->ini.peer, .src = cfg(n)->id,
+    twr_msg_t f = {.seq = n->ini.seq, .panid = node_cfg(n)->panid, .dst = n->ini.peer, .src = node_cfg(n)->id,
                    .function = TWR_FC_FINAL, .t1 = n->ini.poll_tx, .t2 = n->ini.resp_rx, .t3 = n->ini.final_tx};
     if (!send_frame(n, &f, at, TX_FINAL)) {
         initiator_finish(n, false);
@@ -456,7 +455,7 @@ static void on_final(locar_node_t *n, const twr_msg_t *m, uint64_t raw_rx)
                         .final_tx = m->t3,
                         .poll_rx = n->rsp.poll_rx,
                         .resp_tx = n->rsp.resp_tx,
-                        .final_rx = dw_rx_compensate(raw_rx, cfg(n)->antenna_delay)};
+                        .final_rx = dw_rx_compensate(raw_rx, node_cfg(n)->antenna_delay)};
     int32_t mm = DISTANCE_REJECTED;
     twr_result_t r = twr_ds_distance(&t, &mm);
     uint16_t peer = n->rsp.peer;
@@ -494,10 +493,10 @@ void locar_node_on_uwb_rx(locar_node_t *n, const uint8_t *frame, size_t len, uin
         n->stats.rx_bad_frames++;
         return;
     }
-    if (m.panid != cfg(n)->panid) return;
-    if (m.dst != cfg(n)->id) {
+    if (m.panid != node_cfg(n)->panid) return;
+    if (m.dst != node_cfg(n)->id) {
         n->stats.rx_foreign++;
-        n->last_foreign_us = now_us(n);
+        n->last_foreign_us = node_now_us(n);
         return;
     }
     switch (m.function) {
@@ -513,7 +512,7 @@ void locar_node_on_uwb_tx_done(locar_node_t *n, uint64_t tx_time)
 {
     tx_kind_t kind = n->tx_pending;
     n->tx_pending = TX_NONE;
-    uint16_t delay = cfg(n)->antenna_delay;
+    uint16_t delay = node_cfg(n)->antenna_delay;
     switch (kind) {
     case TX_POLL:
         if (n->ini.phase == TWR_I_POLL_SENT) {
@@ -549,11 +548,11 @@ void locar_node_on_ble_advert(locar_node_t *n, const uint8_t *payload, size_t le
 {
     if (!n->scanning) return;
     advert_t a;
-    if (!advert_parse(payload, len, &a) || a.panid != cfg(n)->panid) return;
+    if (!advert_parse(payload, len, &a) || a.panid != node_cfg(n)->panid) return;
     n->stats.adverts++;
     uint16_t evicted = 0;
-    nt_result_t r = nt_on_advert(&n->nt, cfg(n)->id, a.id, rssi, (a.flags & ADV_FLAG_WANTS_RANGING) != 0, now_ms(n),
-                                 cfg(n)->rssi_threshold, (evict_scheme_t)cfg(n)->evict, &evicted);
+    nt_result_t r = nt_on_advert(&n->nt, node_cfg(n)->id, a.id, rssi, (a.flags & ADV_FLAG_WANTS_RANGING) != 0, node_now_ms(n),
+                                 node_cfg(n)->rssi_threshold, (evict_scheme_t)node_cfg(n)->evict, &evicted);
     neighbor_t *nb = nt_find(&n->nt, a.id);
     if (nb) nb->uwb_on = (a.flags & ADV_FLAG_UWB_ON) != 0;
     if (r == NT_ADDED_EVICTED) {
@@ -561,8 +560,8 @@ void locar_node_on_ble_advert(locar_node_t *n, const uint8_t *payload, size_t le
         emit_drop(n, evicted, DROP_EVICTED);
     }
     if ((a.flags & ADV_FLAG_WANTS_RANGING) && r <= NT_ADDED_EVICTED) {
-        n->wake_until_ms = now_ms(n) + cfg(n)->timeout_ms;
-        if (n->power.state != PWR_ACTIVE) apply_state(n);
+        n->wake_until_ms = node_now_ms(n) + node_cfg(n)->timeout_ms;
+        if (n->power.state != PWR_ACTIVE) node_apply_state(n);
     }
 }
 
@@ -580,13 +579,13 @@ void locar_node_on_timer(locar_node_t *n, locar_timer_t timer)
         break;
     case TIMER_RESP_TIMEOUT: responder_finish(n); break;
     case TIMER_HOUSEKEEPING: {
-        uint32_t t = now_ms(n);
-        nt_expire(&n->nt, t, cfg(n)->timeout_ms, on_evict, n);
+        uint32_t t = node_now_ms(n);
+        nt_expire(&n->nt, t, node_cfg(n)->timeout_ms, on_evict, n);
         if (t - n->last_sort_ms >= RSSI_SORT_PERIOD_MS) {
             nt_sort(&n->nt);
             n->last_sort_ms = t;
         }
-        apply_state(n); /* wake timeout expiry */
+        node_apply_state(n); /* wake timeout expiry */
         n->hal->timer_start(n->hal->ctx, TIMER_HOUSEKEEPING, HOUSEKEEPING_PERIOD_MS * 1000u);
         break;
     }
@@ -601,358 +600,6 @@ void locar_node_on_timer(locar_node_t *n, locar_timer_t timer)
                             (n->scanning ? IDLE_SCAN_WINDOW_MS : IDLE_SCAN_INTERVAL_MS - IDLE_SCAN_WINDOW_MS) * 1000u);
         break;
     default: break;
-    }
-}
-
-/* ---------------------------------------------------------------- AT commands */
-
-typedef struct {
-    locar_node_t *n;
-    const at_command_t *cmd;
-    textbuf_t *tb;
-} ctx_t;
-
-typedef bool (*handler_t)(ctx_t *c);
-
-static bool fail(ctx_t *c, const char *fmt, const char *detail)
-{
-    textbuf_printf(c->tb, "ERROR %s: ", c->cmd->name);
-    textbuf_printf(c->tb, fmt, detail);
-    textbuf_printf(c->tb, "\r\n");
-    return false;
-}
-
-static bool save(ctx_t *c)
-{
-    if (!settings_save(&c->n->store, &c->n->flash)) {
-        emit_error(c->n, ERR_FLASH, "settings flash write failed");
-        textbuf_printf(c->tb, "ERROR %s: flash write failed, setting applied but not saved\r\n", c->cmd->name);
-        return false;
-    }
-    return true;
-}
-
-#define NUMERIC_SETTING(fname, field, min, max, expect, after)                                  \
-    static bool fname(ctx_t *c)                                                                 \
-    {                                                                                           \
-        long v;                                                                                 \
-        if (c->cmd->argc == 0 || c->cmd->argc > 1 ||                                            \
-            !at_parse_int(c->cmd->args[0], (min), (max), &v)) {                                 \
-            if (c->cmd->argc == 0) {                                                            \
-                textbuf_printf(c->tb, "+%s:%ld\r\n", c->cmd->name, (long)cfg(c->n)->field);     \
-                return true;                                                                    \
-            }                                                                                   \
-            return fail(c, "expected %s", expect);                                              \
-        }                                                                                       \
-        cfg(c->n)->field = (__typeof__(cfg(c->n)->field))v;                                     \
-        after;                                                                                  \
-        return save(c);                                                                         \
-    }
-
-static void restart_uwb(locar_node_t *n)
-{
-    if (n->uwb_powered) {
-        uwb_apply(n, false);
-        apply_state(n);
-    } else {
-        update_advert(n);
-    }
-}
-
-static bool valid_channel(long v) { return (v >= 1 && v <= 5) || v == 7; }
-
-NUMERIC_SETTING(cmd_bootmode, bootmode, 0, 2, "0 (off), 1 (BLE) or 2 (BLE+UWB)", (void)0)
-NUMERIC_SETTING(cmd_txpower, txpower, 0, 1, "0 (normal) or 1 (boosted)", restart_uwb(c->n))
-NUMERIC_SETTING(cmd_timeout, timeout_ms, 1000, 60000, "1000..60000 ms", (void)0)
-NUMERIC_SETTING(cmd_streammode, streammode, 0, 1, "0 (all neighbours) or 1 (updated only)", (void)0)
-NUMERIC_SETTING(cmd_twrmode, twrmode, 0, 1, "0 (SS-TWR) or 1 (DS-TWR)", (void)0)
-NUMERIC_SETTING(cmd_ledmode, ledmode, 0, 2, "0 (off), 1 (status) or 2 (ranging activity)", update_leds(c->n))
-NUMERIC_SETTING(cmd_format, format, 0, 3, "0 (text), 1 (JSON), 2 (binary frames) or 3 (binary frames, protobuf ranges)", (void)0)
-NUMERIC_SETTING(cmd_calibrate, antenna_delay, 0, 65535, "antenna delay 0..65535 DW1000 time units", (void)0)
-NUMERIC_SETTING(cmd_evict, evict, 0, 2, "0 (weakest RSSI), 1 (oldest) or 2 (none: keep existing)", (void)0)
-NUMERIC_SETTING(cmd_rssi, rssi_threshold, -120, 0, "RSSI threshold -120..0 dBm", (void)0)
-
-static bool cmd_id(ctx_t *c)
-{
-    long v;
-    if (c->cmd->argc == 0) {
-        textbuf_printf(c->tb, "+ID:%u\r\n", cfg(c->n)->id);
-        return true;
-    }
-    if (c->cmd->argc != 1 || !at_parse_int(c->cmd->args[0], 1, 0xFFFE, &v))
-        return fail(c, "expected %s", "a node id 1..65534 (0 and 65535 are reserved)");
-    cfg(c->n)->id = (uint16_t)v;
-    nt_remove(&c->n->nt, (uint16_t)v);
-    restart_uwb(c->n);
-    return save(c);
-}
-
-static bool cmd_channel(ctx_t *c)
-{
-    long v;
-    if (c->cmd->argc == 0) {
-        textbuf_printf(c->tb, "+CHANNEL:%u\r\n", cfg(c->n)->channel);
-        return true;
-    }
-    if (c->cmd->argc != 1 || !at_parse_int(c->cmd->args[0], 1, 7, &v) || !valid_channel(v))
-        return fail(c, "expected %s", "a DW1000 channel: 1, 2, 3, 4, 5 or 7");
-    cfg(c->n)->channel = (uint8_t)v;
-    restart_uwb(c->n);
-    return save(c);
-}
-
-static bool cmd_panid(ctx_t *c)
-{
-    long v;
-    if (c->cmd->argc == 0) {
-        textbuf_printf(c->tb, "+PANID:0x%04X\r\n", cfg(c->n)->panid);
-        return true;
-    }
-    if (c->cmd->argc != 1 || !at_parse_int(c->cmd->args[0], 0, 0xFFFE, &v))
-        return fail(c, "expected %s", "a PAN id 0..0xFFFE (decimal or 0x hex)");
-    cfg(c->n)->panid = (uint16_t)v;
-    restart_uwb(c->n);
-    return save(c);
-}
-
-static bool cmd_rate(ctx_t *c)
-{
-    long v;
-    if (c->cmd->argc == 0) {
-        if (cfg(c->n)->rate_ms == RATE_AUTO) textbuf_printf(c->tb, "+RATE:AUTO,%lu\r\n", (unsigned long)locar_node_period_ms(c->n));
-        else textbuf_printf(c->tb, "+RATE:%u\r\n", cfg(c->n)->rate_ms);
-        return true;
-    }
-    const char *expect = "0 (listen only), 10..10000 ms, or AUTO (T_UWB from the density table)";
-    if (c->cmd->argc != 1) return fail(c, "expected %s", expect);
-    const char *a = c->cmd->args[0];
-    if ((a[0] == 'A' || a[0] == 'a') && (a[1] == 'U' || a[1] == 'u') && (a[2] == 'T' || a[2] == 't') &&
-        (a[3] == 'O' || a[3] == 'o') && a[4] == '\0')
-        v = RATE_AUTO;
-    else if (!at_parse_int(a, 0, 10000, &v) || (v > 0 && v < 10))
-        return fail(c, "expected %s", expect);
-    cfg(c->n)->rate_ms = (uint16_t)v;
-    stop_polling(c->n);
-    if (c->n->power.state == PWR_ACTIVE && c->n->uwb_wish && v != 0) arm_poll(c->n, 1000u);
-    update_advert(c->n);
-    return save(c);
-}
-
-static bool no_args(ctx_t *c)
-{
-    if (c->cmd->argc) {
-        fail(c, "%s", "takes no argument");
-        return false;
-    }
-    return true;
-}
-
-static bool cmd_startble(ctx_t *c)
-{
-    if (!no_args(c)) return false;
-    c->n->ble_on = true;
-    apply_state(c->n);
-    return true;
-}
-
-static bool cmd_stopble(ctx_t *c)
-{
-    if (!no_args(c)) return false;
-    c->n->ble_on = false;
-    c->n->uwb_wish = false; /* ranging needs discovery */
-    apply_state(c->n);
-    return true;
-}
-
-static bool cmd_startuwb(ctx_t *c)
-{
-    if (!no_args(c)) return false;
-    c->n->ble_on = true;
-    c->n->uwb_wish = true;
-    apply_state(c->n);
-    return true;
-}
-
-static bool cmd_stopuwb(ctx_t *c)
-{
-    if (!no_args(c)) return false;
-    c->n->uwb_wish = false;
-    apply_state(c->n);
-    return true;
-}
-
-static bool cmd_status(ctx_t *c)
-{
-    if (!no_args(c)) return false;
-    locar_node_t *n = c->n;
-    uint64_t t = now_us(n);
-    textbuf_printf(c->tb,
-                   "+STATUS:state=%s,ble=%d,uwb=%d,wish=%d,neighbors=%u,period_ms=%lu,uptime_ms=%lu,"
-                   "t_off_ms=%lu,t_idle_ms=%lu,t_active_ms=%lu,energy_mj=%lu,",
-                   power_state_name(n->power.state), n->ble_on, n->uwb_powered, n->uwb_wish, n->nt.count,
-                   (unsigned long)locar_node_period_ms(n), (unsigned long)(t / 1000u),
-                   (unsigned long)(power_time_in_us(&n->power, PWR_OFF, t) / 1000u),
-                   (unsigned long)(power_time_in_us(&n->power, PWR_IDLE, t) / 1000u),
-                   (unsigned long)(power_time_in_us(&n->power, PWR_ACTIVE, t) / 1000u),
-                   (unsigned long)power_energy_mj(&n->power, t));
-    textbuf_printf(c->tb,
-                   "polls=%lu,ranges_i=%lu,ranges_r=%lu,failures=%lu,timeouts=%lu,deferrals=%lu,rejected=%lu,"
-                   "responded=%lu,busy=%lu,bad_frames=%lu,evictions=%lu,settings=%s\r\n",
-                   (unsigned long)n->stats.polls, (unsigned long)n->stats.ranges_initiator,
-                   (unsigned long)n->stats.ranges_responder, (unsigned long)n->stats.failures,
-                   (unsigned long)n->stats.timeouts, (unsigned long)n->stats.deferrals,
-                   (unsigned long)n->stats.rejected, (unsigned long)n->stats.responded,
-                   (unsigned long)n->stats.busy_ignored, (unsigned long)n->stats.rx_bad_frames,
-                   (unsigned long)n->stats.evictions, settings_status_name(n->store.status));
-    return true;
-}
-
-static bool cmd_version(ctx_t *c)
-{
-    if (!no_args(c)) return false;
-    textbuf_printf(c->tb, "+VERSION:%d.%d.%d,report=%d,settings=%d,platform=%s\r\n", FW_VERSION_MAJOR,
-                   FW_VERSION_MINOR, FW_VERSION_PATCH, REPORT_VERSION, SETTINGS_VERSION,
-                   LOCAR_PLATFORM_NAME);
-    return true;
-}
-
-static bool cmd_neighbors(ctx_t *c)
-{
-    if (!no_args(c)) return false;
-    locar_node_t *n = c->n;
-    uint32_t t = now_ms(n);
-    textbuf_printf(c->tb, "+NEIGHBORS:%u\r\n", n->nt.count);
-    for (uint8_t i = 0; i < n->nt.count; i++) {
-        const neighbor_t *nb = &n->nt.entries[i];
-        textbuf_printf(c->tb, "+NEIGHBOR:%u,%d,", nb->id, nb->rssi);
-        if (nb->range_mm == NT_NO_RANGE) textbuf_printf(c->tb, "-,");
-        else {
-            long v = nb->range_mm;
-            textbuf_printf(c->tb, "%s%ld.%03ld,", v < 0 ? "-" : "", (v < 0 ? -v : v) / 1000, (v < 0 ? -v : v) % 1000);
-        }
-        textbuf_printf(c->tb, "%lu,%d,%lu,%lu\r\n", (unsigned long)(t - nb->last_seen_ms), nb->wants_ranging,
-                       (unsigned long)nb->ranges_ok, (unsigned long)nb->ranges_failed);
-    }
-    return true;
-}
-
-static bool cmd_time(ctx_t *c)
-{
-    if (!no_args(c)) return false;
-    textbuf_printf(c->tb, "+TIME:%lu\r\n", (unsigned long)now_ms(c->n));
-    return true;
-}
-
-static bool cmd_reset(ctx_t *c)
-{
-    if (!no_args(c)) return false;
-    settings_defaults(cfg(c->n), c->n->default_id);
-    if (!save(c)) return false;
-    c->n->reboot_requested = true;
-    return true;
-}
-
-static bool cmd_reboot(ctx_t *c)
-{
-    if (!no_args(c)) return false;
-    c->n->reboot_requested = true;
-    return true;
-}
-
-static bool cmd_help(ctx_t *c);
-
-static const struct {
-    const char *name;
-    handler_t handler;
-} COMMANDS[] = {
-    {"ID", cmd_id},           {"STARTBLE", cmd_startble},     {"STOPBLE", cmd_stopble},
-    {"STARTUWB", cmd_startuwb}, {"STOPUWB", cmd_stopuwb},     {"BOOTMODE", cmd_bootmode},
-    {"RATE", cmd_rate},       {"CHANNEL", cmd_channel},       {"TXPOWER", cmd_txpower},
-    {"TIMEOUT", cmd_timeout}, {"STREAMMODE", cmd_streammode}, {"TWRMODE", cmd_twrmode},
-    {"LEDMODE", cmd_ledmode}, {"FORMAT", cmd_format},         {"STATUS", cmd_status},
-    {"VERSION", cmd_version}, {"NEIGHBORS", cmd_neighbors},   {"CALIBRATE", cmd_calibrate},
-    {"PANID", cmd_panid},     {"EVICT", cmd_evict},           {"RSSI", cmd_rssi},
-    {"TIME", cmd_time},       {"RESET", cmd_reset},           {"REBOOT", cmd_reboot},
-    {"HELP", cmd_help},
-};
-
-static bool cmd_help(ctx_t *c)
-{
-    textbuf_printf(c->tb, "+HELP:");
-    for (size_t i = 0; i < sizeof COMMANDS / sizeof COMMANDS[0]; i++)
-        textbuf_printf(c->tb, "%sAT+%s", i ? "," : "", COMMANDS[i].name);
-    textbuf_printf(c->tb, "\r\n");
-    return true;
-}
-
-bool locar_node_execute(locar_node_t *n, const char *line)
-{
-    textbuf_t tb;
-    textbuf_init(&tb, n->reply, sizeof n->reply);
-    at_command_t cmd;
-    bool ok = false;
-    switch (at_parse(line, &cmd)) {
-    case AT_PARSE_EMPTY: n->reply[0] = '\0'; return true;
-    case AT_PARSE_NOT_AT: textbuf_printf(&tb, "ERROR expected a command starting with AT+ (try AT+HELP)\r\n"); break;
-    case AT_PARSE_BAD_NAME: textbuf_printf(&tb, "ERROR malformed command name (try AT+HELP)\r\n"); break;
-    case AT_PARSE_TOO_MANY_ARGS:
-        textbuf_printf(&tb, "ERROR too many or too long arguments (at most %d)\r\n", AT_MAX_ARGS);
-        break;
-    case AT_PARSE_OK:
-        if (cmd.name[0] == '\0') {
-            ok = true;
-            break;
-        }
-        for (size_t i = 0; i < sizeof COMMANDS / sizeof COMMANDS[0]; i++) {
-            if (strcmp(cmd.name, COMMANDS[i].name) == 0) {
-                ctx_t c = {.n = n, .cmd = &cmd, .tb = &tb};
-                ok = COMMANDS[i].handler(&c);
-                goto done;
-            }
-        }
-        textbuf_printf(&tb, "ERROR unknown command AT+%s (try AT+HELP)\r\n", cmd.name);
-        break;
-    }
-done:
-    if (ok) textbuf_printf(&tb, "OK\r\n");
-    if (tb.truncated) { /* never leave a reply without its final line */
-        static const char tail[] = "\r\nERROR reply truncated\r\n";
-        size_t at = sizeof n->reply - sizeof tail;
-        memcpy(n->reply + at, tail, sizeof tail);
-        ok = false;
-    }
-    return ok;
-}
-
-static void reply(locar_node_t *n)
-{
-    size_t len = strlen(n->reply);
-    if (len == 0) return;
-    if (binary(n)) emit_frame(n, FRAME_REPLY, (const uint8_t *)n->reply, len > FRAME_MAX_PAYLOAD ? FRAME_MAX_PAYLOAD : len);
-    else emit_text(n, n->reply, len);
-}
-
-void locar_node_on_uart_rx(locar_node_t *n, const uint8_t *data, size_t len)
-{
-    for (size_t i = 0; i < len; i++) {
-        at_line_status_t s = at_line_feed(&n->line, data[i]);
-        if (s == AT_LINE_PENDING) continue;
-        if (s == AT_LINE_READY) {
-            locar_node_execute(n, n->line.buf);
-        } else {
-            n->stats.uart_bad_lines++;
-            textbuf_t tb;
-            textbuf_init(&tb, n->reply, sizeof n->reply);
-            textbuf_printf(&tb, s == AT_LINE_TOO_LONG ? "ERROR line too long (max %d characters), discarded\r\n"
-                                                      : "ERROR line held non-printable bytes, discarded\r\n",
-                           AT_LINE_MAX - 1);
-        }
-        reply(n);
-        if (n->reboot_requested) {
-            n->reboot_requested = false;
-            n->hal->reboot(n->hal->ctx);
-            return; /* the port re-initialises; remaining bytes belong to the old life */
-        }
     }
 }
 
@@ -983,13 +630,13 @@ void locar_node_init(locar_node_t *n, const locar_hal_t *hal, reset_reason_t rea
     sched_init(&n->sched);
     n->next_seq = (uint8_t)hal->rng(hal->ctx);
     n->last_foreign_us = 0;
-    power_init(&n->power, PWR_OFF, now_us(n));
-    n->last_sort_ms = now_ms(n);
+    power_init(&n->power, PWR_OFF, node_now_us(n));
+    n->last_sort_ms = node_now_ms(n);
     emit_boot(n);
-    n->ble_on = cfg(n)->bootmode >= BOOTMODE_BLE;
-    n->uwb_wish = cfg(n)->bootmode == BOOTMODE_BLE_UWB;
+    n->ble_on = node_cfg(n)->bootmode >= BOOTMODE_BLE;
+    n->uwb_wish = node_cfg(n)->bootmode == BOOTMODE_BLE_UWB;
     n->hal->ble_advertise(n->hal->ctx, NULL, 0, 0);
-    apply_state(n);
+    node_apply_state(n);
     hal->timer_start(hal->ctx, TIMER_HOUSEKEEPING, HOUSEKEEPING_PERIOD_MS * 1000u);
     hal->timer_start(hal->ctx, TIMER_REPORT, REPORT_PERIOD_MS * 1000u);
 }
