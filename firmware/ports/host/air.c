@@ -104,7 +104,7 @@ int air_uwb_transmit(air_t *air, int src, size_t len, uint64_t at, uint64_t now_
         if (delta >= (1ull << 39)) { /* in the past */
             uint64_t late_ticks = (1ull << 40) - delta;
             uint64_t late_ps = late_ticks * TICK_DEN / TICK_NUM;
-            if (late_ps > air->params.late_grace_ps) return -1;
+            if (late_ps > air->params.late_grace_ps || cur - s->clock_offset < late_ticks) return -1;
             tx_ticks = cur - late_ticks;
         } else {
             tx_ticks = cur + delta;
