@@ -108,6 +108,8 @@ class FakeLocarBoard(PtyDevice):
         self.commands: list[str] = []
         self.boot_wall = time.monotonic()
         self.mute = False  # stop answering commands (a hung board)
+        self.stale_peers: set[int] = set()  # STREAMMODE 0: these peers' last range is repeated as is
+        self._stale_t: dict[int, int] = {}
         self._line = bytearray()
         self._emit_lock = threading.Lock()
         super().__init__(link)
@@ -206,7 +208,8 @@ class FakeLocarBoard(PtyDevice):
             if not self.ranging or self.master < 0:
                 continue
             t = self.now_ms()
-            entries = [framing.RangeReport(self.board_id, p, d, -70, t, p % 2 == 1, True if self.fmt == 2 else None) for p, d in self.peers.items()]
+            entries = [framing.RangeReport(self.board_id, p, d, -70, self._stale_t.setdefault(p, t) if p in self.stale_peers else t,
+                                           p % 2 == 1, True if self.fmt == 2 else None) for p, d in self.peers.items()]
             if self.fmt == 2:
                 self.write(framing.encode_range_frame(self.board_id, t, entries))
             else:

@@ -138,6 +138,7 @@ def test_nodes_configured_over_at_commands_range_to_the_true_distances(air):
             link.set_format(FORMATS[node])
             link.set_rate(100)
             link.set_timeout(5000)
+            link.set_stream_mode(updated_only=node != 1)  # node 1: STREAMMODE 0 repeats latest ranges
             assert link.board_id == node and link.node_id == board_node_id(node)
         for link in links.values():
             link.start_uwb()
@@ -158,9 +159,14 @@ def test_nodes_configured_over_at_commands_range_to_the_true_distances(air):
                 assert abs(float(np.median(values)) - _truth(node, peer)) < 0.01, (node, peer, values)
                 assert np.all(np.abs(values - _truth(node, peer)) < 0.05), (node, peer, values)
             assert link.decoder.skipped_bytes == 0 and link.decoder.bad_lines == 0, (node, link.decoder)
+            assert link.reboots == 0
+            # no measurement twice (STREAMMODE 0's repeats are dropped by the link)
+            stamps = [(r.initiator, r.responder, r.board_time_s) for r in ranges]
+            assert len(stamps) == len(set(stamps)), node
             # host times: on the host clock, close to now
             assert all(abs(r.host_time_s - time.time()) < 10.0 for r in ranges)
 
+        assert links[1].repeated_reports > 0 and links[2].repeated_reports == 0
         neighbours = {n.address: n for n in links[1].neighbors()}
         assert set(neighbours) == {2, 3}
         assert neighbours[2].range_m == pytest.approx(_truth(1, 2), abs=0.05)

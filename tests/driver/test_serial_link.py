@@ -139,6 +139,20 @@ def test_reboot_by_banner_and_by_timestamps_resyncs_and_resumes_ranging(fake_boa
     assert link.reboots == 2
 
 
+def test_streammode_0_repeats_are_dropped_and_old_ranges_are_not_reboots(fake_board, link_to):
+    board = fake_board(board_id=7, peers={3: 2.0, 4: 4.0})
+    board.stale_peers = {4}  # peer 4 went quiet: its last range is repeated with its old time
+    link = link_to(board)
+    link.start_uwb()
+    time.sleep(1.3)  # the repeated measurement is now more than a second older than the fresh ones
+    events = _collect(link, 0.6)
+    ranges = _ranges(events)
+    assert len([r for r in ranges if r.initiator == "0x0004"]) == 1  # delivered once, not every tick
+    assert len([r for r in ranges if r.responder == "0x0003"]) >= 5
+    assert link.repeated_reports >= 20 and link.reboots == 0
+    assert not [e for e in events if isinstance(e, NeighbourEvent) and e.kind == "board_reboot"]
+
+
 def test_unplug_and_replug_keeps_the_stream(fake_board, link_to):
     board = fake_board(board_id=5, peers={6: 3.0}, fmt=2)
     link = link_to(board)

@@ -9,6 +9,10 @@ A board reboot is noticed two ways: the boot banner, or board timestamps jumping
 lost while the cable was out). Either way the board clock re-synchronises, a ``board_reboot``
 :class:`NeighbourEvent` is emitted, and (``resume_after_reboot``) the radios this link started are
 started again, so the stream continues; settings live in the board's flash and survive by themselves.
+With ``STREAMMODE 0`` the board repeats every neighbour's latest range on each report tick: repeats
+(same peer, role and measurement time) are dropped and counted in ``repeated_reports``, and an old
+measurement is not taken for a reboot (a rebooted board is younger than the time since it was last
+heard; an old measurement is not).
 
 Each board reports both ends of its exchanges (``initiator`` True when it polled); node ids are the
 boards' 16-bit ids as :func:`~locar.driver.base.board_node_id` strings (``"0x0002"``).
@@ -35,6 +39,7 @@ FORMATS = {"text": 0, "json": 1, "binary": 2, "protobuf": 3}
 TWR_MODES = {"ss": 0, "ds": 1}
 BOOT_MODES = {"off": 0, "ble": 1, "ble+uwb": 2}
 RSSI_UNKNOWN = -128  # the firmware's "no advertisement heard yet"
+REBOOT_JUMP_S = 1.0  # board time going back by more than this may be a reboot
 
 
 @dataclass(frozen=True)
@@ -111,7 +116,10 @@ class SerialLink(PortLink):
         self._replies: "queue.Queue[ReplyLine]" = queue.Queue()
         self._command_lock = threading.Lock()
         self._radios: dict[str, bool] = {}  # what this link started: re-applied after a reboot
-        self._seen_board_time = False
+        self._latest_board_s: float | None = None  # newest board time seen, and when (host clock)
+        self._latest_host_s = 0.0
+        self._last_report_ms: dict[tuple[int, bool], int] = {}
+        self.repeated_reports = 0
 
     # -- lifecycle ---------------------------------------------------------------------------------
     def open(self, timeout_s: float = 5.0) -> None:
@@ -155,10 +163,24 @@ class SerialLink(PortLink):
     def _on_range(self, report: RangeReport) -> None:
         now = self._clock()
         self._set_board(report.board)
+        key = (report.peer, report.initiator)
+        if self._last_report_ms.get(key) == report.t_ms:
+            # STREAMMODE 0 repeats every neighbour's latest range on each report tick
+            self.repeated_reports += 1
+            return
         board_s = report.t_ms / 1000.0
-        if self.board_clock.observe(board_s, now):
-            self._rebooted(f"board time went back to {board_s:.3f} s")
-        self._seen_board_time = True
+        if self._latest_board_s is not None and board_s < self._latest_board_s - REBOOT_JUMP_S:
+            # Either the board restarted (banner lost) or this is an old measurement repeated by
+            # STREAMMODE 0. A restarted board is younger than the time since we last heard it.
+            if board_s <= now - self._latest_host_s + REBOOT_JUMP_S:
+                self._restart_clock()
+                self.board_clock.reboots += 1
+                self._rebooted(f"board time went back to {board_s:.3f} s")
+        self._last_report_ms[key] = report.t_ms
+        if self._latest_board_s is None or board_s >= self._latest_board_s:
+            # only the newest board times estimate the offset: old measurements would bias it
+            self.board_clock.observe(board_s, now)
+            self._latest_board_s, self._latest_host_s = board_s, now
         me, peer = self.node_id, board_node_id(report.peer)
         initiator, responder = (me, peer) if report.initiator else (peer, me)
         self._emit(
@@ -172,15 +194,24 @@ class SerialLink(PortLink):
             )
         )
 
+    def _restart_clock(self) -> None:
+        self.board_clock.reset()
+        self._latest_board_s = None
+        self._latest_host_s = 0.0
+        self._last_report_ms.clear()
+
     def _on_boot(self, boot: BootReport) -> None:
         self.last_boot = boot
         self._set_board(boot.board)
-        if self._seen_board_time:
-            self.board_clock.reset()
+        if self._latest_board_s is not None:
             self.board_clock.reboots += 1
+            self._restart_clock()
             self._rebooted(f"boot banner ({boot.reset_reason}, settings {boot.settings})")
-        self.board_clock.observe(boot.t_ms / 1000.0, self._clock())
-        self._seen_board_time = True
+        else:
+            self._restart_clock()
+        now = self._clock()
+        self.board_clock.observe(boot.t_ms / 1000.0, now)
+        self._latest_board_s, self._latest_host_s = boot.t_ms / 1000.0, now
 
     def _rebooted(self, why: str) -> None:
         self.reboots += 1
