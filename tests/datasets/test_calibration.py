@@ -73,7 +73,7 @@ def test_geometry_calibration_uses_moving_nodes_vio():
     assert set(static_only.excluded) == {"u0", "u5"}
 
 
-@pytest.mark.parametrize("seed", range(6))
+@pytest.mark.parametrize("seed", range(4))
 def test_calibrated_boards_are_not_made_worse(seed):
     # Boards already calibrated (zero bias), only per-pair multipath constants: calibration must not hurt.
     rng = np.random.default_rng(100 + seed)

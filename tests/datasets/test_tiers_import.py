@@ -278,3 +278,20 @@ def test_parked_robots_become_static_tags_and_node_subsets(tmp_path):
     assert set(sub.vio.node) <= {"turtlebot1", "turtlebot2"}
     with pytest.raises(DatasetError, match="--nodes: no node"):
         import_tiers_bag(bag, keep_nodes=["turtlebot9"])
+
+
+def test_synthesized_vio_uses_the_simulator_model(tmp_path):
+    from locar.eval.baselines import align_vio_to_world, dead_reckon
+    from locar.eval.geometry import trajectories
+
+    bag = write_tiers_bag(tmp_path / "bag", duration_s=10.0)
+    errors = {}
+    for preset in ("none", "arkit-typical", "poor"):
+        rec = import_tiers_bag(bag, synthesize_vio_preset=preset, seed=2)
+        vio, gt = trajectories(rec.vio), trajectories(rec.groundtruth)
+        g = gt["turtlebot3"]
+        world, _ = dead_reckon(vio["turtlebot3"], align_vio_to_world(vio["turtlebot3"], g), g.t[5:-5])
+        errors[preset] = float(np.nanmax(np.linalg.norm(world - g.at(g.t[5:-5])[0], axis=1)))
+        assert np.median(np.diff(rec.vio.for_node("turtlebot3").t)) == pytest.approx(1 / 60, rel=1e-3)
+    assert errors["none"] < 0.01  # perfect odometry, only a random frame
+    assert errors["none"] < errors["arkit-typical"] < 1.0

@@ -28,7 +28,7 @@ import numpy as np
 from locar.datasets import rosbag
 from locar.datasets.frames import robot_poses_to_sdk
 from locar.datasets.mapping import MappingEvidence, Trajectory, verify_mapping
-from locar.datasets.vio_synth import VioErrorModel, sort_poses, synthesize_vio, vio_preset
+from locar.datasets.vio_synth import sort_poses, spec_to_dict, synthesize_vio, vio_preset
 from locar.errors import DatasetError
 from locar.io.model import NodeInfo, PoseTable, RangeTable, Recording
 
@@ -188,7 +188,7 @@ def _parse_node_map(node_map: dict[str, str] | None, bodies: list[str], nodes: l
 def import_tiers_bag_report(
     path: str | Path,
     *,
-    synthesize_vio_preset: str | VioErrorModel | None = None,
+    synthesize_vio_preset: str | object | None = None,
     replace_odometry: bool = False,
     seed: int = 0,
     node_map: dict[str, str] | None = None,
@@ -199,7 +199,7 @@ def import_tiers_bag_report(
 ) -> "TiersImport":
     """Import one TIERS-layout ROS 2 bag as a y-up :class:`Recording`, with its import report.
 
-    ``synthesize_vio_preset``: a preset name (see :data:`locar.datasets.vio_synth.VIO_PRESETS`) or model
+    ``synthesize_vio_preset``: a preset name (:func:`locar.datasets.vio_synth.vio_presets`) or a VioSpec
     used for mocap-tracked nodes without odometry (all of them with ``replace_odometry``); without it such
     nodes raise DatasetError. ``seed`` seeds that synthesis. ``node_map``: explicit body -> UWB node map
     (skips the search, still scored and reported). ``body_pattern``: which mocap bodies carry UWB nodes
@@ -389,7 +389,7 @@ def import_tiers_bag_report(
         "vio_source": vio_source,
         "odometry_heading_from_track": frozen,
         "parked_robots_as_static": parked,
-        "vio_model": None if model is None else model.to_dict(),
+        "vio_model": None if model is None else spec_to_dict(model),
         "seed": seed,
         "mirrored_ranges_merged": int(mirrored),
         "nonphysical_ranges_dropped": int((~physical).sum()),

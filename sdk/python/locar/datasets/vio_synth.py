@@ -1,127 +1,106 @@
 """Synthesize VIO from ground truth where a dataset recorded none (``--synthesize-vio PRESET``).
 
-Each node gets its own VIO frame: gravity-aligned (y up), a random yaw and the origin where the node
-started, like ARKit after launch. Its trajectory is the ground truth's increments, distorted by a VIO error
-model and re-integrated:
+The error model is the simulator's (:func:`locar.sim.vio.simulate_vio`, parameters
+:class:`locar.sim.scenario.VioSpec`, documented in docs/simulator.md): a random VIO frame (yaw, origin),
+scale error, yaw drift and random walk, position random walk per second and per metre, relocalization
+jumps and tracking losses. Ground truth (any rate) is resampled onto the model's regular grid
+(``rate_hz``, linear in position, normalized-linear in orientation); a node "moves" where its true
+horizontal speed exceeds 5 cm/s. Rows lost to simulated tracking losses are not emitted, as in the
+simulator. Every draw comes from the explicit ``numpy.random.Generator``: a seed fixes the result.
 
-- scale error ``s ~ N(1, scale_error_std)`` on every increment (a per-session constant);
-- heading error ``psi(t) = yaw_rate * t + random walk (yaw_walk_deg_per_sqrt_s)``, with
-  ``yaw_rate ~ N(0, yaw_drift_deg_per_min)``; it rotates both the increments and the orientation;
-- position random walk per travelled metre (``walk_m_per_sqrt_m``) and per second (``walk_m_per_sqrt_s``);
-- relocalization jumps (Poisson, mean interval ``jump_interval_s``, 0 = none) of 0.2 to 1 m horizontally.
-
-The parameters follow the simulator's VIO model (``locar.sim``, scenario ``[vio]`` keys) where it has one;
-every draw comes from the explicit ``numpy.random.Generator``, so a seed fixes the result.
+Presets: ``arkit-typical`` = the simulator's defaults (the reference scenario's VIO, calibrated so that
+``vio-only`` lands near the paper's 2.5 m over 15 minutes); ``poor`` = 3x scale error, 6x yaw drift,
+3x random walks, a jump a minute; ``none`` = perfect odometry in a random frame (no error terms).
 """
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, replace
 
 import numpy as np
 
-from locar.datasets.frames import normalize_quats, quat_multiply
 from locar.errors import DatasetError
 from locar.io.model import PoseTable
 
-
-@dataclass(frozen=True)
-class VioErrorModel:
-    """VIO error parameters (see module docstring). Angles in degrees (user-facing), lengths in metres."""
-
-    scale_error_std: float = 0.01
-    yaw_drift_deg_per_min: float = 0.5
-    yaw_walk_deg_per_sqrt_s: float = 0.02
-    walk_m_per_sqrt_m: float = 0.01
-    walk_m_per_sqrt_s: float = 0.002
-    jump_interval_s: float = 0.0
-    random_frame: bool = True
-
-    def to_dict(self) -> dict:
-        return asdict(self)
+MOVING_SPEED_MPS = 0.05
 
 
-# "arkit-typical" matches the reference scenario's [vio] block (design.md 6.1); "poor" is a phone in bad
-# light / fast motion; "none" keeps only the random VIO frame (perfect odometry).
-VIO_PRESETS: dict[str, VioErrorModel] = {
-    "none": VioErrorModel(0.0, 0.0, 0.0, 0.0, 0.0, 0.0),
-    "arkit-typical": VioErrorModel(),
-    "poor": VioErrorModel(
-        scale_error_std=0.03,
-        yaw_drift_deg_per_min=3.0,
-        yaw_walk_deg_per_sqrt_s=0.1,
-        walk_m_per_sqrt_m=0.03,
-        walk_m_per_sqrt_s=0.01,
-        jump_interval_s=60.0,
-    ),
-}
+def vio_presets() -> dict:
+    """Preset name -> :class:`locar.sim.scenario.VioSpec`."""
+    from locar.sim.scenario import VioSpec
+
+    typical = VioSpec()
+    return {
+        "none": replace(
+            typical, scale_error_std=0.0, yaw_drift_deg_per_min=0.0, jump_interval_s=0.0,
+            yaw_random_walk_deg_per_sqrt_min=0.0, position_random_walk_m_per_sqrt_s=0.0,
+            velocity_bias_walk_m_per_s_per_sqrt_s=0.0, distance_noise_fraction=0.0,
+            tracking_loss_interval_s=0.0, fast_motion_gain_per_mps=0.0,
+        ),
+        "arkit-typical": typical,
+        "poor": replace(
+            typical, scale_error_std=3 * typical.scale_error_std, yaw_drift_deg_per_min=6 * typical.yaw_drift_deg_per_min,
+            jump_interval_s=60.0, yaw_random_walk_deg_per_sqrt_min=3 * typical.yaw_random_walk_deg_per_sqrt_min,
+            position_random_walk_m_per_sqrt_s=3 * typical.position_random_walk_m_per_sqrt_s,
+            distance_noise_fraction=3 * typical.distance_noise_fraction, tracking_loss_interval_s=60.0,
+        ),
+    }
 
 
-def vio_preset(name: str) -> VioErrorModel:
+VIO_PRESET_NAMES = ("arkit-typical", "poor", "none")
+
+
+def vio_preset(name: str):
+    presets = vio_presets()
     try:
-        return VIO_PRESETS[name]
+        return presets[name]
     except KeyError:
-        raise DatasetError(f"unknown VIO preset {name!r}; choose one of {', '.join(VIO_PRESETS)}") from None
+        raise DatasetError(f"unknown VIO preset {name!r}; choose one of {', '.join(presets)}") from None
 
 
-def _yaw_quat(psi: np.ndarray) -> np.ndarray:
-    half = 0.5 * np.asarray(psi, dtype=float)
-    z = np.zeros_like(half)
-    return np.stack([z, np.sin(half), z, np.cos(half)], axis=-1)
+def spec_to_dict(spec) -> dict:
+    return asdict(spec)
 
 
-def _rotate_y(v: np.ndarray, psi: np.ndarray) -> np.ndarray:
-    c, s = np.cos(psi), np.sin(psi)
-    return np.stack([c * v[:, 0] + s * v[:, 2], v[:, 1], -s * v[:, 0] + c * v[:, 2]], axis=1)
+def _resample(t: np.ndarray, position: np.ndarray, orientation: np.ndarray, rate_hz: float):
+    grid = np.arange(t[0], t[-1] + 0.5 / rate_hz, 1.0 / rate_hz)
+    grid = grid[grid <= t[-1] + 1e-9]
+    pos = np.stack([np.interp(grid, t, position[:, k]) for k in range(3)], axis=1)
+    q = orientation.copy()
+    for i in range(1, len(q)):  # one hemisphere, so component-wise interpolation is a valid nlerp
+        if np.dot(q[i], q[i - 1]) < 0:
+            q[i] = -q[i]
+    quat = np.stack([np.interp(grid, t, q[:, k]) for k in range(4)], axis=1)
+    quat /= np.linalg.norm(quat, axis=1, keepdims=True)
+    return grid, pos, quat
 
 
-def synthesize_node_vio(
-    t: np.ndarray, position: np.ndarray, orientation: np.ndarray, model: VioErrorModel, rng: np.random.Generator
-) -> tuple[np.ndarray, np.ndarray]:
-    """VIO poses of one node from its ground truth.
+def synthesize_node_vio(t: np.ndarray, position: np.ndarray, orientation: np.ndarray, spec, rng: np.random.Generator):
+    """VIO of one node from its ground truth: ``t`` (N,) s increasing, ``position`` (N,3) m, ``orientation``
+    (N,4), y-up world. Returns (t (M,), position (M,3), orientation (M,4)) in the node's own VIO frame on
+    the model's grid, tracking-loss rows removed."""
+    from locar.sim.vio import simulate_vio
 
-    ``t`` (N,) s increasing, ``position`` (N,3) m and ``orientation`` (N,4) in the y-up world frame.
-    Returns (position (N,3), orientation (N,4)) in the node's own VIO frame (starts at the origin).
-    """
-    n = len(t)
-    if n == 0:
-        return np.zeros((0, 3)), np.zeros((0, 4))
-    frame_yaw = rng.uniform(0.0, 2.0 * np.pi) if model.random_frame else 0.0
-    scale = 1.0 + model.scale_error_std * rng.standard_normal()
-    yaw_rate = np.deg2rad(model.yaw_drift_deg_per_min) / 60.0 * rng.standard_normal()
-    dt = np.diff(t, prepend=t[0])
-    step = np.diff(position, axis=0, prepend=position[:1])
-    path = np.linalg.norm(step, axis=1)
-    yaw_walk = np.cumsum(np.deg2rad(model.yaw_walk_deg_per_sqrt_s) * np.sqrt(dt) * rng.standard_normal(n))
-    psi = frame_yaw + yaw_rate * (t - t[0]) + yaw_walk
-    walk_sigma = np.sqrt(model.walk_m_per_sqrt_m**2 * path + model.walk_m_per_sqrt_s**2 * dt)
-    noise = walk_sigma[:, None] * rng.standard_normal((n, 3))
-    increments = _rotate_y(scale * step, psi) + noise
-    if model.jump_interval_s > 0:
-        jumps = rng.random(n) < dt / model.jump_interval_s
-        k = int(jumps.sum())
-        if k:
-            heading = rng.uniform(0, 2 * np.pi, k)
-            size = rng.uniform(0.2, 1.0, k)
-            increments[jumps, 0] += size * np.cos(heading)
-            increments[jumps, 2] += size * np.sin(heading)
-    vio_pos = np.cumsum(increments, axis=0)
-    vio_q = normalize_quats(quat_multiply(_yaw_quat(psi), orientation))
-    return vio_pos, vio_q
+    if len(t) < 2:
+        raise DatasetError("cannot synthesize VIO from fewer than two ground-truth poses")
+    grid, pos, quat = _resample(t, position, orientation, spec.rate_hz)
+    speed = np.r_[0.0, np.linalg.norm(np.diff(pos[:, [0, 2]], axis=0), axis=1) * spec.rate_hz]
+    track = simulate_vio(grid, pos, quat, speed > MOVING_SPEED_MPS, spec, rng)
+    ok = track.tracking
+    return grid[ok], track.position[ok], track.orientation[ok]
 
 
-def synthesize_vio(
-    groundtruth: PoseTable, nodes: list[str], model: VioErrorModel, rng: np.random.Generator
-) -> PoseTable:
+def synthesize_vio(groundtruth: PoseTable, nodes: list[str], spec, rng: np.random.Generator) -> PoseTable:
     """VIO table for ``nodes`` (in that order, each drawing from ``rng`` in turn) from the ground truth."""
     ts, ids, ps, qs = [], [], [], []
     for node in nodes:
         gt = groundtruth.for_node(node)
         if len(gt) == 0:
             raise DatasetError(f"cannot synthesize VIO for {node}: it has no ground truth")
-        p, q = synthesize_node_vio(gt.t, gt.position, gt.orientation, model, rng)
-        ts.append(gt.t)
-        ids.append(np.full(len(gt), node, dtype=object))
+        node_rng = np.random.default_rng(rng.integers(2**63))
+        t, p, q = synthesize_node_vio(gt.t, gt.position, gt.orientation, spec, node_rng)
+        ts.append(t)
+        ids.append(np.full(len(t), node, dtype=object))
         ps.append(p)
         qs.append(q)
     return sort_poses(np.concatenate(ts), np.concatenate(ids), np.concatenate(ps), np.concatenate(qs))
