@@ -119,3 +119,12 @@ def test_tracking_loss_is_skipped_and_adds_uncertainty():
     np.testing.assert_allclose(disp.d, [1.0, 0.0, 0.0])
     assert disp.extra_pos_var == pytest.approx((0.5 * 2.0) ** 2)
     assert disp.reset  # a gap over 1 s also invites recovery
+
+
+def test_relocalized_hint_forces_a_reset_even_for_a_small_jump():
+    track = _track()
+    track.add(0.0, np.zeros(3), _quat_yaw(0.0), True)
+    track.add(0.1, np.array([0.1, 0.0, 0.0]), _quat_yaw(0.0), True)
+    track.add(0.2, np.array([0.3, 0.0, 0.0]), _quat_yaw(0.0), True, relocalized=True)  # 0.2 m: plausible
+    assert track.resets == 1
+    assert track.take(0.2).reset

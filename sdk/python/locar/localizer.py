@@ -125,11 +125,14 @@ class RelativeLocalizer:
 
     # -- input ----------------------------------------------------------------------------------------
 
-    def add_vio(self, node: str, t: float, position: Any, orientation: Any, tracking: bool = True) -> None:
+    def add_vio(
+        self, node: str, t: float, position: Any, orientation: Any, tracking: bool = True, relocalized: bool = False
+    ) -> None:
         """One VIO sample of ``node`` (the display itself or a peer), in that node's own VIO frame.
 
         t: s; position: (3,) m; orientation: (4,) unit quaternion (qx, qy, qz, qw), y up.
-        tracking=False marks a sample taken while VIO tracking was lost (its pose is not used).
+        tracking=False marks a sample taken while VIO tracking was lost (its pose is not used);
+        relocalized=True says the VIO frame jumped just before this sample (handled as a reset).
         """
         _check_node("node", node)
         t = _check_time(t)
@@ -140,12 +143,14 @@ class RelativeLocalizer:
             raise LocarInputError("orientation", f"quaternion must have unit norm (got {norm:.6f}); normalise it")
         if not isinstance(tracking, (bool, np.bool_)):
             raise LocarInputError("tracking", f"must be True or False, got {tracking!r}")
+        if not isinstance(relocalized, (bool, np.bool_)):
+            raise LocarInputError("relocalized", f"must be True or False, got {relocalized!r}")
         if node in self._static:
             raise LocarInputError("node", f"{node!r} was declared a static peer and cannot send VIO")
         self._counts["vio_received"] += 1
         if node != self.self_id:
             self._mobile.add(node)
-        self._push(t, _VIO, node, (p, q / norm, bool(tracking)))
+        self._push(t, _VIO, node, (p, q / norm, bool(tracking), bool(relocalized)))
 
     def add_range(self, peer: str, t: float, distance_m: float, **quality: Any) -> None:
         """A range (m) measured at time t (s) between the display and ``peer``.
@@ -240,9 +245,9 @@ class RelativeLocalizer:
             self._tracks[node] = track
         return track
 
-    def _process_vio(self, node: str, t: float, p: np.ndarray, q: np.ndarray, tracking: bool) -> None:
+    def _process_vio(self, node: str, t: float, p: np.ndarray, q: np.ndarray, tracking: bool, relocalized: bool) -> None:
         track = self._track(node)
-        track.add(t, p, q, tracking)
+        track.add(t, p, q, tracking, relocalized)
         if node == self.self_id and track.started and tracking:
             self._update_baseline(track)
 

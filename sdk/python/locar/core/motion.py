@@ -135,8 +135,13 @@ class NodeTrack:
     def started(self) -> bool:
         return self.anchor_yaw is not None
 
-    def add(self, t: float, position: np.ndarray, orientation: np.ndarray, tracking: bool) -> None:
-        """One VIO sample: t (s), position (3,) m and orientation (4,) quaternion in the node's VIO frame."""
+    def add(
+        self, t: float, position: np.ndarray, orientation: np.ndarray, tracking: bool, relocalized: bool = False
+    ) -> None:
+        """One VIO sample: t (s), position (3,) m and orientation (4,) quaternion in the node's VIO frame.
+
+        relocalized: the tracker says its frame jumped since the previous sample (ARKit relocalization),
+        so the step is absorbed as a reset whether or not it looks implausible."""
         self.samples += 1
         if not tracking:
             if self.tracking and self.started:
@@ -158,7 +163,9 @@ class NodeTrack:
         step_len = float(np.linalg.norm(step))
         dyaw = wrap_angle(yaw - self.yaw_last)
         regained = not self.tracking
-        implausible = step_len > max(self.min_jump, self.max_speed * dt) or abs(dyaw) > 0.35 + 8.0 * dt
+        implausible = (
+            relocalized or step_len > max(self.min_jump, self.max_speed * dt) or abs(dyaw) > 0.35 + 8.0 * dt
+        )
         if implausible:
             # The frame jumped: new = R(dyaw) old + offset, with the node itself (almost) still.
             expected = self.velocity * min(dt, self.extrapolation_max_s)
