@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from locar.errors import LocarInputError
-from locar.groundtruth.detect import decode_image, detect_tags
+from locar.groundtruth.detect import decode_image, detect_tags, image_size
 from locar.groundtruth.geometry import look_at_arkit, quat_to_matrix, rotation_angle
 from locar.groundtruth.render import render_tag_view
 from locar.groundtruth.solve import PosePrior, solve_check_in
@@ -76,3 +76,13 @@ def test_decode_image_rejects_non_images():
         decode_image(b"")
     with pytest.raises(LocarInputError):
         decode_image(b"\x89PNG not really")
+    ok, jpeg = cv2.imencode(".jpg", np.full((20, 30), 200, np.uint8))
+    assert image_size(jpeg.tobytes()) == (30, 20) and image_size(png.tobytes()) == (30, 20)
+    assert decode_image(jpeg.tobytes()).shape == (20, 30)
+    with pytest.raises(LocarInputError, match="PNG or JPEG"):
+        decode_image(cv2.imencode(".bmp", np.zeros((4, 4), np.uint8))[1].tobytes())
+    # A decompression bomb: a valid PNG header claiming 100k x 100k pixels is refused unread.
+    bomb = bytearray(png.tobytes())
+    bomb[16:24] = (100_000).to_bytes(4, "big") * 2
+    with pytest.raises(LocarInputError, match="more than"):
+        decode_image(bytes(bomb))

@@ -25,15 +25,46 @@ class TagDetection:
     corners_px: np.ndarray
 
 
-def decode_image(data: bytes) -> np.ndarray:
-    """Decode an encoded image (PNG, JPEG, ...) to an (H, W) uint8 grey image.
+def image_size(data: bytes) -> tuple[int, int] | None:
+    """(width, height) from a PNG or JPEG header without decoding, or None if neither format.
 
-    Raises ``LocarInputError('image', ...)`` when the bytes are not an image OpenCV can read.
+    Lets a server refuse a decompression bomb (a small file claiming gigapixels) before allocating it.
+    """
+    if data[:8] == b"\x89PNG\r\n\x1a\n" and len(data) >= 24 and data[12:16] == b"IHDR":
+        return int.from_bytes(data[16:20], "big"), int.from_bytes(data[20:24], "big")
+    if data[:2] == b"\xff\xd8":
+        i = 2
+        while i + 9 <= len(data):
+            if data[i] != 0xFF:
+                return None
+            marker = data[i + 1]
+            if marker in (0xD8, 0x01) or 0xD0 <= marker <= 0xD7:
+                i += 2
+                continue
+            length = int.from_bytes(data[i + 2 : i + 4], "big")
+            # SOF0..SOF15 except DHT (C4), JPG (C8) and DAC (CC) carry the frame size.
+            if 0xC0 <= marker <= 0xCF and marker not in (0xC4, 0xC8, 0xCC):
+                return int.from_bytes(data[i + 7 : i + 9], "big"), int.from_bytes(data[i + 5 : i + 7], "big")
+            i += 2 + length
+        return None
+    return None
+
+
+def decode_image(data: bytes) -> np.ndarray:
+    """Decode a PNG or JPEG image to an (H, W) uint8 grey image.
+
+    Raises ``LocarInputError('image', ...)`` for other formats, undecodable bytes, or images larger
+    than ``MAX_IMAGE_PIXELS`` (checked from the header, before decoding).
     """
     import cv2
 
     if not data:
         raise LocarInputError("image", "empty image")
+    size = image_size(data)
+    if size is None:
+        raise LocarInputError("image", "not a PNG or JPEG image")
+    if size[0] * size[1] > MAX_IMAGE_PIXELS:
+        raise LocarInputError("image", f"image is {size[0]}x{size[1]}, more than {MAX_IMAGE_PIXELS} pixels")
     buf = np.frombuffer(data, dtype=np.uint8)
     image = cv2.imdecode(buf, cv2.IMREAD_GRAYSCALE)
     if image is None or image.size == 0:
