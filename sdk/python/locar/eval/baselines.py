@@ -111,9 +111,12 @@ ORACLE_PARTICLES = 2000
 # oracle re-initializes a node from the current range shell (it lost track, e.g. after a VIO jump).
 ORACLE_LOST_LOGLIK = -12.0
 ORACLE_LOST_UPDATES = 8
-# ...or when the weighted-mean pose explains the recent ranges this badly: median |residual| (m) over the
-# last ORACLE_CHECK_RANGES ranges (a wrong-heading mode that NLOS tolerance would otherwise keep alive).
-ORACLE_LOST_MEDIAN_M = 0.75
+# ...or when the weighted-mean pose explains the last ORACLE_CHECK_RANGES ranges badly: more than
+# ORACLE_LOST_SHORT_FRACTION of them read shorter than predicted by ORACLE_LOST_SHORT_M (impossible for a
+# right pose: NLOS only adds distance), or their median reads longer by ORACLE_LOST_LONG_M.
+ORACLE_LOST_SHORT_M = 0.6
+ORACLE_LOST_SHORT_FRACTION = 0.3
+ORACLE_LOST_LONG_M = 2.5
 ORACLE_CHECK_RANGES = 30
 # Initialization: a motion-compensated least-squares fix of (x, y, z, theta) from the ranges of the last
 # ORACLE_INIT_WINDOW_S seconds, once there are ORACLE_INIT_RANGES of them to ORACLE_INIT_ANCHORS distinct
@@ -209,6 +212,11 @@ def fit_pose(anchors: np.ndarray, ranges: np.ndarray, offsets: np.ndarray, itera
     best = int(np.argmin(score))
     if not np.isfinite(score[best]):
         return None, 0.0, np.inf
+    # Anchors on one level leave a mirror ambiguity about their plane (the same ranges from above and
+    # below it): among fits as good as the best, take the lowest, since devices are carried below
+    # ceiling- or wall-mounted anchors.
+    near = np.flatnonzero(score <= score[best] + 0.05)
+    best = int(near[np.argmin(x[near, 1])])
     return x[best, :3].copy(), float(np.arctan2(np.sin(x[best, 3]), np.cos(x[best, 3]))), float(score[best])
 
 
@@ -358,9 +366,14 @@ class _WorldPoseFilter:
         self.lost = 0
         w = np.exp(self.logw[0] - self.logw[0].max())
         mean_residual = float(residual @ w / w.sum())
-        self.recent_residuals.append(abs(mean_residual))
+        self.recent_residuals.append(mean_residual)
         if len(self.recent_residuals) >= ORACLE_CHECK_RANGES:
-            bad = float(np.median(self.recent_residuals)) > ORACLE_LOST_MEDIAN_M
+            # Walls and floors only ever lengthen a range, so a right pose sees residuals (range minus
+            # predicted) above -noise, however much NLOS there is; many clearly negative residuals, or
+            # a median beyond any plausible NLOS excess, mean the pose is wrong.
+            recent = np.asarray(self.recent_residuals)
+            bad = (np.mean(recent < -ORACLE_LOST_SHORT_M) > ORACLE_LOST_SHORT_FRACTION
+                   or float(np.median(recent)) > ORACLE_LOST_LONG_M)
             self.recent_residuals = []
             if bad:
                 self.resets += 1
