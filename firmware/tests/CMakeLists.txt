@@ -10,6 +10,12 @@ foreach(t ${LOCAR_UNIT_TESTS})
   set_tests_properties(${t} PROPERTIES TIMEOUT 30)
 endforeach()
 
+# The air model of the host port.
+add_executable(test_air test_air.c)
+target_link_libraries(test_air PRIVATE locar_air ${CMOCKA_LIBRARY})
+target_compile_options(test_air PRIVATE -Wall -Wextra -Wno-unused-parameter)
+add_test(NAME test_air COMMAND test_air)
+
 # Multi-node host simulation scenarios (simulated time: each runs well under a second).
 add_executable(test_sim test_sim.c)
 target_link_libraries(test_sim PRIVATE locar_air ${CMOCKA_LIBRARY})
