@@ -185,3 +185,11 @@ def test_open_fails_clearly_when_nothing_answers_like_a_locar_board(fake_board):
     with pytest.raises(CommandError, match="AT\\+ID.*LocAR firmware.*--backend pans"):
         link.open(timeout_s=2)
     assert link._thread is None
+
+
+def test_a_second_program_on_the_same_port_is_refused(fake_board, link_to):
+    board = fake_board()
+    link_to(board)
+    second = SerialLink(str(board.link), reconnect_interval_s=0.05)
+    with pytest.raises(DeviceNotFoundError, match="exclusively lock"):
+        second.open(timeout_s=0.3)

@@ -14,6 +14,7 @@ a boot banner written while the host was away).
 from __future__ import annotations
 
 import logging
+import os
 import threading
 import time
 from typing import Any, Callable
@@ -47,6 +48,8 @@ def open_serial(port: str, baudrate: int = DEFAULT_BAUDRATE, *, read_timeout_s: 
     ser.baudrate = baudrate
     ser.timeout = read_timeout_s
     ser.write_timeout = 1.0
+    if os.name == "posix":
+        ser.exclusive = True  # a second program on the port would steal half the replies
     ser._opening = True
     try:
         ser.open()
