@@ -165,12 +165,6 @@ def load_config(path: str | Path | None = None, **overrides: Any) -> GroundTruth
     return GroundTruthConfig(tokens=tokens, thresholds=Thresholds(**thresholds), **section)
 
 
-@dataclass
-class CheckInOutcome:
-    response: gt_pb2.CheckInResponse
-    round: Round | None
-
-
 def _vec(v) -> np.ndarray:
     return np.array([v.x, v.y, v.z], float)
 
