@@ -43,3 +43,23 @@ def test_device_list_json_without_boards_or_adapter(capsys):
     assert main(["device", "list", "--no-ble", "--json"]) == 0
     data = json.loads(capsys.readouterr().out)
     assert data["devices"] == [] or all(d["kind"] == "serial" for d in data["devices"])
+
+
+def test_device_ranges_from_a_stock_pans_board(fake_pans_board, capsys):
+    board = fake_pans_board(distances=[(0x0C1D, 4.321, 90)])
+    rc = main(["device", "ranges", str(board.link), "--backend", "pans", "--own-id", "0xBEEF", "--duration", "0.6"])
+    out = capsys.readouterr().out
+    assert rc == 0 and board.requests >= 3
+    assert "0xBEEF" in out and "0x0C1D" in out and "4.321" in out
+
+
+def test_serial_link_can_be_closed_and_opened_again(fake_board):
+    from locar.driver.serial_link import SerialLink
+
+    board = fake_board(board_id=3)
+    link = SerialLink(str(board.link), command_timeout_s=1.0)
+    for _ in range(2):  # closing our end of the pty and reopening it
+        link.open(timeout_s=2)
+        assert link.get_id() == 3
+        link.close()
+        assert not link.connected

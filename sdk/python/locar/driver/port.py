@@ -109,6 +109,7 @@ class PortLink(RangingLink):
             self._thread.join(timeout=5.0)
             self._thread = None
         self._drop_port()
+        self._connected.clear()
 
     @property
     def connected(self) -> bool:
