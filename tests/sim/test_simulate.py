@@ -105,11 +105,20 @@ def test_write_read_round_trip(detail, tmp_path):
 
 
 def test_uwb_statistics_near_the_published_figures(detail):
-    """Calibration regression on a short run (docs/simulator.md has the full-run numbers)."""
+    """Calibration regression on short runs (docs/simulator.md has the full-run numbers). LOS from the
+    open-plan floor: a 90 s reference run has too few independent LOS stretches (the noise is correlated
+    over seconds) for a tight check of the mean."""
+    from pathlib import Path
+
+    from locar.sim import load_scenario
+
+    open_floor = load_scenario(Path(__file__).resolve().parents[2] / "scenarios" / "nlos-los-1floor.toml")
+    los = uwb_error_statistics(simulate(open_floor, duration_s=120.0))["los"]
+    assert los.count > 5000
+    assert abs(los.mean) < 0.03 and 0.1 < los.std < 0.25
     stats = uwb_error_statistics(detail.recording)
-    los, nlos = stats["los"], stats["nlos"]
-    assert los.count > 200 and nlos.count > 500
-    assert abs(los.mean) < 0.05 and 0.1 < los.std < 0.22
+    nlos = stats["nlos"]
+    assert nlos.count > 500
     assert 0.6 < nlos.mean < 1.3 and 0.6 < nlos.std < 1.4
     assert 0.6 < stats["no_direct_path"].median_abs < 1.2
 

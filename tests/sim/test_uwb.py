@@ -1,6 +1,8 @@
 import dataclasses
+from pathlib import Path
 
 import numpy as np
+import pytest
 
 from locar.sim.building import Crossings
 from locar.sim.scenario import UwbSpec
@@ -83,3 +85,28 @@ def test_failure_probability_rises_with_distance_and_obstruction_and_is_one_beyo
     grid = np.linspace(1, 30, 300)
     usable = grid[link_failure_probability(grid, _cross(300, concrete=1, slabs=1), spec) < 0.5].max()
     assert usable < 0.5 * spec.max_range_m
+
+
+TIERS_CSV = Path(__file__).resolve().parents[3] / "shared" / "datasets" / "tiers-uwb-cooperative-mrs" / "processed" / "20221011_processed.csv"
+
+
+@pytest.mark.slow
+def test_noise_correlation_matches_real_tiers_ranges():
+    """The per-pair OU noise decays like the real DS-TWR errors of the TIERS cooperative-MRS set."""
+    if not TIERS_CSV.exists():
+        pytest.skip(f"real dataset not present at {TIERS_CSV}")
+    from locar.sim import simulate_detailed
+    from locar.sim.calibration import error_autocorrelation, tiers_processed_errors
+
+    lags = (1.0, 2.0, 4.0)
+    t, key, err = tiers_processed_errors(str(TIERS_CSV))
+    real = error_autocorrelation(t, key, err, lags, tol_s=0.03)
+    from locar.sim import load_scenario
+
+    scenario = load_scenario(Path(__file__).resolve().parents[2] / "scenarios" / "nlos-los-1floor.toml")  # mostly LOS
+    d = simulate_detailed(scenario, duration_s=600.0)
+    r = d.recording.ranges
+    los = ~d.crossings.obstructed & ~d.ranges.outlier
+    pair = np.array([f"{min(a, b)}-{max(a, b)}" for a, b in zip(r.initiator, r.responder)], dtype=object)
+    sim = error_autocorrelation(r.t[los], pair[los], d.ranges.noise_m[los], lags, tol_s=0.03)
+    assert np.allclose(sim, real, atol=0.1), (sim, real)

@@ -255,27 +255,30 @@ class Building:
 
     # ------------------------------------------------------------------ placement helpers
     def beacon_positions(self, count: int, height_m: float, floors: int | None = None) -> np.ndarray:
-        """``count`` beacon positions spread over the floors (round robin) and, per floor, far apart
-        (farthest-point choice among region centres). Deterministic from the plan. (count, 3)."""
+        """``count`` beacon positions spread over the floors (round robin) and, per floor, far apart:
+        greedy k-centre over room centres and corridor points, starting at the candidate farthest from
+        the floor's centre (so three beacons make a wide triangle, not a line), mirrored in x on odd
+        floors so that the floors' beacons are not stacked. Deterministic from the plan. (count, 3)."""
         floors = self.floors if floors is None else floors
         out = []
         per_floor = [count // floors + (1 if f < count % floors else 0) for f in range(floors)]
         for f, n in enumerate(per_floor):
             if n == 0:
                 continue
-            cands = np.array([[0.5 * (r.x0 + r.x1), 0.5 * (r.z0 + r.z1)] for r in self.regions if r.floor == f and r.kind != "stair"])
-            chosen = [int(np.argmin(np.abs(cands[:, 0] - 0.5 * self.width) + np.abs(cands[:, 1] - 0.5 * self.depth)))]
-            # corridor ends and centre first: the corridor is one long region, so add its two ends too
-            corridor = [r for r in self.regions if r.floor == f and r.kind == "corridor"]
-            if corridor:
-                c = corridor[0]
+            cands = [[0.5 * (r.x0 + r.x1), 0.5 * (r.z0 + r.z1)] for r in self.regions if r.floor == f and r.kind == "room"]
+            for c in (r for r in self.regions if r.floor == f and r.kind == "corridor"):
                 cz = 0.5 * (c.z0 + c.z1)
-                cands = np.vstack([cands, [[c.x0 + 2.0, cz], [c.x1 - 2.0, cz]]])
-            while len(chosen) < n:
-                d = np.min(np.linalg.norm(cands[:, None, :] - cands[chosen][None, :, :], axis=2), axis=1)
+                cands += [[x, cz] for x in np.linspace(c.x0 + 2.0, c.x1 - 2.0, 5)]
+            pts = np.asarray(cands, dtype=float)
+            if f % 2 == 1:
+                pts[:, 0] = self.width - pts[:, 0]
+            centre = np.array([0.5 * self.width, 0.5 * self.depth])
+            chosen = [int(np.argmax(np.linalg.norm(pts - centre, axis=1)))]
+            while len(chosen) < min(n, len(pts)):
+                d = np.min(np.linalg.norm(pts[:, None, :] - pts[chosen][None, :, :], axis=2), axis=1)
                 chosen.append(int(np.argmax(d)))
-            for k in chosen[:n]:
-                out.append((cands[k, 0], f * self.floor_height + height_m, cands[k, 1]))
+            for k in chosen:
+                out.append((pts[k, 0], f * self.floor_height + height_m, pts[k, 1]))
         return np.asarray(out, dtype=float).reshape(-1, 3)
 
     @cached_property

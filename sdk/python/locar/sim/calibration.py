@@ -174,6 +174,45 @@ def calibration_row(rec: Recording) -> dict:
     }
 
 
+def error_autocorrelation(t: np.ndarray, group: np.ndarray, err: np.ndarray, lags_s: tuple[float, ...],
+                          tol_s: float = 0.05) -> list[float]:
+    """Correlation of a range error with the same pair's error ``lag`` seconds later, per lag.
+
+    ``t`` (M,) s, ``group`` (M,) pair key, ``err`` (M,) m. Each pair's own mean is removed first (a
+    constant per-pair bias is not correlation over time); sample pairs are matched within ``tol_s``.
+    """
+    out = []
+    t = np.asarray(t, dtype=float)
+    err = np.asarray(err, dtype=float)
+    centred = np.empty_like(err)
+    groups = np.unique(group)
+    for g in groups:
+        m = group == g
+        centred[m] = err[m] - err[m].mean()
+    for lag in lags_s:
+        xs, ys = [], []
+        for g in groups:
+            idx = np.flatnonzero(group == g)
+            idx = idx[np.argsort(t[idx], kind="stable")]
+            tg = t[idx]
+            k = np.searchsorted(tg, tg + lag)
+            k = np.clip(k, 0, tg.size - 1)
+            ok = np.abs(tg[k] - tg - lag) <= tol_s
+            ok &= k != np.arange(tg.size)
+            xs.append(centred[idx][ok])
+            ys.append(centred[idx][k[ok]])
+        x, y = np.concatenate(xs), np.concatenate(ys)
+        out.append(float(np.corrcoef(x, y)[0, 1]) if x.size > 10 else float("nan"))
+    return out
+
+
+def tiers_processed_errors(path: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(t, pair key, error) of the TIERS cooperative-MRS processed CSV (real UWB vs mocap ranges)."""
+    data = np.genfromtxt(path, delimiter=",", names=True)
+    key = data["node1"].astype(np.int64) * 1000 + data["node2"].astype(np.int64)
+    return data["timestamp"] - data["timestamp"].min(), key, data["uwb_range"] - data["mocap_range"]
+
+
 PUBLISHED = {
     "los": "-0.01 +- 0.15 (IDLab); median abs 0.22 (Kolakowski)",
     "nlos_drywall": "median abs 0.35 (Kolakowski NLOS)",
@@ -213,6 +252,8 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m locar.sim.calibration", description=__doc__.splitlines()[0])
     parser.add_argument("scenarios", nargs="*", help="scenario files")
     parser.add_argument("--mac", action="store_true", help="print the MAC's per-pair rate vs number of boards")
+    parser.add_argument("--correlation", metavar="TIERS_CSV", default=None,
+                        help="range-error autocorrelation of a real TIERS processed CSV beside the simulated LOS ranges")
     parser.add_argument("--exchanges", action="store_true",
                         help="share of attempted exchanges that succeed / fail on the channel / collide")
     parser.add_argument("--vio-ablation", action="store_true",
@@ -229,6 +270,27 @@ def main(argv: list[str] | None = None) -> int:
         for n in (2, 3, 5, 8, 10, 12, 15, 20):
             rate, coll = mac_pair_rate(n)
             print(f"| {n} | {rate:.2f} | {100 * coll:.1f} % |")
+    if args.correlation:
+        lags = (0.05, 1.0, 2.0, 4.0)
+        t, key, err = tiers_processed_errors(args.correlation)
+        real = error_autocorrelation(t, key, err, lags, tol_s=0.03)
+        print("| source | " + " | ".join(f"lag {lag:g} s" for lag in lags) + " |")
+        print("|---|" + "---|" * len(lags))
+        print(f"| real: {args.correlation.split('/')[-1]} (per-pair mean removed) | " + " | ".join(f"{c:.2f}" for c in real) + " |")
+        for path in args.scenarios:
+            from locar.sim import simulate_detailed
+
+            scenario = load_scenario(path)
+            d = simulate_detailed(scenario, seed=args.seed, duration_s=args.duration)
+            r = d.recording.ranges
+            los = ~d.crossings.obstructed & ~d.ranges.outlier
+            lo = np.minimum(r.initiator, r.responder)
+            hi = np.maximum(r.initiator, r.responder)
+            key_sim = np.array([f"{a}-{b}" for a, b in zip(lo, hi)], dtype=object)
+            # LOS stretches only: an obstruction changes the error's regime, not its noise correlation
+            sim = error_autocorrelation(r.t[los], key_sim[los], d.ranges.noise_m[los], lags, tol_s=0.03)
+            print(f"| simulated LOS noise: {scenario.name} | " + " | ".join(f"{c:.2f}" for c in sim) + " |")
+        return 0
     if args.exchanges:
         from locar.sim import simulate_detailed
         from locar.sim.mac import CHANNEL_FAILURE, COLLISION, OK
