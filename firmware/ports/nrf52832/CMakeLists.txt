@@ -19,6 +19,7 @@ target_compile_options(locar-nrf52832.elf PRIVATE -Wall -Wextra -Wshadow -Wno-un
 target_link_options(locar-nrf52832.elf PRIVATE -T${CMAKE_CURRENT_SOURCE_DIR}/nrf52832.ld -nostartfiles
                     --specs=nano.specs -Wl,--gc-sections -Wl,-Map=locar-nrf52832.map -Wl,--print-memory-usage)
 target_link_libraries(locar-nrf52832.elf PRIVATE m)
+set_target_properties(locar-nrf52832.elf PROPERTIES LINK_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/nrf52832.ld)
 
 add_custom_command(TARGET locar-nrf52832.elf POST_BUILD
   COMMAND ${CMAKE_OBJCOPY} -O ihex locar-nrf52832.elf locar-nrf52832.hex

@@ -42,13 +42,15 @@ SECTIONS
     __bss_end = .;
   } > RAM
 
-  /* no heap: the firmware never allocates */
+  /* no heap: the firmware never allocates. The stack starts at the end of RAM and may use all that is
+   * free; this section only reserves (and accounts for) its guaranteed minimum above .bss. */
   .stack (NOLOAD) :
   {
     . = ALIGN(8);
     . = . + __stack_size;
-    __stack_top = .;
+    __stack_limit = .;
   } > RAM
 
-  ASSERT(__stack_top <= ORIGIN(RAM) + LENGTH(RAM), "RAM overflow")
+  __stack_top = ORIGIN(RAM) + LENGTH(RAM);
+  ASSERT(__stack_limit <= __stack_top, "RAM overflow: .data + .bss + the minimum stack exceed 64 KB")
 }
