@@ -102,3 +102,42 @@ def test_pans_garbage_between_responses_is_skipped_and_counted(garbage, data):
     assert len(got) == len(clean)
     assert all(g.distances[1].distance_m == 2.0 for g in got)
     assert decoder.skipped_bytes == sum(len(c) for c in clean)
+
+
+def test_pans_anchor_response_written_out_by_hand():
+    # dwm_loc_get on an anchor: status ok, position TLV, then 48 len count + count x {u64 addr, u32 mm, u8 q}
+    out = bytes([0x40, 0x01, 0x00, 0x41, 0x0D]) + struct.pack("<iiiB", -1500, 250, 3000, 100)
+    entries = struct.pack("<QIB", 0xDECA0000_00001A2B, 15250, 88) + struct.pack("<QIB", 0x0000000000000007, 1, 10)
+    out += bytes([0x48, 1 + len(entries), 2]) + entries
+    (r,) = list(PansTlvDecoder().feed(out))
+    assert r.position_m == (-1.5, 0.25, 3.0) and r.position_quality == 100
+    assert [(d.node_address, d.distance_m, d.quality) for d in r.distances] == [(0x1A2B, 15.25, 88), (7, 0.001, 10)]
+
+
+def test_pans_tag_without_neighbours_and_a_busy_answer():
+    empty = bytes([0x40, 0x01, 0x00, 0x41, 0x0D]) + struct.pack("<iiiB", 0, 0, 0, 0) + bytes([0x49, 0x01, 0x00])
+    busy = bytes([0x40, 0x01, 0x04])
+    got = list(PansTlvDecoder().feed(empty + busy))
+    assert [(g.error, g.distances) for g in got] == [(0, ()), (4, ())]
+    assert got[1].error_text == "busy"
+
+
+def test_gatt_both_mode_value_written_out_by_hand():
+    # type 2: position (x, y, z mm, quality) then count + {u16 id, i32 mm, u8 q}; a negative distance is legal
+    value = bytes([2]) + struct.pack("<iiiB", 12, -34, 56, 7) + bytes([2])
+    value += struct.pack("<HiB", 0xFFFE, -120, 3) + struct.pack("<HiB", 0x0001, 99999, 255)
+    data = decode_location_data(value)
+    assert data.position_m == (0.012, -0.034, 0.056) and data.position_quality == 7
+    assert [(d.node_address, d.distance_m, d.quality) for d in data.distances] == [(0xFFFE, -0.12, 3), (1, 99.999, 255)]
+
+
+@settings(max_examples=150, deadline=None, derandomize=True)
+@given(st.binary(max_size=600))
+def test_pans_arbitrary_bytes_never_raise_and_the_decoder_recovers(blob):
+    decoder = PansTlvDecoder()
+    for i in range(0, len(blob), 17):
+        list(decoder.feed(blob[i : i + 17]))
+    # flush whatever a false header is waiting for, then a real answer decodes
+    list(decoder.feed(bytes(300)))
+    got = list(decoder.feed(encode_loc_get_response([(9, 9.0, 9)]) + bytes([0x40, 0x01, 0x00])))
+    assert any(g.distances and g.distances[0].distance_m == 9.0 for g in got)
