@@ -379,3 +379,25 @@ def test_a_retried_check_in_is_stored_once(client, config):
     msg.time_s = 8.0  # a new check-in
     client.check_in(msg)
     assert [r[1] for r in _rows(config.db)] == [7.0, 8.0]
+
+
+def test_operator_round_commands(server, capsys):
+    from locar.cli.main import main
+
+    common = ["--server", f"127.0.0.1:{server.port}", "--team", "alpha", "--token", "alpha-token"]
+    assert main(["groundtruth", "round", "open", *common, "--node", "u1", "--node", "u2", "--duration", "30"]) == 0
+    line = capsys.readouterr().out.strip()
+    round_id = line.split()[0]
+    assert " open until " in line and "u1 pending" in line and "u2 pending" in line
+    assert main(["groundtruth", "round", "status", *common, "--round-id", round_id]) == 0
+    assert capsys.readouterr().out.startswith(round_id)
+    assert main(["groundtruth", "round", "watch", *common, "--count", "1"]) == 0
+    assert capsys.readouterr().out.startswith(round_id)
+    assert main(["groundtruth", "round", "close", *common, "--round-id", round_id]) == 0
+    assert "closed (operator)" in capsys.readouterr().out
+    # Errors come back as the gRPC status, exit code 1.
+    assert main(["groundtruth", "round", "status", *common, "--round-id", "nope"]) == 1
+    assert "NOT_FOUND" in capsys.readouterr().err
+    wrong = ["--server", f"127.0.0.1:{server.port}", "--team", "alpha", "--token", "bravo-token"]
+    assert main(["groundtruth", "round", "open", *wrong, "--node", "u1"]) == 1
+    assert "PERMISSION_DENIED" in capsys.readouterr().err

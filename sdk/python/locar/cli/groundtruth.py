@@ -3,6 +3,7 @@
     locar groundtruth serve --tag-map tags.toml --db field.sqlite [--address 0.0.0.0:50061]
                             [--token TEAM=TOKEN ...] [--broker mqtt://host:1883] [--round-interval 60]
     locar groundtruth export --db field.sqlite --out recordings/field-1 [--team TEAM]
+    locar groundtruth round open|close|status|watch --server HOST:PORT --team TEAM --token TOKEN ...
 """
 
 from __future__ import annotations
@@ -29,6 +30,18 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     serve.add_argument("--tls-cert", help="PEM certificate: serve TLS (with --tls-key)")
     serve.add_argument("--tls-key", help="PEM private key of --tls-cert")
     serve.add_argument("--port-file", help="write the bound port to this file once the server listens")
+    round_ = sub.add_parser("round", help="operator: open, close, show or watch check-in rounds on a running server")
+    round_.add_argument("op", choices=["open", "close", "status", "watch"])
+    round_.add_argument("--server", required=True, help="HOST:PORT of 'locar groundtruth serve'")
+    round_.add_argument("--team", required=True)
+    round_.add_argument("--token", required=True, help="the team's bearer token")
+    round_.add_argument("--tls-ca", help="PEM CA certificate: connect with TLS")
+    round_.add_argument("--round-id", help="round to close / show (close, status)")
+    round_.add_argument("--duration", type=float, default=0.0, help="open: deadline in seconds (default: the server's)")
+    round_.add_argument("--instruction", default="", help="open: text shown to users")
+    round_.add_argument("--node", action="append", default=[], help="open: expected node (repeatable; default every active node)")
+    round_.add_argument("--cancel", action="store_true", help="close: cancel (discard its check-ins) instead")
+    round_.add_argument("--count", type=int, default=0, help="watch: stop after this many updates (0 = until interrupted)")
     export = sub.add_parser("export", help="write a recording directory from a ground-truth database")
     export.add_argument("--db", required=True, help="SQLite database written by 'locar groundtruth serve'")
     export.add_argument("--out", required=True, help="output recording directory")
@@ -48,7 +61,68 @@ def _tokens(pairs: list[str]) -> dict[str, tuple[str, ...]]:
     return {team: tuple(values) for team, values in tokens.items()}
 
 
+def describe_round(r) -> str:
+    """One line per round state, e.g. ``alpha-17-ab12 open until 1797064138.2: u1 accepted, u2 pending (tag 3)``."""
+    from locar.v1 import types_pb2
+
+    state = types_pb2.RoundState.Name(r.state).removeprefix("ROUND_STATE_").lower()
+    nodes = []
+    for s in r.node_statuses:
+        text = f"{s.node_id} {types_pb2.CheckInStatus.Name(s.status).removeprefix('CHECK_IN_STATUS_').lower()}"
+        if s.HasField("assigned_tag_id"):
+            text += f" (tag {s.assigned_tag_id})"
+        if s.detail:
+            text += f" [{s.detail}]"
+        nodes.append(text)
+    when = f"until {r.closes_time_s:.1f}" if state == "open" else f"({r.close_reason or state})"
+    return f"{r.round_id} {state} {when}: {', '.join(nodes)}"
+
+
+def _round_command(args: argparse.Namespace) -> int:
+    import grpc
+
+    from locar.errors import ConfigError, TransportError
+    from locar.v1 import groundtruth_service_pb2 as pb, groundtruth_service_pb2_grpc as pb_grpc
+
+    if args.tls_ca:
+        with open(args.tls_ca, "rb") as f:
+            channel = grpc.secure_channel(args.server, grpc.ssl_channel_credentials(root_certificates=f.read()))
+    else:
+        channel = grpc.insecure_channel(args.server)
+    stub = pb_grpc.GroundTruthServiceStub(channel)
+    metadata = [("authorization", f"Bearer {args.token}")]
+    try:
+        if args.op == "open":
+            reply = stub.OpenRound(pb.OpenRoundRequest(team_id=args.team, instruction=args.instruction,
+                                                       duration_s=args.duration, node_ids=args.node),
+                                   metadata=metadata, timeout=10)
+            print(describe_round(reply.round))
+        elif args.op in ("close", "status"):
+            if not args.round_id:
+                raise ConfigError("--round-id", f"required for 'round {args.op}'")
+            if args.op == "close":
+                reply = stub.CloseRound(pb.CloseRoundRequest(team_id=args.team, round_id=args.round_id, cancel=args.cancel),
+                                        metadata=metadata, timeout=10)
+            else:
+                reply = stub.GetRound(pb.GetRoundRequest(team_id=args.team, round_id=args.round_id), metadata=metadata, timeout=10)
+            print(describe_round(reply.round))
+        else:
+            seen = 0
+            for update in stub.WatchRounds(pb.WatchRoundsRequest(team_id=args.team), metadata=metadata):
+                print(describe_round(update.round), flush=True)
+                seen += 1
+                if args.count and seen >= args.count:
+                    break
+    except grpc.RpcError as err:
+        raise TransportError(f"round {args.op} failed: {err.code().name}: {err.details()}") from err
+    finally:
+        channel.close()
+    return 0
+
+
 def run(args: argparse.Namespace) -> int:
+    if args.action == "round":
+        return _round_command(args)
     if args.action == "export":
         from locar_server.groundtruth_export import export_recording
 
