@@ -388,13 +388,30 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--mqtt-link-s", type=float, default=10.0, help="duration of the MQTT link measurement (0 = skip)")
     parser.add_argument("--skip-server", action="store_true", help="only the MQTT link measurement")
     parser.add_argument("--server-config", help="extra locar serve config file (e.g. [filter] overrides)")
+    parser.add_argument("--filter", action="append", default=[], metavar="KEY=VALUE",
+                        help="FilterConfig override for the servers (repeatable), e.g. display_particles=4")
     parser.add_argument("--json", help="write the results here")
     args = parser.parse_args(argv)
     report: dict[str, Any] = {"command": "python -m locar_server.loadtest " + " ".join(argv if argv is not None else sys.argv[1:])}
+    if args.filter and args.server_config:
+        parser.error("--filter and --server-config cannot be combined")
+    if args.filter:
+        lines = ["[filter]"]
+        for pair in args.filter:
+            key, sep, value = pair.partition("=")
+            if not sep:
+                parser.error(f"--filter expects KEY=VALUE, got {pair!r}")
+            lines.append(f"{key.strip()} = {value.strip()}")
+        handle = tempfile.NamedTemporaryFile("w", suffix=".toml", prefix="locar-load-filter-", delete=False)
+        handle.write("\n".join(lines) + "\n")
+        handle.close()
+        args.server_config = handle.name
     if not args.skip_server:
         report["server"] = run_server_load(teams=args.teams, phones=args.phones, duration_s=args.duration,
                                            vio_hz=args.vio_hz, range_hz=args.range_hz, seed=args.seed, workers=args.workers,
                                            instances=args.instances, extra_args=["--config", args.server_config] if args.server_config else None)
+    if args.filter:
+        os.unlink(args.server_config)
     if args.mqtt_link_s > 0:
         report["mqtt_link"] = measure_mqtt_link(args.mqtt_link_s, seed=args.seed)
     text = json.dumps(report, indent=2)
