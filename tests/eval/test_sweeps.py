@@ -16,7 +16,7 @@ def test_collab_sweep_writes_plot_and_tables(tmp_path):
     for name in ("collab-1user-3tags.toml", "collab-1user-1tags.toml"):
         shutil.copy(SCENARIOS / name, scen / name)
     code = main(["eval", "--sweep", "collab", "--scenarios", str(scen), "--report", str(tmp_path / "out"),
-                 "--duration", "20", "--set", "display_particles=8", "--set", "target_particles=64",
+                 "--duration", "20", "--methods", "locar,independent", "--set", "display_particles=8", "--set", "target_particles=64",
                  "--set", "target_particles_min=32"])
     assert code == 0
     rows = json.loads((tmp_path / "out" / "collab.json").read_text())["rows"]

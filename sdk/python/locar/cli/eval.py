@@ -11,8 +11,8 @@ from pathlib import Path
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("source", nargs="?", help="scenario file (*.toml, simulated on the fly) or recording directory")
-    parser.add_argument("--methods", default="locar,independent,vio-only,oracle",
-                        help="comma-separated methods (default: %(default)s)")
+    parser.add_argument("--methods", default=None,
+                        help="comma-separated methods (default: locar,independent,vio-only,oracle)")
     parser.add_argument("--json", metavar="FILE", help="write the stable results JSON here ('-' = stdout)")
     parser.add_argument("--report", metavar="DIR", help="write plots, results.json and summary.md here")
     parser.add_argument("--tum", metavar="DIR", help="export estimated and true per-pair relative trajectories (TUM)")
@@ -59,7 +59,9 @@ def filter_overrides(config_file: str | None, overrides: list[str]) -> dict | No
 
 def command_line(args: argparse.Namespace) -> str:
     """The ``locar eval`` command that reproduces this run (written into summary.md)."""
-    parts = ["locar eval", str(args.source), f"--methods {args.methods}"]
+    parts = ["locar eval", str(args.source)]
+    if args.methods:
+        parts.append(f"--methods {args.methods}")
     if args.seed is not None:
         parts.append(f"--seed {args.seed}")
     if args.duration is not None:
@@ -86,7 +88,7 @@ def run(args: argparse.Namespace) -> int:
         try:
             paths = run_sweeps(args.sweep, Path(args.scenarios), Path(args.report), seed=args.seed,
                                duration_s=args.duration, filter_config=config, workers=args.workers,
-                               progress=bar)
+                               progress=bar, methods=args.methods)
         finally:
             bar.close()
         print(f"sweep written to {args.report} ({len(paths)} files)")

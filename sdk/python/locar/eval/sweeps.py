@@ -26,18 +26,23 @@ log = logging.getLogger(__name__)
 
 @dataclass(frozen=True)
 class Family:
+    """A scenario family: files matching ``pattern``, the ``plotted`` methods (the paper's figure) and the
+    default ``methods`` evaluated (every method, so each row of the JSON table is a full evaluation)."""
+
     name: str
     pattern: str
-    methods: tuple[str, ...]
+    plotted: tuple[str, ...]
     title: str
+    methods: tuple[str, ...] = ("locar", "independent", "vio-only", "oracle")
 
 
 FAMILIES: dict[str, Family] = {
     "collab": Family("collab", "collab-*.toml", ("locar", "independent"),
                      "Collaborative impact: 1 mobile user + N static tags"),
-    "mobility": Family("mobility", "mobility-*.toml", ("locar", "independent", "vio-only"),
+    "mobility": Family("mobility", "mobility-*.toml", ("locar", "independent", "vio-only", "oracle"),
                        "Sensitivity to the mobility pattern"),
-    "nlos": Family("nlos", "nlos-*.toml", ("locar", "independent", "vio-only"), "Sensitivity to NLOS conditions"),
+    "nlos": Family("nlos", "nlos-*.toml", ("locar", "independent", "vio-only", "oracle"),
+                   "Sensitivity to NLOS conditions"),
 }
 
 
@@ -65,10 +70,17 @@ def _row(path: Path, result) -> dict[str, Any]:
 
 
 def run_family(family: Family, scenarios_dir: Path, out_dir: Path, *, seed=None, duration_s=None,
-               filter_config=None, workers: int = 1, progress=None) -> list[Path]:
-    """Evaluate every scenario of ``family``; write ``<family>.json``, ``<family>.md`` and a PNG plot."""
+               filter_config=None, workers: int = 1, progress=None, methods=None) -> list[Path]:
+    """Evaluate every scenario of ``family`` (``methods`` default: the family's); write ``<family>.json``,
+    ``<family>.md`` and ``<family>.png``."""
+    from dataclasses import replace as dc_replace
+
+    from locar.eval.methods import parse_methods
     from locar.eval.runner import evaluate
 
+    if methods is not None:
+        chosen = parse_methods(methods)
+        family = dc_replace(family, methods=chosen, plotted=tuple(m for m in family.plotted if m in chosen) or chosen)
     files = family_scenarios(family, scenarios_dir)
     if family.name == "collab":
         files = sorted(files, key=_static_tag_count)
@@ -100,15 +112,23 @@ def _p90(row: dict, method: str) -> float:
     return float("nan") if v is None else float(v)
 
 
+def _f(x, digits: int = 2) -> str:
+    return "-" if x is None else f"{float(x):.{digits}f}"
+
+
 def _markdown(family: Family, rows: list[dict], duration_s) -> str:
     head = ["scenario", "duration s"] + [f"{m} median m (p90)" for m in family.methods]
+    head.append("locar DPE median (p99)")
     lines = [f"# {family.title}", "", "| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for r in rows:
         cells = [r["scenario"], f"{r['duration_s']:.0f}"]
         for m in family.methods:
             cells.append(f"{_median(r, m):.2f} ({_p90(r, m):.2f})")
+        dpe = r["methods"].get("locar", {}).get("dpe", {})
+        cells.append(f"{_f(dpe.get('median'), 3)} ({_f(dpe.get('p99'), 3)})")
         lines.append("| " + " | ".join(cells) + " |")
-    cmd = f"locar eval --sweep {family.name} --report DIR" + (f" --duration {duration_s:g}" if duration_s else "")
+    cmd = (f"locar eval --sweep {family.name} --methods {','.join(family.methods)} --report DIR"
+           + (f" --duration {duration_s:g}" if duration_s else ""))
     lines += ["", f"Command: `{cmd}`", ""]
     if family.name == "collab":
         lines.append("Paper (Fig. 11): with 1 tag both near 0.9 m; with 9 tags `locar` 0.22 m, `independent` ~0.9 m.")
@@ -122,7 +142,7 @@ def _plot(family: Family, rows: list[dict], path: Path) -> None:
     fig, ax = plt.subplots(figsize=(7.0, 4.4))
     if family.name == "collab":
         x = np.array([r["static_tags"] for r in rows], dtype=float)
-        for m in family.methods:
+        for m in family.plotted:
             med = np.array([_median(r, m) for r in rows])
             p90 = np.array([_p90(r, m) for r in rows])
             ax.plot(x, med, marker="o", color=COLORS.get(m), label=f"{m} median")
@@ -130,11 +150,11 @@ def _plot(family: Family, rows: list[dict], path: Path) -> None:
         ax.set_xlabel("number of static tags")
         ax.set_xticks(x)
     else:
-        width = 0.8 / len(family.methods)
+        width = 0.8 / len(family.plotted)
         x = np.arange(len(rows))
-        for k, m in enumerate(family.methods):
+        for k, m in enumerate(family.plotted):
             med = np.array([_median(r, m) for r in rows])
-            ax.bar(x + (k - (len(family.methods) - 1) / 2) * width, med, width, color=COLORS.get(m), label=m)
+            ax.bar(x + (k - (len(family.plotted) - 1) / 2) * width, med, width, color=COLORS.get(m), label=m)
         ax.set_xticks(x)
         ax.set_xticklabels([r["scenario"] for r in rows], rotation=15)
         ax.set_xlabel("scenario")
