@@ -774,8 +774,13 @@ class GroundTruthServer:
         if self.config.broker_url:
             from locar_server.groundtruth_mqtt import GroundTruthMqttBridge
 
-            self.bridge = GroundTruthMqttBridge(self.core, asyncio.get_running_loop())
-            await asyncio.get_running_loop().run_in_executor(None, self.bridge.start)
+            bridge = GroundTruthMqttBridge(self.core, asyncio.get_running_loop())
+            try:
+                await asyncio.get_running_loop().run_in_executor(None, bridge.start)
+            except BaseException:
+                await self.stop(0.0)  # no half-started server: the caller sees the broker error only
+                raise
+            self.bridge = bridge
         log.info("ground-truth server on port %d (db %s, %d tags)", self.port, self.config.db, len(self.core.tag_map.tags))
         return self.port
 

@@ -135,3 +135,15 @@ def test_a_check_in_published_while_the_server_is_down_is_stored_when_it_returns
     rows = conn.execute("SELECT node, time_s, accepted FROM check_ins").fetchall()
     conn.close()
     assert rows == [("phone-a", 42.0, 1)]
+
+
+def test_wrong_broker_credentials_fail_the_start_cleanly(tmp_path, make_mosquitto_broker):
+    import pytest
+
+    from locar.errors import AuthError
+
+    broker = make_mosquitto_broker(users={"alpha": "alpha-token"})
+    config = GroundTruthConfig(tag_map=write_tag_map(tmp_path / "tags.json"), db=str(tmp_path / "gt.sqlite"),
+                               tokens=TOKENS, broker_url=broker.url, broker_username="alpha", broker_password="wrong")
+    with pytest.raises(AuthError):
+        GroundTruthServerThread(config).start()
