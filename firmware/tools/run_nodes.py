@@ -14,6 +14,9 @@ Command line (prints one line per node, then ``READY``, and runs until Ctrl-C / 
     ...
     READY
 
+``--measure S`` instead reads every node's pseudo-terminal for S seconds (after 2 s of discovery),
+prints the mean per-neighbour range rate and the worst error against the true distances, and exits.
+
 From Python (e.g. a pytest fixture)::
 
     import sys; sys.path.insert(0, "firmware/tools")
@@ -160,6 +163,45 @@ class NodeCluster:
         self.stop()
 
 
+def measure(cluster: NodeCluster, seconds: float, warmup_s: float = 2.0) -> dict:
+    """Reads all nodes' text reports for seconds after warmup_s; returns rate and error statistics."""
+    import math
+
+    fds = {i: os.open(p, os.O_RDWR | os.O_NOCTTY | os.O_NONBLOCK) for i, p in cluster.ptys.items()}
+    pos = dict(cluster.nodes)
+    bufs = {i: b"" for i in fds}
+    try:
+        end_warmup = time.monotonic() + warmup_s
+        end = end_warmup + seconds
+        while time.monotonic() < end:
+            for i, fd in fds.items():
+                try:
+                    chunk = os.read(fd, 65536)
+                except BlockingIOError:
+                    continue
+                if time.monotonic() >= end_warmup:
+                    bufs[i] += chunk
+            time.sleep(0.02)
+    finally:
+        for fd in fds.values():
+            os.close(fd)
+    counts: dict[tuple[int, int], int] = {}
+    worst = 0.0
+    for i, buf in bufs.items():
+        for line in buf.decode(errors="replace").split("\r\n"):
+            if not line.startswith("+RANGE:1,"):
+                continue
+            f = line[7:].split(",")
+            peer, range_m = int(f[3]), float(f[4])
+            if peer in pos:
+                counts[(i, peer)] = counts.get((i, peer), 0) + 1
+                worst = max(worst, abs(range_m - math.dist(pos[i], pos[peer])))
+    pairs = len(pos) * (len(pos) - 1)
+    rate = sum(counts.values()) / seconds / pairs if pairs else 0.0
+    return {"nodes": len(pos), "seconds": seconds, "per_neighbor_hz": rate, "pairs_with_ranges": len(counts),
+            "pairs": pairs, "max_abs_err_m": worst}
+
+
 def _parse_node(text: str) -> tuple[int, tuple[float, float, float]]:
     try:
         node_id, pos = text.split("@")
@@ -177,12 +219,17 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--seed", type=int, default=1)
     parser.add_argument("--hub-arg", action="append", default=[], help="extra locar_air_hub argument (repeat)")
     parser.add_argument("--json", action="store_true", help="print one JSON object per node")
+    parser.add_argument("--measure", type=float, default=0.0, metavar="S",
+                        help="measure per-neighbour rate and error for S seconds, print them and exit")
     args = parser.parse_args(argv)
     cluster = NodeCluster(args.nodes, build_dir=args.build_dir, flash_dir=args.flash_dir, seed=args.seed,
                           hub_args=args.hub_arg)
     stop = []
     signal.signal(signal.SIGTERM, lambda *a: stop.append(1))
     with cluster:
+        if args.measure > 0:
+            print(json.dumps(measure(cluster, args.measure)))
+            return 0
         for node_id, pos in cluster.nodes:
             if args.json:
                 print(json.dumps({"id": node_id, "pty": cluster.ptys[node_id], "pos": list(pos)}))
