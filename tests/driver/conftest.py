@@ -108,6 +108,7 @@ class FakeLocarBoard(PtyDevice):
         self.commands: list[str] = []
         self.boot_wall = time.monotonic()
         self.mute = False  # stop answering commands (a hung board)
+        self.reply_delay_s = 0.0
         self.stale_peers: set[int] = set()  # STREAMMODE 0: these peers' last range is repeated as is
         self._stale_t: dict[int, int] = {}
         self._line = bytearray()
@@ -152,6 +153,7 @@ class FakeLocarBoard(PtyDevice):
                     line = self._line.decode("ascii", errors="replace")
                     self._line.clear()
                     self.commands.append(line)
+                    time.sleep(self.reply_delay_s)  # a slow board: replies late, in order
                     if not self.mute:
                         self.execute(line)
             else:

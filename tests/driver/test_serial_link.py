@@ -84,6 +84,21 @@ def test_error_replies_and_silence_raise_command_error(fake_board, link_to):
     assert link.get_id() == 7  # a late reply of the timed-out command is not taken for this one
 
 
+def test_a_late_reply_is_not_taken_for_the_next_commands(fake_board, link_to):
+    board = fake_board(board_id=7)
+    link = link_to(board)
+    board.reply_delay_s = 0.4
+    with pytest.raises(CommandError, match="no complete reply"):
+        link.command("AT+STATUS", timeout_s=0.2)
+    assert link.get_id() == 7  # the +STATUS reply arriving first is recognised and dropped
+    assert link.late_replies == 1
+    with pytest.raises(CommandError, match="no complete reply"):
+        link.command("AT+NEIGHBORS", timeout_s=0.2)
+    with pytest.raises(CommandError, match="unknown command AT\\+BOGUS"):
+        link.command("AT+BOGUS", timeout_s=2.0)  # an unnamed ERROR is this command's own
+    assert link.late_replies == 2
+
+
 def test_settings_are_validated_before_anything_is_sent(fake_board, link_to):
     board = fake_board()
     link = link_to(board)

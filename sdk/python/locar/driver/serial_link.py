@@ -67,6 +67,25 @@ def _number(text: str):
             return text
 
 
+def _line_name(text: str) -> str | None:
+    """The command name a reply line belongs to: ``+NAME:...`` and ``ERROR NAME: ...`` say it."""
+    if text.startswith("+") and ":" in text:
+        return text[1 : text.index(":")]
+    if text.startswith("ERROR ") and ":" in text:
+        head = text[6 : text.index(":")]
+        return head if head.isalnum() and head.isupper() else None
+    return None
+
+
+def _reply_names(line: str) -> set[str] | None:
+    """Names the reply to ``line`` may carry (None: a line that is not an AT+NAME command)."""
+    head = line.strip().split(" ", 1)[0].split("=", 1)[0].rstrip("?").upper()
+    if not head.startswith("AT+") or len(head) == 3:
+        return None
+    name = head[3:]
+    return {name, "NEIGHBOR"} if name == "NEIGHBORS" else {name}
+
+
 def _check_int(name: str, value, low: int, high: int) -> int:
     if isinstance(value, bool) or not isinstance(value, int) or not low <= value <= high:
         raise LocarInputError(name, f"expected an integer in {low}..{high}, got {value!r}")
@@ -120,6 +139,7 @@ class SerialLink(PortLink):
         self._latest_host_s = 0.0
         self._last_report_ms: dict[tuple[int, bool], int] = {}
         self.repeated_reports = 0
+        self.late_replies = 0  # replies that came after their command had timed out (dropped)
 
     # -- lifecycle ---------------------------------------------------------------------------------
     def open(self, timeout_s: float = 5.0) -> None:
@@ -251,7 +271,9 @@ class SerialLink(PortLink):
                 except queue.Empty:
                     break
             self.write(f"{line}\r\n".encode("ascii"))
+            names = _reply_names(line)
             lines: list[str] = []
+            foreign = False  # collecting the late reply of an earlier, timed-out command
             while True:
                 left = deadline - time.monotonic()
                 try:
@@ -259,6 +281,14 @@ class SerialLink(PortLink):
                 except queue.Empty:
                     got = f" (got {' | '.join(lines)})" if lines else ""
                     raise CommandError(line, f"no complete reply within {timeout:g} s{got}") from None
+                name = _line_name(reply.text)
+                if name is not None and names is not None and name not in names:
+                    foreign = True  # AT has no sequence numbers: the command name tells replies apart
+                if reply.is_final and foreign:
+                    self.late_replies += 1
+                    log.debug("dropping a late reply (%s) while waiting for %r", " | ".join(lines + [reply.text]), line)
+                    lines, foreign = [], False
+                    continue
                 if reply.text == "OK":
                     return lines
                 if reply.is_error:
