@@ -74,31 +74,22 @@ def run_vio_only(recording: Recording, plan: EvalPlan, context: EvalContext) -> 
         if node in gt:
             alignment[node] = align_vio_to_world(vio[node], gt[node])
     est = np.full((len(plan), 3), np.nan)
-    world: dict[str, tuple[np.ndarray, np.ndarray]] = {}
-    for node in set(plan.display.tolist()) | set(plan.target.tolist()):
-        rows = np.flatnonzero((plan.display == node) | (plan.target == node))
-        if kinds.get(node) == "static":
-            world[node] = (plan.target_position[rows], np.full((rows.size, 3, 3), np.nan))
-        elif alignment.get(node) is not None:
-            world[node] = dead_reckon(vio[node], alignment[node], plan.t[rows])
-        else:
-            continue
-        world[node] = (rows, *world[node])  # type: ignore[assignment]
     notes = []
     for d in plan.displays:
-        if d not in world:
+        if alignment.get(d) is None:
             notes.append(f"display {d} has no VIO overlapping its ground truth: not estimated")
             continue
         rows = plan.rows_of(d)
-        d_rows, d_pos_all, d_rot_all = world[d]  # type: ignore[misc]
-        for g in sorted(set(plan.target[rows].tolist())):
-            if g not in world:
-                continue
-            sub = rows[plan.target[rows] == g]
-            g_rows, g_pos_all, _ = world[g]  # type: ignore[misc]
-            d_sel = np.searchsorted(d_rows, sub)
-            g_sel = np.searchsorted(g_rows, sub)
-            est[sub] = _camera_frame_from_rotations(d_pos_all[d_sel], d_rot_all[d_sel], g_pos_all[g_sel])
+        d_pos, d_rot = dead_reckon(vio[d], alignment[d], plan.t[rows])
+        g_pos = np.full((rows.size, 3), np.nan)
+        targets = plan.target[rows]
+        for g in sorted(set(targets.tolist())):
+            sel = targets == g
+            if kinds.get(g) == "static":
+                g_pos[sel] = plan.target_position[rows[sel]]  # known start pose; a tag never moves
+            elif alignment.get(g) is not None:
+                g_pos[sel] = dead_reckon(vio[g], alignment[g], plan.t[rows[sel]])[0]
+        est[rows] = _camera_frame_from_rotations(d_pos, d_rot, g_pos)
     displays = plan.displays
     session = recording.duration_s * max(len(displays), 1)
     return MethodRun(est, time.process_time() - started, session, tuple(notes))
