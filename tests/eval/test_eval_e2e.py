@@ -36,3 +36,8 @@ def test_locar_eval_short_reference_run_all_methods(tmp_path):
               "results.json", "summary.md"):
         assert (report / f).stat().st_size > 0, f
     assert "--set display_particles=8" in (report / "summary.md").read_text()
+    full = json.loads((report / "results.json").read_text())
+    per_display = full["methods"]["locar"]["run"]["per_display"]
+    assert set(per_display) == {"u1", "u2", "u3", "u4", "u5"}
+    assert all(v["cpu_s"] > 0 for v in per_display.values())
+    assert full["methods"]["locar"]["curves"]["error_3d_vs_distance"]["count"]

@@ -57,6 +57,21 @@ def _binned_json(b: BinnedErrors) -> dict[str, Any]:
             "mean": clean(b.mean), "p90": clean(b.p90)}
 
 
+def _jsonable(x):
+    """Method extras (per-display filter stats...) as strict JSON: numbers, strings, lists, dicts."""
+    if isinstance(x, dict):
+        return {str(k): _jsonable(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [_jsonable(v) for v in x]
+    if isinstance(x, (bool, str)) or x is None:
+        return x
+    if isinstance(x, (int, np.integer)):
+        return int(x)
+    if isinstance(x, (float, np.floating)):
+        return float(x) if np.isfinite(x) else None
+    return str(x)
+
+
 def results_json(result: EvalResult) -> dict[str, Any]:
     """The stable JSON plus per-method curves (error vs distance/time) and convergence per pair."""
     out = result.to_json()
@@ -67,6 +82,7 @@ def results_json(result: EvalResult) -> dict[str, Any]:
             "dpe_vs_distance": _binned_json(m.by_distance_dpe),
             "error_3d_vs_time": _binned_json(m.by_time_error),
         }
+        out["methods"][name]["run"] = _jsonable(res.run.extras)
         out["methods"][name]["convergence"] = [
             {"display": c.display, "target": c.target, "time_s": c.time_s} for c in m.convergence
         ]
