@@ -11,11 +11,11 @@ restarts the radios and the ranges keep coming. Skipped only when cmake or a C c
 
 from __future__ import annotations
 
-import itertools
 import math
-import os
 import shutil
 import signal
+import socket
+import struct
 import subprocess
 import tempfile
 import time
@@ -29,7 +29,8 @@ from locar.driver.base import NeighbourEvent, RangeReading, board_node_id
 from locar.driver.serial_link import SerialLink
 
 REPO = Path(__file__).resolve().parents[2]
-POSITIONS = {1: (0.0, 0.0, 0.0), 2: (3.0, 4.0, 0.0), 3: (0.5, -2.0, 1.5)}
+START_POSITIONS = {1: (0.0, 0.0, 0.0), 2: (3.0, 4.0, 0.0), 3: (0.5, -2.0, 1.5)}
+POSITIONS = dict(START_POSITIONS)  # where the nodes are now (Air.move changes it)
 DRIFT_PPM = {1: 0.0, 2: 12.0, 3: -20.0}  # crystal offsets: DS-TWR must cancel them
 FORMATS = {1: "text", 2: "json", 3: "protobuf"}  # FORMAT 2 ("binary"): the other tests
 
@@ -87,6 +88,14 @@ class Air:
         assert line.startswith("PTY "), f"node {node} did not start: {line!r}"
         self.nodes[node] = proc
 
+    def move(self, node: int, pos: tuple[float, float, float]) -> None:
+        """HUB_MOVE (firmware/ports/host/hub_proto.h): the hub moves the node in its air model."""
+        msg = struct.pack("=BBBbHHQ3dqQ64s", 11, 0, 0, 0, node, 0, 0, *pos, 0, 0, b"")
+        with socket.socket(socket.AF_UNIX, socket.SOCK_SEQPACKET) as sock:
+            sock.connect(str(self.socket))
+            sock.send(msg)
+        POSITIONS[node] = pos
+
     def kill(self, node: int) -> None:
         proc = self.nodes.pop(node)
         proc.send_signal(signal.SIGTERM)
@@ -102,6 +111,8 @@ class Air:
 
 @pytest.fixture
 def air(firmware_bin):
+    POSITIONS.clear()
+    POSITIONS.update(START_POSITIONS)
     a = Air(firmware_bin)
     yield a
     a.close()
@@ -232,3 +243,21 @@ def test_antenna_delay_calibration_moves_the_range_by_the_predicted_amount(air):
     finally:
         for link in links.values():
             link.close()
+
+
+def test_ranges_follow_a_node_moved_in_the_air(air):
+    for node in (1, 2):
+        air.start(node)
+    link = SerialLink(str(air.link_path(1)), command_timeout_s=3.0)
+    try:
+        link.open(timeout_s=5)
+        link.set_format("binary")
+        link.start_uwb()
+        _drain({1: link}, 1.0)
+        air.move(2, (6.0, 8.0, 0.0))  # 5 m -> 10 m away
+        moved_at = time.time()
+        events = _drain({1: link}, 1.5)[1]
+    finally:
+        link.close()
+    later = np.array([e.distance_m for e in events if isinstance(e, RangeReading) and e.host_time_s > moved_at + 0.3])
+    assert len(later) >= 5 and np.all(np.abs(later - 10.0) < 0.05), later
