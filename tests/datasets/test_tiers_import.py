@@ -239,7 +239,7 @@ def test_cli_import_writes_a_recording_and_report(tmp_path, capsys):
     code = main(["import", "rosbag", str(bag), "--out", str(tmp_path / "rec"), "--synthesize-vio", "poor", "--seed", "4"])
     assert code == 0
     out = capsys.readouterr().out
-    assert "turtlebot1=turtlebot1" in out and "per body" in out
+    assert "n_2 on turtlebot1" in out and "per body" in out
     report = json.loads((tmp_path / "rec" / "import_report.json").read_text())
     assert report["uwb_node_of"]["turtlebot1"] == "n_2"
     assert report["vio_model"]["jump_interval_s"] == 60.0

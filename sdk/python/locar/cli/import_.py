@@ -93,8 +93,8 @@ def run(args: argparse.Namespace) -> int:
     (args.out / "import_report.json").write_text(json.dumps(info, indent=2, default=str) + "\n")
     print(f"{rec.name}: {len(rec.nodes)} nodes, {len(rec.ranges)} ranges, {len(rec.vio)} VIO rows, "
           f"{len(rec.groundtruth)} ground-truth rows, {rec.duration_s:.1f} s -> {args.out}")
-    print(f"node map (from {info['node_map_source']}): "
-          + ", ".join(f"{n}={b}" for n, b in info["mocap_body_of"].items()))
+    print(f"node map (decided from the {info['node_map_source']}): "
+          + ", ".join(f"{info['uwb_node_of'][n]} on {b}" for n, b in info["mocap_body_of"].items()))
     print(f"mapping score {evidence['score_m']:.3f} m (name-based: {evidence['named_score_m']}), "
           f"next best {evidence['margin']:.2f}x worse; per body: "
           + ", ".join(f"{b}->{m['next_node']} {m['ratio']:.2f}x" for b, m in evidence["body_margins"].items()))
