@@ -7,7 +7,7 @@ import pytest
 from eval_synthetic import make_recording
 from locar.errors import ConfigError
 from locar.eval.progress import ProgressBar
-from locar.eval.report import PLOTS, format_table, write_report
+from locar.eval.report import PLOTS, format_table, summary_markdown, write_report
 from locar.eval.runner import evaluate, truncate
 
 STABLE_TOP = {"source", "duration_s", "nodes", "methods"}
@@ -72,9 +72,15 @@ def test_report_files_are_written(tmp_path):
     check_stable_json(js, ["vio-only"])
     assert js["methods"]["vio-only"]["curves"]["error_3d_vs_time"]["count"][0] > 0
     md = (tmp_path / "rep" / "summary.md").read_text()
-    assert "| vio-only |" in md and "2.50" in md and "0.9 m" in md
+    assert "| vio-only |" in md and "paper median" not in md  # not the paper's building
     table = format_table(result)
-    assert table.splitlines()[0].startswith("method")
+    assert table.splitlines()[0].startswith("method") and "paper" not in table.splitlines()[0]
+    from dataclasses import replace
+
+    ref = replace(result, recording=replace(rec, name="paper-3floor-5users"))
+    assert "paper median m" in format_table(ref).splitlines()[0]
+    md_ref = summary_markdown(ref)
+    assert "| vio-only |" in md_ref and "2.50 |" in md_ref and "0.9 m" in md_ref
 
 
 def test_progress_bar_only_on_a_tty():

@@ -187,28 +187,44 @@ def _fmt(x: float | None, digits: int = 2) -> str:
     return f"{x:.{digits}f}"
 
 
+# The paper's numbers are for its own building, which the reference scenario simulates; beside any other
+# source they would mislead.
+REFERENCE_SCENARIO = "paper-3floor-5users"
+
+
+def is_reference(result: EvalResult) -> bool:
+    return result.recording.name == REFERENCE_SCENARIO
+
+
 def comparison_rows(result: EvalResult) -> list[list[str]]:
-    """Table rows: method, median, mean, p90, p99 (m), DPE median, p99, samples, CPU %, paper median."""
+    """Table rows: method, median, mean, p90, p99 (m), DPE median, p99, samples, CPU %, and on the
+    reference scenario the paper's median."""
     rows = []
     for name, res in result.methods.items():
         e, d = res.metrics.error_stats, res.metrics.dpe_stats
-        paper = PAPER.get(name, {}).get("error_median_m")
-        rows.append([
+        row = [
             name, _fmt(e.median), _fmt(e.mean), _fmt(e.p90), _fmt(e.p99), _fmt(d.median, 3), _fmt(d.p99, 3),
             f"{res.metrics.samples}/{res.metrics.expected}", _fmt(100.0 * res.run.cpu_s_per_s, 2),
-            _fmt(paper) if paper is not None else "-",
-        ])
+        ]
+        if is_reference(result):
+            paper = PAPER.get(name, {}).get("error_median_m")
+            row.append(_fmt(paper) if paper is not None else "-")
+        rows.append(row)
     return rows
 
 
-HEADER = ["method", "median m", "mean m", "p90 m", "p99 m", "DPE med", "DPE p99", "samples", "CPU %/display",
-          "paper median m"]
+HEADER = ["method", "median m", "mean m", "p90 m", "p99 m", "DPE med", "DPE p99", "samples", "CPU %/display"]
+
+
+def header(result: EvalResult) -> list[str]:
+    return HEADER + (["paper median m"] if is_reference(result) else [])
 
 
 def format_table(result: EvalResult) -> str:
     """Plain-text comparison table for a terminal."""
-    rows = [HEADER] + comparison_rows(result)
-    widths = [max(len(r[i]) for r in rows) for i in range(len(HEADER))]
+    head = header(result)
+    rows = [head] + comparison_rows(result)
+    widths = [max(len(r[i]) for r in rows) for i in range(len(head))]
     lines = ["  ".join(c.ljust(w) if i == 0 else c.rjust(w) for i, (c, w) in enumerate(zip(r, widths))) for r in rows]
     lines.insert(1, "  ".join("-" * w for w in widths))
     for name, reason in result.skipped.items():
@@ -229,19 +245,26 @@ def summary_markdown(result: EvalResult, command: str | None = None) -> str:
     ]
     if command:
         lines += [f"Command: `{command}`", ""]
-    lines += ["| " + " | ".join(HEADER) + " |", "|" + "---|" * len(HEADER)]
+    head = header(result)
+    lines += ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for row in comparison_rows(result):
         lines.append("| " + " | ".join(row) + " |")
     lines.append("")
     for name, reason in result.skipped.items():
         lines.append(f"- `{name}` skipped: {reason}.")
+    lines.append("")
+    if is_reference(result):
+        lines += [
+            "Paper (reference building, 5 users, 3 floors, 15 min): `locar` median 0.9 m, `vio-only` 2.5 m,"
+            " `oracle` 0.8 m; `locar` DPE median 0.1, p99 0.5.",
+            "Project targets (design.md 9): "
+            + "; ".join(f"`{k}` {v}" for k, v in TARGETS.items())
+            + ". They are defined on the full 15-minute run; shorter runs are indicative only.",
+        ]
+    else:
+        lines.append(f"The paper's numbers and the project targets refer to its reference building (the "
+                     f"`{REFERENCE_SCENARIO}` scenario); see docs/evaluation.md for every scenario.")
     lines += [
-        "",
-        "Paper (reference building, 5 users, 3 floors): `locar` median 0.9 m, `vio-only` 2.5 m, `oracle` 0.8 m;"
-        " `locar` DPE median 0.1, p99 0.5.",
-        "Project targets (design.md 9): "
-        + "; ".join(f"`{k}` {v}" for k, v in TARGETS.items())
-        + ". The targets are defined on the full 15-minute reference scenario; shorter runs are indicative only.",
         "",
         "Convergence (first time the error stays under 1 m, median over pairs; fraction of pairs converged):",
         "",
