@@ -58,6 +58,9 @@ class ServerConfig:
         dropped (and counted), so a slow reader never blocks the others.
     team_queue_items: bounded inbound queue per team; a full queue back-pressures the senders.
     max_pending_events: hard cap of events waiting for the team watermark.
+    max_phones_per_team / max_teams / max_remote_sources: caps on what clients can make the server hold
+        (joins beyond them: RESOURCE_EXHAUSTED; unknown MQTT nodes beyond the cap are ignored, counted).
+    team_idle_s: a team without sessions for this long is dropped from memory (its stats too).
     filter_workers: threads running filter updates (the event loop only does I/O and bookkeeping).
     seed: base seed; each phone's filter gets ``phone_seed(seed, team, node)``.
     method: "locar" (collaborative RBPF) or "independent".
@@ -95,6 +98,10 @@ class ServerConfig:
     team_queue_items: int = 1024
     max_pending_events: int = 100_000
     max_catchup_ticks: int = 50
+    max_phones_per_team: int = 64
+    max_teams: int = 1000
+    max_remote_sources: int = 256
+    team_idle_s: float = 60.0
     filter_workers: int = 2
     seed: int = 0
     method: str = "locar"
@@ -121,7 +128,7 @@ class ServerConfig:
     def __post_init__(self) -> None:
         positive = ("estimate_rate_hz", "min_estimate_rate_hz", "max_estimate_rate_hz", "stall_timeout_s",
                     "max_clock_skew_s", "mqtt_vio_rate_hz", "keepalive_time_s", "keepalive_timeout_s",
-                    "max_connection_idle_s")
+                    "max_connection_idle_s", "team_idle_s")
         for name in positive:
             value = getattr(self, name)
             if not isinstance(value, (int, float)) or not math.isfinite(value) or value <= 0:
@@ -130,7 +137,8 @@ class ServerConfig:
             value = getattr(self, name)
             if not isinstance(value, (int, float)) or not math.isfinite(value) or value < 0:
                 raise ConfigError(name, f"must be >= 0, got {value!r}")
-        for name in ("outbox_batches", "team_queue_items", "max_pending_events", "filter_workers", "max_catchup_ticks"):
+        for name in ("outbox_batches", "team_queue_items", "max_pending_events", "filter_workers", "max_catchup_ticks",
+                     "max_phones_per_team", "max_teams", "max_remote_sources"):
             value = getattr(self, name)
             if not isinstance(value, int) or value < 1:
                 raise ConfigError(name, f"must be an integer >= 1, got {value!r}")

@@ -148,6 +148,7 @@ class TeamRuntime:
             max_catchup_ticks=config.max_catchup_ticks,
             peer_vio_rate_hz=config.peer_vio_rate_hz,
             max_lag_s=config.max_lag_s,
+            max_remote_sources=config.max_remote_sources,
         )
         self.sessions: dict[str, PhoneSession] = {}
         self.counters: dict[str, NodeCounters] = {}
@@ -157,6 +158,7 @@ class TeamRuntime:
         self.remote_events = 0
         self._mqtt_last_vio: dict[str, float] = {}
         self._last_back_pressure = -math.inf
+        self.last_activity = time.monotonic()
         self._sequence = itertools.count(1)
         self.started_wall = time.time()
         self.worker = asyncio.get_running_loop().create_task(self._work(), name=f"locar-team-{team}")
@@ -188,6 +190,14 @@ class TeamRuntime:
                 item = await asyncio.wait_for(self.queue.get(), timeout=0.1)
             except TimeoutError:
                 item = None
+                if not self.sessions and self.queue.empty() and time.monotonic() - self.last_activity > self.server.config.team_idle_s:
+                    # Nobody left for a while: forget the team (no await between check and removal).
+                    if self.server.teams.get(self.team) is self:
+                        del self.server.teams[self.team]
+                    log.info("team %s idle for %.0f s: dropped", self.team, self.server.config.team_idle_s)
+                    return
+            else:
+                self.last_activity = time.monotonic()
             items = [] if item is None else [item]
             while len(items) < self.server.config.team_queue_items:
                 try:
@@ -206,6 +216,10 @@ class TeamRuntime:
                 elif kind == "leave":
                     (session,) = args
                     state.remove_phone(session.node)
+                    self._prune_counters()
+                elif kind == "static":
+                    (node,) = args
+                    state.declare_static(node)
             if not state.pending:
                 continue
             shed_before = state.stats.shed
@@ -223,6 +237,13 @@ class TeamRuntime:
                 continue
             for batch in ticks:
                 self._deliver(batch)
+
+    def _prune_counters(self) -> None:
+        """Keep the stats of at most 4 x max_phones_per_team nodes (disconnected ones go first)."""
+        limit = 4 * self.server.config.max_phones_per_team
+        for node in [n for n in self.counters if n not in self.sessions][: max(0, len(self.counters) - limit)]:
+            del self.counters[node]
+            self.latest_batch.pop(node, None)
 
     def _notify_back_pressure(self, shed_total: int) -> None:
         """Tell the team's phones the server is shedding ranges (at most every NOTICE_INTERVAL_S x 5)."""
@@ -385,6 +406,11 @@ class LocalizationServicer(svc_grpc.LocalizationServiceServicer):
             await context.abort(grpc.StatusCode.INVALID_ARGUMENT, str(err))
         if self.server.closing:
             await context.abort(grpc.StatusCode.UNAVAILABLE, "server is shutting down")
+        if team not in self.server.teams and len(self.server.teams) >= self.server.config.max_teams:
+            await context.abort(grpc.StatusCode.RESOURCE_EXHAUSTED, f"join.team_id: this server already hosts {len(self.server.teams)} teams (max_teams)")
+        existing = self.server.teams.get(team)
+        if existing is not None and len(existing.sessions) >= self.server.config.max_phones_per_team and join.node_id not in existing.sessions:
+            await context.abort(grpc.StatusCode.RESOURCE_EXHAUSTED, f"join.team_id: team {team!r} already has {len(existing.sessions)} phones connected (max_phones_per_team)")
         runtime = self.server.team(team)
         if join.node_id in runtime.sessions:
             await context.abort(grpc.StatusCode.ALREADY_EXISTS, f"join.node_id: {join.node_id!r} already has an open session in team {team!r}")
@@ -456,7 +482,8 @@ class LocalizationServicer(svc_grpc.LocalizationServiceServicer):
                 elif case == "range":
                     event = self._accept_range(session, runtime, request.range)
                 elif case == "announcement":
-                    self._accept_announcement(session, request.announcement)
+                    if self._accept_announcement(session, request.announcement):
+                        await runtime.queue.put(("static", request.announcement.node_id))
                     continue
                 elif case == "leave":
                     break
@@ -545,15 +572,23 @@ class LocalizationServicer(svc_grpc.LocalizationServiceServicer):
         session.counters.last_time_s = max(session.counters.last_time_s, msg.time_s)
         return convert.range_event(msg)
 
-    def _accept_announcement(self, session: PhoneSession, msg: types_pb2.NodeAnnouncement) -> None:
+    def _accept_announcement(self, session: PhoneSession, msg: types_pb2.NodeAnnouncement) -> bool:
+        """True when ``msg`` declares a new static tag (the team's filters must learn it)."""
         try:
             check_node_id(msg.node_id, "announcement.node_id")
         except LocarInputError as err:
             self._drop(session, err)
-            return
-        if msg.kind == types_pb2.NODE_KIND_STATIC:
-            # A static tag the phone's board ranges to: the phone may report its ranges.
-            session.speaks_for.add(msg.node_id)
+            return False
+        if msg.kind != types_pb2.NODE_KIND_STATIC or msg.node_id == session.node:
+            return False
+        if msg.node_id in session.speaks_for:
+            return False
+        if len(session.speaks_for) > self.server.config.max_phones_per_team:
+            self._drop(session, LocarInputError("announcement.node_id", f"too many static tags in one session (max {self.server.config.max_phones_per_team})"))
+            return False
+        # A static tag the phone's board ranges to: the phone may report its ranges.
+        session.speaks_for.add(msg.node_id)
+        return True
 
 
 class MqttBridge:

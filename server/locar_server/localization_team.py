@@ -91,6 +91,7 @@ class Source:
     events: int = 0
     late: int = 0
     shed: int = 0
+    remote_refused: int = 0
 
 
 @dataclass
@@ -195,12 +196,22 @@ def add_event(localizer: Any, display: str, event: Event) -> bool:
         return False
 
 
+def _declare_static(phone: PhoneFilter, node: str) -> None:
+    if node == phone.node:
+        return
+    try:
+        phone.localizer.add_static_peer(node)
+    except LocarInputError as err:  # e.g. the node already sent VIO: it is mobile, not a tag
+        log.debug("filter of %s refused static peer %s: %s", phone.node, node, err)
+
+
 @dataclass
 class ReleaseStats:
     released: int = 0
     late: int = 0
     forced: int = 0
     shed: int = 0
+    remote_refused: int = 0
 
 
 class TeamState:
@@ -219,6 +230,7 @@ class TeamState:
         max_catchup_ticks: int = 50,
         peer_vio_rate_hz: float = 0.0,
         max_lag_s: float = 0.0,
+        max_remote_sources: int = 256,
         clock: Callable[[], float] = time.monotonic,
     ) -> None:
         self.team = team
@@ -229,7 +241,9 @@ class TeamState:
         self.max_catchup_ticks = max_catchup_ticks
         self.peer_vio_rate_hz = peer_vio_rate_hz
         self.max_lag_s = max_lag_s
+        self.max_remote_sources = max_remote_sources
         self.clock = clock
+        self.static_nodes: set[str] = set()
         self.sources: dict[str, Source] = {}
         self.phones: dict[str, PhoneFilter] = {}
         self._pending: list[tuple[float, str, int, Event, float]] = []
@@ -244,12 +258,22 @@ class TeamState:
         phone = PhoneFilter(node, self.make_localizer(node), rate_hz, max_catchup_ticks=self.max_catchup_ticks,
                             peer_vio_rate_hz=self.peer_vio_rate_hz)
         self.phones[node] = phone
+        for static in sorted(self.static_nodes):
+            _declare_static(phone, static)
         source = self.sources.get(node)
         if source is None or not source.local:
             self.sources[node] = Source(node, local=True, last_wall=self.clock())
         else:
             source.last_wall = self.clock()
         return phone
+
+    def declare_static(self, node: str) -> None:
+        """``node`` is a static UWB tag (no VIO) that a phone ranges to: every filter may track it."""
+        if node in self.static_nodes:
+            return
+        self.static_nodes.add(node)
+        for phone in self.phones.values():
+            _declare_static(phone, node)
 
     def remove_phone(self, node: str) -> None:
         self.phones.pop(node, None)
@@ -273,6 +297,10 @@ class TeamState:
         """
         source = self.sources.get(source_node)
         if source is None:
+            if not local and sum(1 for s in self.sources.values() if not s.local) >= self.max_remote_sources:
+                # Node ids on a broker are cheap to invent; their bookkeeping here must stay bounded.
+                self.stats.remote_refused += 1
+                return False
             source = self.sources[source_node] = Source(source_node, local=local)
         source.last_wall = self.clock()
         source.sequence += 1

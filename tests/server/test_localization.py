@@ -324,3 +324,56 @@ def test_tls_with_bearer_token(tmp_path):
             assert code == grpc.StatusCode.UNAVAILABLE
 
     run(main())
+
+
+def test_static_tags_announced_by_a_phone_become_targets():
+    async def main():
+        async with serving(outbox_batches=1000) as (_server, port):
+            alice = PhoneClient(f"127.0.0.1:{port}", "team-a", "alice", "token-a")
+            await alice.join()
+            await alice.send(svc_pb2.SessionRequest(announcement=types_pb2.NodeAnnouncement(node_id="tag1", kind=types_pb2.NODE_KIND_STATIC)))
+            tag = (3.0, 1.0, -1.0)
+            for k in range(6 * 60):
+                t = 100.0 + k / 60
+                p = (2.0 * math.cos(0.8 * (t - 100)), 1.3, 2.0 * math.sin(0.8 * (t - 100)))
+                await alice.send(svc_pb2.SessionRequest(vio=types_pb2.VioSample(
+                    node_id="alice", time_s=t, position_m=types_pb2.Vec3(x=p[0], y=p[1], z=p[2]),
+                    orientation=types_pb2.Quaternion(w=1.0))))
+                if k % 6 == 0:
+                    d = math.dist(p, tag)
+                    await alice.send(svc_pb2.SessionRequest(range=types_pb2.RangeSample(
+                        initiator_id="alice", responder_id="tag1", time_s=t, distance_m=d)))
+            loop = asyncio.get_running_loop()
+            deadline = loop.time() + 20
+            while not (alice.batches and alice.batches[-1].time_s >= 105.0):
+                assert loop.time() < deadline
+                await asyncio.sleep(0.02)
+            assert [e.target_id for e in alice.batches[-1].estimates] == ["tag1"]
+            await alice.close()
+
+    run(main())
+
+
+def test_caps_on_phones_per_team_and_idle_teams_are_dropped():
+    async def main():
+        async with serving(max_phones_per_team=2, team_idle_s=0.3) as (server, port):
+            a = PhoneClient(f"127.0.0.1:{port}", "team-a", "alice", "token-a")
+            b = PhoneClient(f"127.0.0.1:{port}", "team-a", "bob", "token-a")
+            await a.join()
+            await b.join()
+            code, details = await session_error(port, "token-a", [join(node="carol")])
+            assert code == grpc.StatusCode.RESOURCE_EXHAUSTED and "max_phones_per_team" in details
+            assert not a.call.done() and not b.call.done()
+            await a.close()
+            await b.close()
+            loop = asyncio.get_running_loop()
+            deadline = loop.time() + 10
+            while "team-a" in server.teams:
+                assert loop.time() < deadline, "an idle team was never dropped"
+                await asyncio.sleep(0.05)
+            # The team comes back on the next join.
+            c = PhoneClient(f"127.0.0.1:{port}", "team-a", "carol", "token-a")
+            assert (await c.join()).joined.node_id == "carol"
+            await c.close()
+
+    run(main())

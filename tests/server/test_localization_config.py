@@ -89,6 +89,9 @@ class RecordingLocalizer:
         self.calls.append(("range", initiator, responder, t))
         return True
 
+    def add_static_peer(self, node):
+        self.calls.append(("static", node))
+
     def flush(self, until_t=None):
         self.calls.append(("flush", until_t))
 
@@ -139,3 +142,12 @@ def test_ranges_that_waited_too_long_are_shed_but_vio_is_kept():
     events, _ = team.release()
     assert [(type(e).__name__, e.t) for e in events] == [("VioEvent", 1.0), ("RangeEvent", 1.1), ("VioEvent", 2.0)]
     assert team.stats.shed == 1 and team.sources["a"].shed == 1
+
+
+def test_remote_sources_are_capped():
+    team = TeamState("t", make_localizer=RecordingLocalizer, max_remote_sources=1, clock=FakeClock())
+    team.add_phone("a", 10.0)
+    assert team.push("r1", vio("r1", 1.0), local=False)
+    assert not team.push("r2", vio("r2", 1.0), local=False)
+    assert team.stats.remote_refused == 1 and "r2" not in team.sources
+    assert team.push("r1", vio("r1", 1.1), local=False)
