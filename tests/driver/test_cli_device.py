@@ -2,6 +2,8 @@
 
 import json
 
+import pytest
+
 from locar.cli.main import main
 from locar.io.recording import read_recording
 
@@ -63,3 +65,18 @@ def test_serial_link_can_be_closed_and_opened_again(fake_board):
         assert link.get_id() == 3
         link.close()
         assert not link.connected
+
+
+def test_monitor_rate_uses_the_board_clock_and_survives_a_reboot():
+    from locar.driver.base import RangeReading
+    from locar.driver.monitor import RangeMonitor
+
+    monitor = RangeMonitor()
+    for k in range(11):  # a backlog: 10 Hz on the board, all read at one host instant
+        monitor.add(RangeReading(100.0, "a", "b", 2.0 + 0.01 * k, board_time_s=5.0 + 0.1 * k, rssi_dbm=-60.0))
+    (row,) = monitor.rows()
+    assert row["rate_hz"] == pytest.approx(10.0) and row["count"] == 11 and row["last_m"] == pytest.approx(2.1)
+    for k in range(3):  # after a reboot the board clock restarts: the rate restarts with it
+        monitor.add(RangeReading(101.0 + k, "a", "b", 2.0, board_time_s=0.5 * k))
+    assert monitor.rows()[0]["rate_hz"] == pytest.approx(2.0)
+    assert "a" in monitor.format_table() and "-60" in monitor.format_table()

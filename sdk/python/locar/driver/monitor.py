@@ -22,7 +22,8 @@ class _Pair:
 
 class RangeMonitor:
     """Feed readings with :meth:`add`; :meth:`rows` gives one row per (initiator, responder) pair:
-    count, last range, median and standard deviation of the last 50, rate over them (Hz), RSSI."""
+    count, last range, median and standard deviation of the last 50, rate over them (Hz, on the
+    board's clock when readings carry it), RSSI."""
 
     def __init__(self) -> None:
         self._pairs: dict[tuple[str, str], _Pair] = defaultdict(_Pair)
@@ -33,7 +34,12 @@ class RangeMonitor:
         p.count += 1
         p.last_m, p.last_t = reading.distance_m, reading.host_time_s
         p.recent.append(reading.distance_m)
-        p.times.append(reading.host_time_s)
+        # the rate comes from the board's own clock when it has one: readings read from a backlog
+        # right after connecting all arrive at once and carry host times close together
+        stamp = reading.board_time_s if reading.board_time_s is not None else reading.host_time_s
+        if p.times and stamp < p.times[-1]:
+            p.times.clear()  # the board rebooted: its clock restarted
+        p.times.append(stamp)
         if reading.rssi_dbm is not None:
             p.rssi = reading.rssi_dbm
         self.total += 1
