@@ -256,22 +256,28 @@ class Building:
     # ------------------------------------------------------------------ placement helpers
     def beacon_positions(self, count: int, height_m: float, floors: int | None = None) -> np.ndarray:
         """``count`` beacon positions spread over the floors (round robin) and, per floor, far apart:
-        greedy k-centre over room centres and corridor points, starting at the candidate farthest from
-        the floor's centre (so three beacons make a wide triangle, not a line), mirrored in x on odd
-        floors so that the floors' beacons are not stacked. Deterministic from the plan. (count, 3)."""
+        greedy k-centre over the centres of the rooms on the corridor (corridor points too if there are
+        not enough), starting at the candidate farthest from the floor's centre (three beacons make a
+        wide triangle across both sides of the corridor), mirrored through the centre on odd floors so
+        that the floors' beacons are not stacked. Deterministic from the plan. (count, 3)."""
         floors = self.floors if floors is None else floors
         out = []
         per_floor = [count // floors + (1 if f < count % floors else 0) for f in range(floors)]
         for f, n in enumerate(per_floor):
             if n == 0:
                 continue
-            cands = [[0.5 * (r.x0 + r.x1), 0.5 * (r.z0 + r.z1)] for r in self.regions if r.floor == f and r.kind == "room"]
-            for c in (r for r in self.regions if r.floor == f and r.kind == "corridor"):
-                cz = 0.5 * (c.z0 + c.z1)
-                cands += [[x, cz] for x in np.linspace(c.x0 + 2.0, c.x1 - 2.0, 5)]
+            corridors = [r for r in self.regions if r.floor == f and r.kind == "corridor"]
+            # rooms opening on the corridor: beacons there see the corridor (and through it much of the
+            # floor); back rooms would leave most of the floor behind two walls
+            cands = [[0.5 * (r.x0 + r.x1), 0.5 * (r.z0 + r.z1)] for r in self.regions if r.floor == f and r.kind == "room"
+                     and any(abs(r.z1 - c.z0) < _EPS or abs(r.z0 - c.z1) < _EPS for c in corridors)]
+            if len(cands) < n:
+                for c in corridors:
+                    cz = 0.5 * (c.z0 + c.z1)
+                    cands += [[x, cz] for x in np.linspace(c.x0 + 2.0, c.x1 - 2.0, 5)]
             pts = np.asarray(cands, dtype=float)
             if f % 2 == 1:
-                pts[:, 0] = self.width - pts[:, 0]
+                pts = np.array([self.width, self.depth]) - pts  # point-mirrored plan: candidates stay valid
             centre = np.array([0.5 * self.width, 0.5 * self.depth])
             chosen = [int(np.argmax(np.linalg.norm(pts - centre, axis=1)))]
             while len(chosen) < min(n, len(pts)):
