@@ -208,3 +208,21 @@ def test_a_second_program_on_the_same_port_is_refused(fake_board, link_to):
     second = SerialLink(str(board.link), reconnect_interval_s=0.05)
     with pytest.raises(DeviceNotFoundError, match="exclusively lock"):
         second.open(timeout_s=0.3)
+
+
+def test_a_backlog_read_on_connecting_maps_to_the_measurement_times(fake_board):
+    board = fake_board(board_id=7, peers={3: 2.0})
+    board.ranging = True  # ranging before any host reads: the reports wait in the pty
+    time.sleep(1.0)
+    link = SerialLink(str(board.link), command_timeout_s=1.0, probe=False)
+    link.open(timeout_s=2)
+    try:
+        ranges = _ranges(_collect(link, 0.3))
+    finally:
+        link.close()
+    backlog = [r for r in ranges if r.board_time_s < 0.9]
+    assert len(backlog) >= 10
+    offsets = [r.host_time_s - r.board_time_s for r in backlog]
+    # one offset for all of them (they arrived at once but were measured 50 ms apart)
+    assert max(offsets) - min(offsets) < 0.02
+    assert backlog[-1].host_time_s - backlog[0].host_time_s > 0.5

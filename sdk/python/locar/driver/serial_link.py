@@ -162,7 +162,9 @@ class SerialLink(PortLink):
         self.decoder.reset()
 
     def _on_bytes(self, data: bytes) -> None:
-        for item in self.decoder.feed(data):
+        items = list(self.decoder.feed(data))
+        self._presync_clock(items)
+        for item in items:
             if isinstance(item, RangeReport):
                 self._on_range(item)
             elif isinstance(item, ReplyLine):
@@ -213,6 +215,23 @@ class SerialLink(PortLink):
                 rssi_dbm=None if report.rssi_dbm == RSSI_UNKNOWN else float(report.rssi_dbm),
             )
         )
+
+    def _presync_clock(self, items: list) -> None:
+        """Give the clock the newest board time of this chunk before mapping any of it.
+
+        A chunk holding many ranges is usually a backlog the board wrote while nobody read the port;
+        every one of them arrived now, so the newest gives the tightest offset bound (latency >= 0)
+        and the older ones map to their true measurement times instead of all to "now"."""
+        newest = None
+        for item in items:
+            if isinstance(item, BootReport):
+                break  # a reboot inside the chunk: the normal path handles the clock restart
+            if isinstance(item, RangeReport):
+                newest = item.t_ms / 1000.0 if newest is None else max(newest, item.t_ms / 1000.0)
+        if newest is not None and (self._latest_board_s is None or newest >= self._latest_board_s):
+            now = self._clock()
+            self.board_clock.observe(newest, now)
+            self._latest_board_s, self._latest_host_s = newest, now
 
     def _restart_clock(self) -> None:
         self.board_clock.reset()
