@@ -95,7 +95,7 @@ class ServerConfig:
     peer_vio_rate_hz: float = 10.0
     max_lag_s: float = 2.0
     outbox_batches: int = 8
-    team_queue_items: int = 1024
+    team_queue_items: int = 256
     max_pending_events: int = 100_000
     max_catchup_ticks: int = 50
     max_phones_per_team: int = 64
@@ -116,7 +116,7 @@ class ServerConfig:
     mqtt_publish_estimates: bool = True
     remote_hold_s: float = 0.15
     max_message_bytes: int = 64 * 1024
-    receive_window_bytes: int = 16 * 1024
+    receive_window_bytes: int = 8 * 1024
     keepalive_time_s: float = 20.0
     keepalive_timeout_s: float = 10.0
     max_connection_idle_s: float = 600.0

@@ -180,6 +180,14 @@ def test_huge_message_is_resource_exhausted():
             huge = svc_pb2.SessionRequest(announcement=types_pb2.NodeAnnouncement(node_id="tag", display_name="x" * 100_000))
             code, details = await session_error(port, "token-a", [join(), huge])
             assert code == grpc.StatusCode.RESOURCE_EXHAUSTED, details
+            # Just under the limit (and above the 8 KiB receive window) is fine.
+            big = PhoneClient(f"127.0.0.1:{port}", "team-a", "big", "token-a")
+            await big.join()
+            await big.send(svc_pb2.SessionRequest(announcement=types_pb2.NodeAnnouncement(node_id="tag", display_name="y" * 15_000)))
+            await big.send(vio("big", pair.clients[0].latest_time() + 0.1))
+            await asyncio.sleep(0.3)
+            assert not big.call.done()
+            await big.close()
             await pair.progress()
             await pair.stop()
 
