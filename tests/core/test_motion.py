@@ -5,6 +5,7 @@ import pytest
 
 from locar.core.frames import quaternion_to_matrix, rot_y, wrap_angle, yaw_of_quaternion
 from locar.core.motion import NodeTrack, motion_noise, move_target_particles
+from locar.core.noise import kernel_seed, normal_table
 
 
 def _quat_yaw(yaw):
@@ -18,8 +19,8 @@ def _track():
 def test_displacement_is_rotated_by_each_particles_theta():
     parts = np.zeros((1, 3, 5), dtype=np.float32)
     parts[0, :, 3] = [0.0, math.pi / 2, math.pi]
-    noise = np.zeros((1, 3, 5), dtype=np.float32)
-    move_target_particles(parts, np.array([1.0, 0.5, 0.0]), 0.0, 0.0, 0.0, 0.0, noise)
+    table = normal_table(np.random.default_rng(0))
+    move_target_particles(parts, np.array([1.0, 0.5, 0.0]), 0.0, 0.0, 0.0, 0.0, table, np.uint64(7))
     # x += dx cos + dz sin; z += dz cos - dx sin  (rotation about +y, y up)
     np.testing.assert_allclose(parts[0, :, :3], [[1, 0.5, 0], [0, 0.5, -1], [-1, 0.5, 0]], atol=1e-6)
     np.testing.assert_allclose(rot_y(math.pi / 2) @ [1.0, 0.5, 0.0], parts[0, 1, :3], atol=1e-6)
@@ -29,8 +30,7 @@ def test_noise_is_applied_and_theta_stays_wrapped_and_bias_non_negative():
     rng = np.random.default_rng(0)
     parts = np.zeros((2, 5000, 5), dtype=np.float32)
     parts[..., 3] = math.pi - 0.01
-    noise = rng.standard_normal(parts.shape, dtype=np.float32)
-    move_target_particles(parts, np.zeros(3), 0.1, 0.02, 0.05, 0.02, noise)
+    move_target_particles(parts, np.zeros(3), 0.1, 0.02, 0.05, 0.02, normal_table(rng), kernel_seed(rng))
     assert parts[..., 0].std() == pytest.approx(0.1, rel=0.05)
     assert parts[..., 1].std() == pytest.approx(0.02, rel=0.05)
     assert np.all(parts[..., 3] <= math.pi) and np.all(parts[..., 3] > -math.pi)

@@ -13,6 +13,7 @@ from locar.core.resampling import (
     roughen_rows,
     uniforms_needed,
 )
+from locar.core.noise import kernel_seed, normal_table
 from locar.errors import ConfigError
 
 
@@ -79,8 +80,8 @@ def test_resample_rows_only_touches_listed_rows_and_can_change_size():
 def test_roughening_jitters_a_collapsed_set_a_little():
     parts = np.zeros((1, 200, 5), dtype=np.float32)
     parts[0, :, 3] = 1.0
-    noise = np.random.default_rng(6).standard_normal((1, 200, 5)).astype(np.float32)
-    roughen_rows(parts, np.array([0], dtype=np.int64), 0.2, 0.01, 0.002, 0.001, False, noise)
+    rng = np.random.default_rng(6)
+    roughen_rows(parts, np.array([0], dtype=np.int64), 0.2, 0.01, 0.002, 0.001, False, normal_table(rng), kernel_seed(rng))
     assert 0.005 < parts[0, :, 0].std() < 0.02
     assert 0.001 < parts[0, :, 3].std() < 0.004
     assert np.all(parts[0, :, 4] == 0.0)

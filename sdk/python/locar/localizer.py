@@ -67,7 +67,8 @@ def _check_vector(field: str, value: Any, length: int) -> np.ndarray:
         raise LocarInputError(field, f"expected {length} numbers, got {value!r}") from None
     if arr.shape != (length,):
         raise LocarInputError(field, f"expected shape ({length},), got {arr.shape}")
-    if not np.all(np.isfinite(arr)):
+    # One reduction: the sum is finite iff every element is (finite values near 1e308 are rejected too).
+    if not math.isfinite(float(arr.sum())):
         raise LocarInputError(field, f"values must be finite, got {arr.tolist()}")
     return arr
 
@@ -248,13 +249,12 @@ class RelativeLocalizer:
     def _process_vio(self, node: str, t: float, p: np.ndarray, q: np.ndarray, tracking: bool, relocalized: bool) -> None:
         track = self._track(node)
         track.add(t, p, q, tracking, relocalized)
-        if node == self.self_id and track.started and tracking:
-            self._update_baseline(track)
 
-    def _update_baseline(self, track: NodeTrack) -> None:
-        # The display particles' mean position is the travelled displacement (internal frame) plus the
-        # pending part; its horizontal norm is invariant to the VIO frame's yaw and origin.
-        pos = self.filter.display_pos.mean(axis=0) + track.peek(track.t_last)
+    def _update_baseline(self) -> None:
+        # How far (horizontally) the display travelled from where it started, from its anchored VIO
+        # displacements (resets excluded); invariant to the VIO frame's yaw and origin. Updated at range
+        # time: bearing is only observable at the places where ranges were taken.
+        pos = self.filter.display_cumulative
         self._display_baseline = max(self._display_baseline, math.hypot(pos[0], pos[2]))
 
     def _process_range(self, peer: str, t: float, distance: float) -> None:
@@ -269,6 +269,7 @@ class RelativeLocalizer:
             disp = display_track.take(t)
             self.filter.move_display(disp)
             display_path = disp.path_m
+            self._update_baseline()
         target_disp = None if static else target_track.take(t)
         self.filter.update(peer, t, distance, target_disp, display_path)
 

@@ -21,6 +21,7 @@ from locar.errors import LocarError
 
 # name -> (module, one-line help). Keep alphabetical.
 COMMANDS: dict[str, tuple[str, str]] = {
+    "bench": ("locar.cli.bench", "compute cost (CPU, memory) of one display's filter at the reference rates"),
     "calibrate": ("locar.cli.calibrate", "estimate per-node antenna-delay (range bias) corrections"),
     "convert": ("locar.cli.convert", "convert a recording directory to a .pblog log or back"),
     "dashboard": ("locar.cli.dashboard", "serve the live field dashboard of one team (fed from MQTT)"),

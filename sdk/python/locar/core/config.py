@@ -56,7 +56,8 @@ class FilterConfig:
     Recovery (augmented MCL): recovery_alpha_slow/fast averages of the predictive density; when
         w_fast / w_slow drops below recovery_ratio, a fraction up to recovery_max_fraction of every set is
         replaced by particles from the current range shell.
-    Window re-seeding (locar.core.reseed): every reseed_interval ranges of a target (0 disables), score
+    Window re-seeding (locar.core.reseed): every reseed_interval ranges of a target (0 disables) and at
+        most once per reseed_period_s, score
         hypotheses on the ranges of the last reseed_window_s (at least reseed_min_ranges, an even subsample
         of at most reseed_max_ranges); when the best
         beats the filter's estimate by reseed_margin_nats, replace reseed_fraction of every set by particles
@@ -117,6 +118,7 @@ class FilterConfig:
     recovery_ratio: float = 0.3
 
     reseed_interval: int = 8
+    reseed_period_s: float = 8.0
     reseed_min_ranges: int = 12
     reseed_max_ranges: int = 48
     reseed_window_s: float = 90.0
@@ -176,7 +178,7 @@ class FilterConfig:
             "vio_yaw_sigma_per_sqrt_m", "vio_reset_min_jump_m", "tracking_loss_speed_mps",
             "extrapolation_max_s", "roughening", "roughening_min_m", "roughening_min_rad",
             "height_prior_weight", "min_display_baseline_m", "range_bias_sigma_per_sqrt_s",
-            "reorder_window_s", "reseed_margin_nats", "reseed_ambiguity_nats", "floor_constraint_penalty",
+            "reorder_window_s", "reseed_period_s", "reseed_margin_nats", "reseed_ambiguity_nats", "floor_constraint_penalty",
         )
         for name in non_negative:
             if getattr(self, name) < 0.0:

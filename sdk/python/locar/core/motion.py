@@ -15,42 +15,51 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
-from locar.core.frames import quaternion_to_matrix, rot_y, wrap_angle, yaw_of_matrix
+from locar.core.noise import xorshift_step
+
+from locar.core.frames import quaternion_to_matrix, rot_y, wrap_angle
 
 # Particle layout of a target set, shape (M, K, STATE_DIM) float32.
 X, Y, Z, THETA, BIAS = 0, 1, 2, 3, 4
 STATE_DIM = 5
 
 
-@njit(cache=True, fastmath=False)
-def move_target_particles(parts, d, sigma_pos, sigma_vertical, sigma_theta, sigma_bias, noise):
+@njit(cache=True)
+def move_target_particles(parts, d, sigma_pos, sigma_vertical, sigma_theta, sigma_bias, table, seed):
     """Apply one accumulated VIO displacement to every particle of a target (in place).
 
     parts: (M, K, 5) float32 (x, y, z, theta, bias), internal frame, m, rad.
     d: (3,) float64, the target's displacement (dx, dy, dz) in its anchored VIO frame, m.
     sigma_pos / sigma_vertical / sigma_theta / sigma_bias: noise stds of this step (horizontal, vertical,
-        yaw, bias), already scaled to path and time.
-    noise: (M, K, 5) float32 standard normals.
+        yaw, bias), already scaled to path and time. table/seed: the noise source (``locar.core.noise``).
     x += dx cos(theta) + dz sin(theta); y += dy; z += dz cos(theta) - dx sin(theta) (paper eq. 2-4).
     """
     m_count, k_count = parts.shape[0], parts.shape[1]
     two_pi = 2.0 * math.pi
+    state = np.uint64(seed) | np.uint64(1)
+    mask = np.uint64(table.shape[0] - 1)
     for m in range(m_count):
         for k in range(k_count):
+            state, r = xorshift_step(state)
+            n0 = table[(r >> np.uint64(48)) & mask]
+            n1 = table[(r >> np.uint64(32)) & mask]
+            n2 = table[(r >> np.uint64(16)) & mask]
+            n3 = table[r & mask]
             th = parts[m, k, 3]
             c = math.cos(th)
             s = math.sin(th)
-            parts[m, k, 0] += d[0] * c + d[2] * s + sigma_pos * noise[m, k, 0]
-            parts[m, k, 1] += d[1] + sigma_vertical * noise[m, k, 1]
-            parts[m, k, 2] += d[2] * c - d[0] * s + sigma_pos * noise[m, k, 2]
-            th = th + sigma_theta * noise[m, k, 3]
+            parts[m, k, 0] += d[0] * c + d[2] * s + sigma_pos * n0
+            parts[m, k, 1] += d[1] + sigma_vertical * n1
+            parts[m, k, 2] += d[2] * c - d[0] * s + sigma_pos * n2
+            th = th + sigma_theta * n3
             if th > math.pi:
                 th -= two_pi
             elif th <= -math.pi:
                 th += two_pi
             parts[m, k, 3] = th
             if sigma_bias > 0.0:
-                b = parts[m, k, 4] + sigma_bias * noise[m, k, 4]
+                state, r = xorshift_step(state)
+                b = parts[m, k, 4] + sigma_bias * table[r & mask]
                 parts[m, k, 4] = b if b > 0.0 else -b  # reflect: a range bias is never negative
 
 
@@ -71,6 +80,17 @@ def motion_noise(
     var_pos = sigma_per_sqrt_m**2 * path_m + sigma_per_sqrt_s**2 * dt_s + extra_pos_var
     var_yaw = yaw_sigma_per_sqrt_s**2 * dt_s + yaw_sigma_per_sqrt_m**2 * path_m + extra_yaw_var
     return math.sqrt(var_pos), math.sqrt(var_yaw)
+
+
+def _yaw_of_quaternion_components(x: float, y: float, z: float, w: float) -> float:
+    """Same as ``frames.yaw_of_matrix(quaternion_to_matrix(q))``, on scalars (called at VIO rate)."""
+    r02 = 2.0 * (x * z + y * w)
+    r22 = 1.0 - 2.0 * (x * x + y * y)
+    r00 = 1.0 - 2.0 * (y * y + z * z)
+    r20 = 2.0 * (x * z - y * w)
+    if math.hypot(r02, r22) >= math.hypot(r00, r20):
+        return math.atan2(r02, r22)
+    return math.atan2(-r20, r00)
 
 
 @dataclass
@@ -117,7 +137,7 @@ class NodeTrack:
         self.t_last = -math.inf
         self.p_last = np.zeros(3)
         self.yaw_last = 0.0
-        self.rotation_last = np.eye(3)
+        self.q_last = (0.0, 0.0, 0.0, 1.0)
         self.velocity = np.zeros(3)
         self.p_consumed = np.zeros(3)
         self.t_consumed = -math.inf
@@ -141,31 +161,35 @@ class NodeTrack:
         """One VIO sample: t (s), position (3,) m and orientation (4,) quaternion in the node's VIO frame.
 
         relocalized: the tracker says its frame jumped since the previous sample (ARKit relocalization),
-        so the step is absorbed as a reset whether or not it looks implausible."""
+        so the step is absorbed as a reset whether or not it looks implausible.
+        """
         self.samples += 1
         if not tracking:
             if self.tracking and self.started:
                 self.tracking_losses += 1
             self.tracking = False
             return
-        rotation = quaternion_to_matrix(orientation)
-        yaw = yaw_of_matrix(rotation)
-        p = np.asarray(position, dtype=np.float64)
+        qx, qy, qz, qw = float(orientation[0]), float(orientation[1]), float(orientation[2]), float(orientation[3])
+        yaw = _yaw_of_quaternion_components(qx, qy, qz, qw)
+        px, py, pz = float(position[0]), float(position[1]), float(position[2])
         if not self.started:
             self.anchor_yaw = yaw
-            self.t_last, self.p_last, self.yaw_last, self.rotation_last = t, p.copy(), yaw, rotation
-            self.p_consumed = p.copy()
+            self.t_last, self.yaw_last, self.q_last = t, yaw, (qx, qy, qz, qw)
+            self.p_last = np.array([px, py, pz])
+            self.p_consumed = self.p_last.copy()
             self.t_consumed = t
             self.tracking = True
             return
-        dt = max(t - self.t_last, 0.0)
-        step = p - self.p_last
-        step_len = float(np.linalg.norm(step))
+        dt = t - self.t_last if t > self.t_last else 0.0
+        lx, ly, lz = self.p_last
+        sx, sy, sz = px - lx, py - ly, pz - lz
+        step_len = math.sqrt(sx * sx + sy * sy + sz * sz)
         dyaw = wrap_angle(yaw - self.yaw_last)
         regained = not self.tracking
         implausible = (
             relocalized or step_len > max(self.min_jump, self.max_speed * dt) or abs(dyaw) > 0.35 + 8.0 * dt
         )
+        p = np.array([px, py, pz])
         if implausible:
             # The frame jumped: new = R(dyaw) old + offset, with the node itself (almost) still.
             expected = self.velocity * min(dt, self.extrapolation_max_s)
@@ -186,11 +210,16 @@ class NodeTrack:
                 self.reset_pending = self.reset_pending or dt > 1.0
             self.path_since += step_len
             if 0.0 < dt <= 0.5:
-                self.velocity = step / dt
+                self.velocity = np.array([sx / dt, sy / dt, sz / dt])
             else:
                 self.velocity = np.zeros(3)
         self.tracking = True
-        self.t_last, self.p_last, self.yaw_last, self.rotation_last = t, p.copy(), yaw, rotation
+        self.t_last, self.p_last, self.yaw_last, self.q_last = t, p, yaw, (qx, qy, qz, qw)
+
+    @property
+    def rotation_last(self) -> np.ndarray:
+        """(3, 3) orientation of the last good sample (device -> VIO frame)."""
+        return quaternion_to_matrix(np.array(self.q_last))
 
     def _position_at(self, t: float) -> np.ndarray:
         ahead = min(max(t - self.t_last, 0.0), self.extrapolation_max_s)
@@ -229,7 +258,7 @@ class NodeTrack:
 
     def snapshot(self) -> tuple:
         return (
-            self.anchor_yaw, self.t_last, self.p_last.copy(), self.yaw_last, self.rotation_last.copy(),
+            self.anchor_yaw, self.t_last, self.p_last.copy(), self.yaw_last, self.q_last,
             self.velocity.copy(), self.p_consumed.copy(), self.t_consumed, self.path_since,
             self.extrapolated_len, self.extra_pos_var, self.extra_yaw_var, self.reset_pending,
             self.tracking, self.resets, self.tracking_losses, self.samples,

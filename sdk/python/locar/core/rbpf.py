@@ -25,6 +25,8 @@ from dataclasses import dataclass, field
 import numpy as np
 from numba import njit
 
+from locar.core.noise import kernel_seed, normal_table, xorshift_step
+
 from locar.core.config import FilterConfig
 from locar.core.initialization import build_height_prior, sample_shell
 from locar.core.motion import STATE_DIM, Displacement, motion_noise, move_target_particles
@@ -77,17 +79,16 @@ def range_update_kernel(
             if v > mx:
                 mx = v
         s = 0.0
-        for k in range(k_count):
-            s += math.exp(logw[m, k] - mx)
-        lse = mx + math.log(s)
-        marginal[m] = lse
         s2 = 0.0
         for k in range(k_count):
-            v = logw[m, k] - lse
-            logw[m, k] = v
-            w = math.exp(v)
+            w = math.exp(logw[m, k] - mx)
+            s += w
             s2 += w * w
-        ess[m] = 1.0 / s2
+        lse = mx + math.log(s)
+        marginal[m] = lse
+        for k in range(k_count):
+            logw[m, k] -= lse
+        ess[m] = s * s / s2
 
 
 @njit(cache=True)
@@ -141,6 +142,116 @@ def estimate_kernel(parts, logw, display_logw, display_pos, d_target, d_display,
 HISTORY = 256  # ranges kept per target for window re-seeding
 
 
+@njit(cache=True)
+def perturb_sets(parts, display_pos, sigma_pos, sigma_vertical, sigma_yaw, table, seed):
+    """Widen every set around its display particle (in place): rotate each relative position by a
+    heading error d ~ N(0, sigma_yaw) about +y (adding d to theta) and jitter it by N(0, sigma_pos^2)
+    (sigma_vertical for y). parts (M, K, 5) float32, display_pos (M, 3); table/seed: noise source."""
+    m_count, k_count = parts.shape[0], parts.shape[1]
+    state = np.uint64(seed) | np.uint64(1)
+    mask = np.uint64(table.shape[0] - 1)
+    for m in range(m_count):
+        for k in range(k_count):
+            state, r = xorshift_step(state)
+            delta = sigma_yaw * table[r & mask]
+            c = math.cos(delta)
+            s = math.sin(delta)
+            rx = parts[m, k, 0] - display_pos[m, 0]
+            rz = parts[m, k, 2] - display_pos[m, 2]
+            parts[m, k, 0] = display_pos[m, 0] + rx * c + rz * s + sigma_pos * table[(r >> np.uint64(48)) & mask]
+            parts[m, k, 1] += sigma_vertical * table[(r >> np.uint64(32)) & mask]
+            parts[m, k, 2] = display_pos[m, 2] + rz * c - rx * s + sigma_pos * table[(r >> np.uint64(16)) & mask]
+            th = parts[m, k, 3] + delta
+            parts[m, k, 3] = (th + math.pi) % (2.0 * math.pi) - math.pi
+
+
+@njit(cache=True)
+def set_moments_kernel(parts, logw, out):
+    """Per display particle m, weighted moments of its target set (weights normalised per row).
+
+    out (M, 12): [0:3] E_m[p], [3:9] E_m[p p^T] as (xx, xy, xz, yy, yz, zz), [9] E_m[cos theta],
+    [10] E_m[sin theta], [11] E_m[bias]; p in the internal frame.
+    """
+    m_count, k_count = parts.shape[0], parts.shape[1]
+    for m in range(m_count):
+        for i in range(12):
+            out[m, i] = 0.0
+        for k in range(k_count):
+            w = math.exp(logw[m, k])
+            x = parts[m, k, 0]
+            y = parts[m, k, 1]
+            z = parts[m, k, 2]
+            th = parts[m, k, 3]
+            out[m, 0] += w * x
+            out[m, 1] += w * y
+            out[m, 2] += w * z
+            out[m, 3] += w * x * x
+            out[m, 4] += w * x * y
+            out[m, 5] += w * x * z
+            out[m, 6] += w * y * y
+            out[m, 7] += w * y * z
+            out[m, 8] += w * z * z
+            out[m, 9] += w * math.cos(th)
+            out[m, 10] += w * math.sin(th)
+            out[m, 11] += w * parts[m, k, 4]
+
+
+@njit(cache=True)
+def combine_moments(cache, display_logw, display_pos, d_target, d_display, moving, out):
+    """Moments of the display-to-target vector from per-set moments (see :func:`set_moments_kernel`).
+
+    The pending target displacement d_target (anchored target frame) is rotated by each set's mean
+    rotation; d_display (internal frame) shifts every display particle. out (16,): [0:3] mean,
+    [3:12] E[r r^T] row-major, [12] E[cos theta], [13] E[sin theta], [14] E[bias].
+    """
+    for i in range(out.shape[0]):
+        out[i] = 0.0
+    m_count = cache.shape[0]
+    total = 0.0
+    for m in range(m_count):
+        total += math.exp(display_logw[m])
+    ep = np.empty(3)
+    dm = np.empty(3)
+    dd = np.empty(3)
+    sec = np.empty((3, 3))
+    for m in range(m_count):
+        w = math.exp(display_logw[m]) / total
+        cs = cache[m, 9]
+        sn = cache[m, 10]
+        for i in range(3):
+            ep[i] = cache[m, i]
+            dd[i] = display_pos[m, i] + d_display[i]
+        sec[0, 0] = cache[m, 3]
+        sec[0, 1] = cache[m, 4]
+        sec[0, 2] = cache[m, 5]
+        sec[1, 1] = cache[m, 6]
+        sec[1, 2] = cache[m, 7]
+        sec[2, 2] = cache[m, 8]
+        sec[1, 0] = sec[0, 1]
+        sec[2, 0] = sec[0, 2]
+        sec[2, 1] = sec[1, 2]
+        if moving:
+            dm[0] = cs * d_target[0] + sn * d_target[2]
+            dm[1] = d_target[1]
+            dm[2] = cs * d_target[2] - sn * d_target[0]
+        else:
+            dm[0] = 0.0
+            dm[1] = 0.0
+            dm[2] = 0.0
+        for i in range(3):
+            for j in range(3):
+                sec[i, j] += ep[i] * dm[j] + dm[i] * ep[j] + dm[i] * dm[j]
+        for i in range(3):
+            ep[i] += dm[i]
+        for i in range(3):
+            out[i] += w * (ep[i] - dd[i])
+            for j in range(3):
+                out[3 + 3 * i + j] += w * (sec[i, j] - ep[i] * dd[j] - dd[i] * ep[j] + dd[i] * dd[j])
+        out[12] += w * cs
+        out[13] += w * sn
+        out[14] += w * cache[m, 11]
+
+
 @dataclass
 class TargetSet:
     """One target's particle sets (one per display particle) and its bookkeeping."""
@@ -166,6 +277,9 @@ class TargetSet:
     reseeds: int = 0
     cumulative_y_min: float = 0.0
     cumulative_y_max: float = 0.0
+    last_reseed_t: float = -math.inf
+    pending_reset: bool = False
+    moment_cache: np.ndarray | None = None  # (M, 12) per-set moments; None when stale
 
     @property
     def particles_per_set(self) -> int:
@@ -239,6 +353,7 @@ class CollaborativeRBPF:
         self.display_noise = display_noise
         self.display_pos = np.zeros((display_particles, 3))
         self.display_logw = np.full(display_particles, -math.log(display_particles))
+        self.noise_table = normal_table(rng)
         self.likelihood = build_range_likelihood(config)
         self.height = build_height_prior(config)
         self.scheme = resampling_scheme(config.resampling)
@@ -253,14 +368,27 @@ class CollaborativeRBPF:
     # -- motion ---------------------------------------------------------------------------------------
 
     def move_display(self, disp: Displacement) -> None:
-        """Move every display particle by the display's displacement (internal frame), with VIO noise."""
+        """Move every display particle by the display's displacement (internal frame), with VIO noise.
+
+        Extra uncertainty from a display VIO reset or tracking loss is not given to the few display
+        particles (M of them could not resolve it) but to every target set, around each display particle:
+        relative positions are rotated by a random heading error and jittered, so each target re-converges
+        with its own K particles."""
+        if (disp.extra_pos_var > 0.0 or disp.extra_yaw_var > 0.0) and self.targets:
+            sigma = math.sqrt(disp.extra_pos_var)
+            sigma_yaw = math.sqrt(disp.extra_yaw_var)
+            for ts in self.targets.values():
+                perturb_sets(ts.parts, self.display_pos, sigma, sigma * self.config.vio_vertical_noise_ratio,
+                             sigma_yaw, self.noise_table, kernel_seed(self.rng))
+                ts.moment_cache = None
+                ts.pending_reset = True
         self.display_pos += disp.d[None, :]
         self.display_cumulative = self.display_cumulative + disp.d
         y = float(self.display_cumulative[1])
         self.display_y_min = min(self.display_y_min, y)
         self.display_y_max = max(self.display_y_max, y)
         if self.display_noise:
-            sigma, _ = self._noise(disp)
+            sigma, _ = self._noise(Displacement(disp.d, disp.path_m, disp.dt_s, 0.0, 0.0, False))
             if sigma > 0.0:
                 scale = np.array([sigma, sigma * self.config.vio_vertical_noise_ratio, sigma])
                 self.display_pos += scale * self.rng.standard_normal((self.m_count, 3))
@@ -306,9 +434,9 @@ class CollaborativeRBPF:
         if not static:
             sigma_pos, sigma_theta = self._noise(target_disp)
             sigma_bias = c.range_bias_sigma_per_sqrt_s * math.sqrt(target_disp.dt_s) if c.estimate_range_bias else 0.0
-            noise = self.rng.standard_normal(ts.parts.shape, dtype=np.float32)
             move_target_particles(
-                ts.parts, target_disp.d, sigma_pos, sigma_pos * c.vio_vertical_noise_ratio, sigma_theta, sigma_bias, noise
+                ts.parts, target_disp.d, sigma_pos, sigma_pos * c.vio_vertical_noise_ratio, sigma_theta, sigma_bias,
+                self.noise_table, kernel_seed(self.rng),
             )
             moved += target_disp.path_m
             force_inject = target_disp.reset
@@ -317,6 +445,9 @@ class CollaborativeRBPF:
             ts.cumulative_y_min = min(ts.cumulative_y_min, float(ts.cumulative[1]))
             ts.cumulative_y_max = max(ts.cumulative_y_max, float(ts.cumulative[1]))
         y_lo, y_hi = self.allowed_vertical_offsets(ts)
+        if ts.pending_reset:
+            force_inject = True
+            ts.pending_reset = False
         alpha = ts.tempering.exponent(t, moved)
         marginal, ess = self._marginal, self._ess
         range_update_kernel(
@@ -324,6 +455,7 @@ class CollaborativeRBPF:
             self.likelihood.table, alpha, self.height.params, self.height.table, self.height.weight, y_lo, y_hi,
             c.floor_constraint_penalty, marginal, ess,
         )
+        ts.moment_cache = None
         ts.updates += 1
         ts.last_t = t
         ts.record(t, z_eff, self.display_mean())
@@ -362,11 +494,13 @@ class CollaborativeRBPF:
             if 1.0 / float(np.dot(w, w)) < c.resample_threshold * self.m_count:
                 self._resample_display(w)
 
-        if c.reseed_interval > 0 and ts.updates % c.reseed_interval == 0:
+        if c.reseed_interval > 0 and ts.updates % c.reseed_interval == 0 and t - ts.last_reseed_t >= c.reseed_period_s:
+            ts.last_reseed_t = t
             self._reseed(ts, t)
 
         if c.adaptive_particles and self.k_min < self.k_max and ts.updates % 8 == 0:
             self._adapt(ts, inject_fraction > 0.01 or force_inject)
+        ts.moment_cache = None
 
     def allowed_vertical_offsets(self, ts: TargetSet) -> tuple[float, float]:
         """Range (m) of the target's vertical offset to the display that the building allows now.
@@ -481,6 +615,7 @@ class CollaborativeRBPF:
         ts.logw[:, idx] = -math.log(k_count)
         lse = np.logaddexp.reduce(ts.logw, axis=1)
         ts.logw -= lse[:, None]
+        ts.moment_cache = None
         ts.reseeds += 1
         self.counters.reseeds += 1
 
@@ -498,6 +633,7 @@ class CollaborativeRBPF:
 
     def _resample_target_rows(self, ts: TargetSet, rows: np.ndarray, k_out: int) -> None:
         c = self.config
+        ts.moment_cache = None
         n_u = uniforms_needed(self.scheme, k_out)
         uniforms = self.rng.random((rows.size, n_u))
         if k_out == ts.particles_per_set:
@@ -508,10 +644,9 @@ class CollaborativeRBPF:
             resample_rows(ts.parts, ts.logw, rows, self.scheme, uniforms, new_parts, new_logw)
             ts.parts, ts.logw = new_parts, new_logw
         if c.roughening > 0.0:
-            noise = self.rng.standard_normal((rows.size, k_out, STATE_DIM), dtype=np.float32)
             roughen_rows(
                 ts.parts, rows, c.roughening, c.roughening_min_m, 0.0 if ts.static else c.roughening_min_rad,
-                0.001, c.estimate_range_bias, noise,
+                0.001, c.estimate_range_bias, self.noise_table, kernel_seed(self.rng),
             )
             if ts.static:
                 ts.parts[rows, :, 3] = 0.0
@@ -522,6 +657,7 @@ class CollaborativeRBPF:
         if n_inject < 1:
             return
         c = self.config
+        ts.moment_cache = None
         idx = self.rng.choice(k_count, size=n_inject, replace=False)
         bias = None
         if c.estimate_range_bias:
@@ -545,6 +681,7 @@ class CollaborativeRBPF:
         for ts in self.targets.values():
             ts.parts = ts.parts[idx]
             ts.logw = ts.logw[idx]
+            ts.moment_cache = None if ts.moment_cache is None else ts.moment_cache[idx]
         self.display_logw = np.full(self.m_count, -math.log(self.m_count))
         self.counters.display_resamples += 1
 
@@ -565,14 +702,24 @@ class CollaborativeRBPF:
     # -- outputs --------------------------------------------------------------------------------------
 
     def moments(self, ts: TargetSet, d_target: np.ndarray, d_display: np.ndarray) -> TargetMoments:
-        out = np.empty(15)
-        estimate_kernel(ts.parts, ts.logw, self.display_logw, self.display_pos, d_target, d_display, not ts.static, out)
+        """Moments of the display-to-target vector, with the pending displacements added.
+
+        Per-set moments are cached until the target's particles change, so an estimate costs O(M) between
+        ranges. The pending target displacement is rotated by each set's mean rotation E_m[R(theta)]
+        (its spread over theta, times a fraction of a second of motion, is neglected)."""
+        if ts.moment_cache is None:
+            cache = np.empty((self.m_count, 12))
+            set_moments_kernel(ts.parts, ts.logw, cache)
+            ts.moment_cache = cache
+        cache = ts.moment_cache
+        out = np.empty(16)
+        combine_moments(cache, self.display_logw, self.display_pos, d_target, d_display, not ts.static, out)
         mean = out[0:3].copy()
-        second = out[3:12].reshape(3, 3)
-        cov = second - np.outer(mean, mean)
+        cov = out[3:12].reshape(3, 3) - np.outer(mean, mean)
         cov = 0.5 * (cov + cov.T)
-        resultant = math.hypot(out[12], out[13])
-        theta = math.atan2(out[13], out[12]) if not ts.static else 0.0
+        c_mean, s_mean = float(out[12]), float(out[13])
+        resultant = math.hypot(c_mean, s_mean)
+        theta = math.atan2(s_mean, c_mean) if not ts.static else 0.0
         yaw_spread = 0.0 if ts.static else math.sqrt(-2.0 * math.log(min(max(resultant, 1e-12), 1.0)))
         return TargetMoments(mean=mean, covariance=cov, theta=theta, yaw_spread=yaw_spread, bias=float(out[14]))
 
@@ -586,7 +733,7 @@ class CollaborativeRBPF:
     def nbytes(self) -> int:
         """Bytes held by the filter's arrays (particles, weights, model tables)."""
         total = self.display_pos.nbytes + self.display_logw.nbytes + self._marginal.nbytes + self._ess.nbytes
-        total += self.likelihood.nbytes + self.height.table.nbytes
+        total += self.likelihood.nbytes + self.height.table.nbytes + self.noise_table.nbytes
         for ts in self.targets.values():
             total += ts.nbytes
         return int(total)

@@ -12,6 +12,8 @@ import math
 import numpy as np
 from numba import njit
 
+from locar.core.noise import xorshift_step
+
 from locar.errors import ConfigError
 
 SYSTEMATIC, STRATIFIED, RESIDUAL = 0, 1, 2
@@ -150,15 +152,19 @@ def resample_rows(parts, logw, rows, scheme, uniforms, out_parts, out_logw):
 
 
 @njit(cache=True)
-def roughen_rows(parts, rows, coefficient, min_pos, min_theta, min_bias, rough_bias, noise):
+def roughen_rows(parts, rows, coefficient, min_pos, min_theta, min_bias, rough_bias, table, seed):
     """Roughening after resampling (Gordon et al.): jitter each dimension of the listed rows by
     coefficient * spread * K^(-1/4), floored, where spread is the set's std (circular for theta).
 
-    parts: (M, K, 5) float32 with equal weights in the listed rows; noise: (len(rows), K, 5) float32 N(0,1).
+    parts: (M, K, 5) float32 with equal weights in the listed rows; table/seed: the noise source
+    (``locar.core.noise``).
     """
     k_count = parts.shape[1]
     scale = coefficient * k_count ** (-0.25)
     two_pi = 2.0 * math.pi
+    state = np.uint64(seed) | np.uint64(1)
+    mask = np.uint64(table.shape[0] - 1)
+    sig = np.empty(5)
     for r in range(rows.shape[0]):
         m = rows[r]
         for d in range(3):
@@ -170,9 +176,7 @@ def roughen_rows(parts, rows, coefficient, min_pos, min_theta, min_bias, rough_b
             for k in range(k_count):
                 dv = parts[m, k, d] - mean
                 var += dv * dv
-            sigma = max(scale * math.sqrt(var / k_count), min_pos)
-            for k in range(k_count):
-                parts[m, k, d] += sigma * noise[r, k, d]
+            sig[d] = max(scale * math.sqrt(var / k_count), min_pos)
         cs = 0.0
         sn = 0.0
         for k in range(k_count):
@@ -180,12 +184,8 @@ def roughen_rows(parts, rows, coefficient, min_pos, min_theta, min_bias, rough_b
             sn += math.sin(parts[m, k, 3])
         resultant = math.sqrt(cs * cs + sn * sn) / k_count
         resultant = min(max(resultant, 1e-12), 1.0)
-        circ_std = math.sqrt(-2.0 * math.log(resultant))
-        sigma = max(scale * circ_std, min_theta)
-        for k in range(k_count):
-            th = parts[m, k, 3] + sigma * noise[r, k, 3]
-            th = (th + math.pi) % two_pi - math.pi
-            parts[m, k, 3] = th
+        sig[3] = max(scale * math.sqrt(-2.0 * math.log(resultant)), min_theta)
+        sig[4] = 0.0
         if rough_bias:
             mean = 0.0
             for k in range(k_count):
@@ -195,7 +195,15 @@ def roughen_rows(parts, rows, coefficient, min_pos, min_theta, min_bias, rough_b
             for k in range(k_count):
                 dv = parts[m, k, 4] - mean
                 var += dv * dv
-            sigma = max(scale * math.sqrt(var / k_count), min_bias)
-            for k in range(k_count):
-                b = parts[m, k, 4] + sigma * noise[r, k, 4]
+            sig[4] = max(scale * math.sqrt(var / k_count), min_bias)
+        for k in range(k_count):
+            state, rnd = xorshift_step(state)
+            parts[m, k, 0] += sig[0] * table[(rnd >> np.uint64(48)) & mask]
+            parts[m, k, 1] += sig[1] * table[(rnd >> np.uint64(32)) & mask]
+            parts[m, k, 2] += sig[2] * table[(rnd >> np.uint64(16)) & mask]
+            th = parts[m, k, 3] + sig[3] * table[rnd & mask]
+            parts[m, k, 3] = (th + math.pi) % two_pi - math.pi
+            if rough_bias:
+                state, rnd = xorshift_step(state)
+                b = parts[m, k, 4] + sig[4] * table[rnd & mask]
                 parts[m, k, 4] = b if b > 0.0 else -b

@@ -1,0 +1,193 @@
+"""Compute cost of one display's filter at the reference rates (design.md 7 and 9).
+
+A session of ``users`` nodes walking on one floor: every node's VIO at 60 Hz, ranges on the firmware's
+schedule (every node polls one neighbour per 100 ms, round robin), of which the display hears those it
+initiates and those others initiate to it. The stream is generated first (not timed); then one
+``RelativeLocalizer`` consumes it through its public API (validation, reorder buffer, filter) while the
+display reads every estimate at 10 Hz, and ``time.process_time`` of exactly that loop is the filter's CPU.
+Numba kernels are compiled (and cached) by a short warm-up run before timing.
+
+Rows (stable keys): users, cpu_percent (filter CPU s / session s x 100), memory_mb (bytes of the filter's
+arrays, MiB), realtime_factor (session s / filter CPU s), particle_updates_per_s (particle weight updates
+per filter CPU second), plus ranges_per_s, vio_per_s, tracemalloc_peak_mb (Python heap peak of a 10 s run).
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import time
+import tracemalloc
+from dataclasses import asdict, dataclass
+
+import numpy as np
+
+from locar.core.config import FilterConfig
+
+log = logging.getLogger(__name__)
+
+VIO_HZ = 60.0
+POLL_PERIOD_S = 0.1
+ESTIMATE_HZ = 10.0
+
+
+@dataclass(frozen=True)
+class BenchRow:
+    users: int
+    cpu_percent: float
+    memory_mb: float
+    realtime_factor: float
+    particle_updates_per_s: float
+    ranges_per_s: float
+    vio_per_s: float
+    tracemalloc_peak_mb: float
+    session_s: float
+    cpu_s: float
+    method: str
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+def _quat_yaw(yaw: np.ndarray) -> np.ndarray:
+    q = np.zeros((yaw.size, 4))
+    q[:, 1] = np.sin(yaw / 2.0)
+    q[:, 3] = np.cos(yaw / 2.0)
+    return q
+
+
+def synthetic_stream(users: int, duration_s: float, seed: int = 0) -> list[tuple]:
+    """Events for display ``u0``: ("vio", t, node, position, quaternion) and ("range", t, peer, d), sorted.
+
+    Walkers: smooth random headings at 1.2 m/s inside a 30 x 30 m floor (reflecting at the walls); each
+    VIO frame has its own random yaw and origin. Ranges: N(0, 0.1) noise plus a positive NLOS excess on
+    a third of them.
+    """
+    rng = np.random.default_rng(seed)
+    n = int(duration_s * VIO_HZ)
+    t = np.arange(n) / VIO_HZ
+    nodes = [f"u{i}" for i in range(users)]
+    world = np.empty((users, n, 3))
+    events: list[tuple] = []
+    for k, node in enumerate(nodes):
+        heading = rng.uniform(-math.pi, math.pi) + np.cumsum(rng.normal(0.0, 0.05, n))
+        pos = np.empty((n, 3))
+        p = np.array([rng.uniform(2, 28), 1.3, rng.uniform(2, 28)])
+        for i in range(n):
+            step = 1.2 / VIO_HZ * np.array([math.sin(heading[i]), 0.0, -math.cos(heading[i])])
+            p = p + step
+            for axis in (0, 2):
+                if not 1.0 <= p[axis] <= 29.0:
+                    p[axis] = min(max(p[axis], 1.0), 29.0)
+                    heading[i:] += math.pi / 2
+            pos[i] = p
+        world[k] = pos
+        frame_yaw = rng.uniform(-math.pi, math.pi)
+        c, s = math.cos(-frame_yaw), math.sin(-frame_yaw)
+        rel = pos - pos[0]
+        vio = np.stack([rel[:, 0] * c + rel[:, 2] * s, rel[:, 1], rel[:, 2] * c - rel[:, 0] * s], axis=1)
+        quats = _quat_yaw(-heading - frame_yaw)
+        for i in range(n):
+            events.append(("vio", float(t[i]), node, vio[i], quats[i]))
+    # Firmware-like schedule: node k starts at a random phase, polls its neighbours round robin.
+    for k in range(users):
+        phase = rng.uniform(0.0, POLL_PERIOD_S)
+        neighbours = [j for j in range(users) if j != k]
+        polls = np.arange(phase, duration_s - 0.2, POLL_PERIOD_S)
+        for m, tp in enumerate(polls):
+            j = neighbours[m % len(neighbours)]
+            if k != 0 and j != 0:
+                continue  # the display only hears ranges it takes part in
+            i = min(int(tp * VIO_HZ), n - 1)
+            d = float(np.linalg.norm(world[k, i] - world[j, i]))
+            d += rng.normal(0.0, 0.1) + (rng.exponential(0.8) if rng.random() < 0.33 else 0.0)
+            peer = nodes[j] if k == 0 else nodes[k]
+            events.append(("range", float(tp), peer, max(d, 0.0)))
+    events.sort(key=lambda e: (e[1], 0 if e[0] == "vio" else 1, e[2]))
+    return events
+
+
+def _replay(events: list[tuple], config: FilterConfig, method: str, seed: int, until_s: float | None = None):
+    from locar.localizer import RelativeLocalizer
+
+    loc = RelativeLocalizer("u0", config=config, seed=seed, method=method)
+    next_estimate = 0.0
+    period = 1.0 / ESTIMATE_HZ
+    started = time.process_time()
+    for kind, t, node, a, *rest in events:
+        if until_s is not None and t > until_s:
+            break
+        if kind == "vio":
+            loc.add_vio(node, t, a, rest[0])
+        else:
+            loc.add_range(node, t, a)
+        if t >= next_estimate:
+            loc.estimates()
+            next_estimate += period
+    loc.flush()
+    cpu = time.process_time() - started
+    return loc, cpu
+
+
+def bench_users(
+    users: int,
+    duration_s: float = 60.0,
+    *,
+    config: FilterConfig | None = None,
+    method: str = "locar",
+    seed: int = 0,
+    measure_heap: bool = True,
+) -> BenchRow:
+    """Measure one row: a ``users``-node session of ``duration_s`` seconds seen by one display."""
+    config = config or FilterConfig()
+    events = synthetic_stream(users, duration_s, seed)
+    loc, cpu = _replay(events, config, method, seed)
+    stats = loc.stats()
+    peak_mb = float("nan")
+    if measure_heap:
+        tracemalloc.start()
+        _replay(events, config, method, seed, until_s=min(duration_s, 10.0))
+        _, peak = tracemalloc.get_traced_memory()
+        tracemalloc.stop()
+        peak_mb = peak / 2**20
+    ranges = stats["ranges_received"]
+    vio = stats["vio_received"]
+    cpu = max(cpu, 1e-9)
+    return BenchRow(
+        users=users,
+        cpu_percent=100.0 * cpu / duration_s,
+        memory_mb=stats["memory_bytes"] / 2**20,
+        realtime_factor=duration_s / cpu,
+        particle_updates_per_s=stats["particle_updates"] / cpu,
+        ranges_per_s=ranges / duration_s,
+        vio_per_s=vio / duration_s,
+        tracemalloc_peak_mb=peak_mb,
+        session_s=duration_s,
+        cpu_s=cpu,
+        method=method,
+    )
+
+
+def warm_up(config: FilterConfig | None = None, method: str = "locar") -> None:
+    """Compile (or load from cache) every numba kernel on a short stream, so timing excludes it."""
+    config = config or FilterConfig()
+    events = synthetic_stream(3, 25.0, seed=123)
+    _replay(events, config, method, 0)
+
+
+def run_bench(
+    users: list[int],
+    duration_s: float = 60.0,
+    *,
+    config: FilterConfig | None = None,
+    method: str = "locar",
+    seed: int = 0,
+    measure_heap: bool = True,
+) -> list[BenchRow]:
+    warm_up(config, method)
+    rows = []
+    for n in users:
+        row = bench_users(n, duration_s, config=config, method=method, seed=seed, measure_heap=measure_heap)
+        log.info("users=%d cpu=%.2f%% mem=%.2f MB", n, row.cpu_percent, row.memory_mb)
+        rows.append(row)
+    return rows

@@ -1,0 +1,63 @@
+"""``locar bench``: compute cost of one display's filter at the reference rates (design.md 7)."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+from pathlib import Path
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--users", default="2,3,4,5,10,20,50", help="comma-separated user counts (default: %(default)s)")
+    parser.add_argument("--duration", type=float, default=60.0, help="session seconds per row (default: %(default)s)")
+    parser.add_argument("--method", default="locar", choices=("locar", "independent"))
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--config", type=Path, help="TOML/JSON file of FilterConfig overrides")
+    parser.add_argument("--no-heap", action="store_true", help="skip the tracemalloc pass")
+    parser.add_argument("--json", type=Path, help="write {\"rows\": [...]} here")
+
+
+def run(args: argparse.Namespace) -> int:
+    # Single-threaded, as the targets are stated for one core; set before numba is imported.
+    os.environ.setdefault("NUMBA_NUM_THREADS", "1")
+    from locar.bench import run_bench
+    from locar.core.config import FilterConfig
+    from locar.errors import ConfigError
+
+    try:
+        users = [int(u) for u in args.users.split(",") if u.strip()]
+    except ValueError:
+        raise ConfigError("--users", f"expected comma-separated integers, got {args.users!r}") from None
+    if not users or min(users) < 2:
+        raise ConfigError("--users", "every user count must be >= 2 (a display and at least one peer)")
+    if args.duration <= 1.0:
+        raise ConfigError("--duration", "must be > 1 s")
+    config = FilterConfig()
+    if args.config is not None:
+        config = FilterConfig.from_dict(_load_fragment(args.config))
+    rows = run_bench(users, args.duration, config=config, method=args.method, seed=args.seed,
+                     measure_heap=not args.no_heap)
+    print(f"{'users':>5} {'cpu %':>7} {'memory MB':>10} {'realtime x':>11} {'particle upd/s':>15} {'ranges/s':>9} {'heap MB':>8}")
+    for r in rows:
+        print(f"{r.users:>5} {r.cpu_percent:>7.2f} {r.memory_mb:>10.2f} {r.realtime_factor:>11.1f} "
+              f"{r.particle_updates_per_s:>15.3g} {r.ranges_per_s:>9.1f} {r.tracemalloc_peak_mb:>8.2f}")
+    if args.json is not None:
+        args.json.write_text(json.dumps({"rows": [r.to_dict() for r in rows]}, indent=2) + "\n")
+    return 0
+
+
+def _load_fragment(path: Path) -> dict:
+    from locar.errors import ConfigError
+
+    try:
+        text = path.read_text()
+    except OSError as err:
+        raise ConfigError("--config", f"cannot read {path}: {err}") from err
+    if path.suffix == ".json":
+        data = json.loads(text)
+    else:
+        import tomllib
+
+        data = tomllib.loads(text)
+    return data.get("filter", data) if isinstance(data, dict) else data
