@@ -4,7 +4,7 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
-DEB_PACKAGES=(mosquitto cmake gcc g++ make gcc-arm-none-eabi libnewlib-arm-none-eabi nanopb libcmocka-dev chromium)
+DEB_PACKAGES=(mosquitto openssl cmake gcc g++ make gcc-arm-none-eabi libnewlib-arm-none-eabi nanopb libcmocka-dev chromium)
 missing=()
 for pkg in "${DEB_PACKAGES[@]}"; do
   dpkg-query -W -f='${Status}' "$pkg" 2>/dev/null | grep -q "install ok installed" || missing+=("$pkg")
