@@ -369,12 +369,21 @@ def test_caps_on_phones_per_team_and_idle_teams_are_dropped():
             b = PhoneClient(f"127.0.0.1:{port}", "team-a", "bob", "token-a")
             await a.join()
             await b.join()
+            assert [p.node_id for p in b.joined.peers] == ["alice"]
+            loop = asyncio.get_running_loop()
+            deadline = loop.time() + 5
+            while not any(n.kind == types_pb2.NOTICE_KIND_PEER_JOINED and n.node_id == "bob" for n in a.notices):
+                assert loop.time() < deadline, "alice was not told that bob joined"
+                await asyncio.sleep(0.02)
             code, details = await session_error(port, "token-a", [join(node="carol")])
             assert code == grpc.StatusCode.RESOURCE_EXHAUSTED and "max_phones_per_team" in details
             assert not a.call.done() and not b.call.done()
-            await a.close()
             await b.close()
-            loop = asyncio.get_running_loop()
+            deadline = loop.time() + 5
+            while not any(n.kind == types_pb2.NOTICE_KIND_PEER_LEFT and n.node_id == "bob" for n in a.notices):
+                assert loop.time() < deadline, "alice was not told that bob left"
+                await asyncio.sleep(0.02)
+            await a.close()
             deadline = loop.time() + 10
             while "team-a" in server.teams:
                 assert loop.time() < deadline, "an idle team was never dropped"
