@@ -158,3 +158,37 @@ def test_real_case1_table():
     assert 0.9 < pairs.true_m.min() and pairs.true_m.max() < 51
     fit = fit_range_model(pairs, "gaussian")
     assert 0.2 < fit.params["range_bias_m"] < 0.5
+
+
+def test_shipped_fragments_load_into_the_filter_config():
+    from pathlib import Path
+
+    from locar.core.config import FilterConfig
+    import locar.datasets
+
+    fitted = Path(locar.datasets.__file__).parent / "fitted"
+    names = sorted(p.name for p in fitted.glob("*.toml"))
+    assert names == ["recommended.toml", "tiers-20221011-calibrated.toml", "tiers-20221011-uncalibrated.toml"]
+    for path in fitted.glob("*.toml"):
+        cfg = FilterConfig.from_dict(tomllib.loads(path.read_text()))
+        assert cfg.range_model == "mixture" and 0.05 < cfg.range_sigma_m < 0.2
+
+
+def test_shipped_fragments_fit_held_out_calibrated_data():
+    from pathlib import Path
+
+    import locar.datasets
+    from locar.datasets.calibration import calibrate_with_groundtruth
+    from locar.datasets.range_fit import subtract_node_biases
+
+    pairs = read_range_table(need(PROCESSED.parent / "test.csv"))  # another session: not used for the fits
+    cal = calibrate_with_groundtruth(pairs)
+    pairs = subtract_node_biases(pairs, cal.node_bias_m)
+    fitted = Path(locar.datasets.__file__).parent / "fitted"
+    scores = {}
+    for name in ("recommended", "tiers-20221011-calibrated"):
+        frag = tomllib.loads((fitted / f"{name}.toml").read_text())
+        frag.pop("range_model")
+        scores[name] = evaluate("mixture", frag, pairs).loglik_per_sample
+    assert scores["tiers-20221011-calibrated"] > 1.1
+    assert scores["recommended"] > 0.9  # the heavier NLOS tail costs < 0.3 nats per range on LOS data
