@@ -1,0 +1,1 @@
+"""Range-model config fragments fitted on real data (see docs/estimator.md); package data."""
