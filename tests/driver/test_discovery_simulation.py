@@ -41,7 +41,7 @@ def test_list_devices_without_a_ble_adapter_still_lists_serial_boards():
 
 
 @pytest.mark.slow
-def test_simulated_link_delivers_the_nodes_ranges_near_the_truth():
+def test_simulated_link_delivers_exactly_the_nodes_simulated_ranges():
     from locar.driver.simulation import SimulatedLink
     from locar.sim import load_scenario, simulate
 
@@ -55,13 +55,8 @@ def test_simulated_link_delivers_the_nodes_ranges_near_the_truth():
     assert len(readings) == int(mine.sum()) > 20
     assert all("u1" in (r.initiator, r.responder) for r in readings)
     assert [r.host_time_s for r in readings] == sorted(r.host_time_s for r in readings)
-    gt = rec.groundtruth
-    errors = []
-    for r in readings:
-        ends = []
-        for node in (r.initiator, r.responder):
-            rows = np.flatnonzero(gt.node == node)
-            k = rows[np.argmin(np.abs(gt.t[rows] - r.host_time_s))]
-            ends.append(gt.position[k])
-        errors.append(r.distance_m - float(np.linalg.norm(ends[0] - ends[1])))
-    assert abs(float(np.median(errors))) < 0.3, np.median(errors)
+    # exactly the simulated exchanges of u1 (the error models are the simulator's, tested there)
+    rows = sorted((float(rec.ranges.t[i]), str(rec.ranges.initiator[i]), str(rec.ranges.responder[i]), float(rec.ranges.range_m[i]))
+                  for i in np.flatnonzero(mine))
+    assert [(r.host_time_s, r.initiator, r.responder, r.distance_m) for r in readings] == rows
+    assert all(r.rssi_dbm is not None for r in readings)
