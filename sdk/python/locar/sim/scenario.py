@@ -122,7 +122,7 @@ class UwbSpec:
     noise_correlation: float = _spec(0.6, lo=0.0, hi=1.0, doc="share of noise variance that is slowly varying")
     noise_correlation_time_s: float = _spec(2.5, lo=0.01, hi=600.0)
     nlos_sigma_factor: float = _spec(1.5, lo=1.0, hi=20.0, doc="noise multiplier when the path is obstructed")
-    drywall_bias_m: float = _spec(0.19, lo=0.0, hi=10.0, doc="mean positive bias per drywall wall")
+    drywall_bias_m: float = _spec(0.25, lo=0.0, hi=10.0, doc="mean positive bias per drywall wall")
     concrete_bias_m: float = _spec(1.0, lo=0.0, hi=10.0, doc="mean positive bias per concrete wall")
     slab_bias_m: float = _spec(1.2, lo=0.0, hi=10.0, doc="mean positive bias per floor slab")
     drywall_loss_db: float = _spec(2.0, lo=0.0, hi=60.0, doc="attenuation per wall / slab (UWB link budget and BLE RSSI)")
