@@ -12,6 +12,7 @@ restarts the radios and the ranges keep coming. Skipped only when cmake or a C c
 from __future__ import annotations
 
 import math
+import os
 import shutil
 import signal
 import socket
@@ -46,14 +47,30 @@ def _build(build_dir: Path) -> Path:
     return build_dir / "ports" / "host"
 
 
+def _fresh_shared_binaries(bin_dir: Path) -> list[Path] | None:
+    binaries = [bin_dir / "locar_node", bin_dir / "locar_air_hub"]
+    if not all(b.is_file() and os.access(b, os.X_OK) for b in binaries):
+        return None
+    sources = [p for p in (REPO / "firmware").rglob("*") if p.suffix in (".c", ".h", ".txt", ".cmake") and p.is_file()]
+    newest_source = max(p.stat().st_mtime for p in sources)
+    return binaries if min(b.stat().st_mtime for b in binaries) > newest_source else None
+
+
 @pytest.fixture(scope="session")
 def firmware_bin(tmp_path_factory):
     if shutil.which("cmake") is None or (shutil.which("cc") or shutil.which("gcc")) is None:
         pytest.skip("cmake and a C compiler are needed to build the firmware's host port (scripts/install-test-deps.sh)")
     if not (REPO / "firmware" / "ports" / "host" / "node_main.c").exists():
         pytest.skip("this checkout has no firmware host port (firmware/ports/host/node_main.c)")
-    # a private build tree: build/firmware-host belongs to `make test` and the firmware work, and two
-    # builds running in one tree at once break each other (2 s of CPU for the two targets)
+    # `make test` builds build/firmware-host before pytest: copy its binaries when they are newer than
+    # every firmware source. Otherwise build in a private tree: two builds running in one tree at once
+    # (another engineer's, the firmware's own work) break each other.
+    fresh = _fresh_shared_binaries(REPO / "build" / "firmware-host" / "ports" / "host")
+    if fresh is not None:
+        target = tmp_path_factory.mktemp("firmware-bin")
+        for binary in fresh:
+            shutil.copy2(binary, target / binary.name)
+        return target
     try:
         return _build(tmp_path_factory.mktemp("firmware-host"))
     except subprocess.CalledProcessError as err:

@@ -3,6 +3,7 @@ typed AT commands and checked replies, every report format, reboot detection, un
 
 import time
 
+import numpy as np
 import pytest
 
 from locar.driver.base import NeighbourEvent, RangeReading
@@ -226,3 +227,18 @@ def test_a_backlog_read_on_connecting_maps_to_the_measurement_times(fake_board):
     # one offset for all of them (they arrived at once but were measured 50 ms apart)
     assert max(offsets) - min(offsets) < 0.02
     assert backlog[-1].host_time_s - backlog[0].host_time_s > 0.5
+
+
+@pytest.mark.parametrize("fmt", [0, 2])
+def test_line_noise_on_the_port_is_skipped_and_counted_not_fatal(fake_board, link_to, fmt):
+    board = fake_board(board_id=7, peers={3: 2.0}, fmt=fmt)
+    link = link_to(board)
+    link.start_uwb()
+    rng = np.random.default_rng(11)
+    for _ in range(20):
+        board.write(rng.integers(0, 256, int(rng.integers(1, 40)), dtype=np.uint8).tobytes() + b"\r\n")
+        time.sleep(0.02)
+    ranges = _ranges(_collect(link, 0.6))
+    assert ranges and all(r.distance_m == 2.0 for r in ranges)  # noise never turns into a range
+    assert link.decoder.skipped_bytes > 0 and link.handler_errors == 0
+    assert link.get_id() == 7  # and commands still work
