@@ -24,7 +24,7 @@ X, Y, Z, THETA, BIAS = 0, 1, 2, 3, 4
 STATE_DIM = 5
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def move_target_particles(parts, d, sigma_pos, sigma_vertical, sigma_theta, sigma_bias, table, seed):
     """Apply one accumulated VIO displacement to every particle of a target (in place).
 
@@ -116,7 +116,8 @@ class NodeTrack:
     Feed every VIO sample with :meth:`add`; :meth:`take` returns the displacement up to a range's time
     (extrapolated from the last sample by the last velocity, at most ``extrapolation_max_s``) and marks it
     consumed; :meth:`peek` does the same without consuming (for estimates).
-    A step faster than ``max_speed`` (and longer than ``min_jump``), or a heading step of more than
+    A silence of more than ``gap_s`` between samples is handled as a tracking loss (uncertainty grows with
+    its length). A step faster than ``max_speed`` (and longer than ``min_jump``), or a heading step of more than
     0.35 rad + 8 rad/s * dt, is a VIO reset: the frame jumped. It is not motion: the jump is absorbed
     into the anchor (position and heading), so later displacements stay consistent, and variance is added.
     """
@@ -128,7 +129,9 @@ class NodeTrack:
         min_jump: float,
         loss_speed: float,
         extrapolation_max_s: float,
+        gap_s: float = 1.0,
     ) -> None:
+        self.gap_s = gap_s
         self.max_speed = max_speed
         self.min_jump = min_jump
         self.loss_speed = loss_speed
@@ -181,11 +184,15 @@ class NodeTrack:
             self.tracking = True
             return
         dt = t - self.t_last if t > self.t_last else 0.0
+        # A silent gap (no samples at all, e.g. a tracking loss the tracker did not report) counts as a loss.
+        regained_silently = dt > self.gap_s
         lx, ly, lz = self.p_last
         sx, sy, sz = px - lx, py - ly, pz - lz
         step_len = math.sqrt(sx * sx + sy * sy + sz * sz)
         dyaw = wrap_angle(yaw - self.yaw_last)
-        regained = not self.tracking
+        regained = not self.tracking or regained_silently
+        if regained_silently and self.tracking:
+            self.tracking_losses += 1
         implausible = (
             relocalized or step_len > max(self.min_jump, self.max_speed * dt) or abs(dyaw) > 0.35 + 8.0 * dt
         )

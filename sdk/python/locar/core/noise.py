@@ -35,7 +35,7 @@ def xorshift_step(state):
     return state, state * np.uint64(2685821657736338717)
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def fill_normals(table, seed, out):
     """Fill a flat float32 array with table normals (for tests of the noise source)."""
     state = np.uint64(seed) | np.uint64(1)

@@ -51,7 +51,7 @@ def range_loglik(model_id, params, table, e):
     return table[i] * (1.0 - f) + table[i + 1] * f
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def range_loglik_many(model_id, params, table, residuals):
     """Vectorised :func:`range_loglik` over a (N,) float64 array of residuals (for tests and fitting)."""
     out = np.empty(residuals.shape[0])

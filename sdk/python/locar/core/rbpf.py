@@ -46,7 +46,7 @@ def _rot(theta: float) -> np.ndarray:
     return np.array([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]])
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def range_update_kernel(
     parts, logw, display_pos, z, model_id, params, table, alpha, h_params, h_table, h_weight, y_lo, y_hi,
     y_penalty, marginal, ess
@@ -91,7 +91,7 @@ def range_update_kernel(
         ess[m] = s * s / s2
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def estimate_kernel(parts, logw, display_logw, display_pos, d_target, d_display, moving, out):
     """Weighted moments of the display-to-target vector.
 
@@ -142,7 +142,7 @@ def estimate_kernel(parts, logw, display_logw, display_pos, d_target, d_display,
 HISTORY = 256  # ranges kept per target for window re-seeding
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def perturb_sets(parts, display_pos, sigma_pos, sigma_vertical, sigma_yaw, table, seed):
     """Widen every set around its display particle (in place): rotate each relative position by a
     heading error d ~ N(0, sigma_yaw) about +y (adding d to theta) and jitter it by N(0, sigma_pos^2)
@@ -165,7 +165,7 @@ def perturb_sets(parts, display_pos, sigma_pos, sigma_vertical, sigma_yaw, table
             parts[m, k, 3] = (th + math.pi) % (2.0 * math.pi) - math.pi
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def set_moments_kernel(parts, logw, out):
     """Per display particle m, weighted moments of its target set (weights normalised per row).
 
@@ -196,7 +196,7 @@ def set_moments_kernel(parts, logw, out):
             out[m, 11] += w * parts[m, k, 4]
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def combine_moments(cache, display_logw, display_pos, d_target, d_display, moving, out):
     """Moments of the display-to-target vector from per-set moments (see :func:`set_moments_kernel`).
 

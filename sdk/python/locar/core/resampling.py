@@ -33,7 +33,7 @@ def uniforms_needed(scheme: int, n_out: int) -> int:
     return 1 if scheme == SYSTEMATIC else n_out
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _ordered_positions_select(weights, positions, out_idx):
     """Inverse-CDF selection of sorted positions in [0, 1)."""
     n_in = weights.shape[0]
@@ -47,7 +47,7 @@ def _ordered_positions_select(weights, positions, out_idx):
         out_idx[i] = j
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def resample_indices(weights, scheme, uniforms, n_out, out_idx):
     """Fill out_idx (n_out,) int64 with ancestor indices drawn from weights (n_in,), sum 1.
 
@@ -89,7 +89,7 @@ def resample_indices(weights, scheme, uniforms, n_out, out_idx):
     _ordered_positions_select(weights, positions, out_idx)
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def ess_of_logweights(logw):
     """Effective sample size 1 / sum w^2 of normalised log-weights (n,)."""
     s = 0.0
@@ -99,7 +99,7 @@ def ess_of_logweights(logw):
     return 1.0 / s if s > 0.0 else 0.0
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def normalize_logweights(logw):
     """In place: shift so that logsumexp(logw) = 0; returns the log of the previous sum."""
     mx = -np.inf
@@ -120,7 +120,7 @@ def normalize_logweights(logw):
     return lse
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def resample_rows(parts, logw, rows, scheme, uniforms, out_parts, out_logw):
     """Resample the target sets of display particles ``rows`` (in place when out_* are parts/logw).
 
@@ -151,7 +151,7 @@ def resample_rows(parts, logw, rows, scheme, uniforms, out_parts, out_logw):
             out_logw[m, j] = flat
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def roughen_rows(parts, rows, coefficient, min_pos, min_theta, min_bias, rough_bias, table, seed):
     """Roughening after resampling (Gordon et al.): jitter each dimension of the listed rows by
     coefficient * spread * K^(-1/4), floored, where spread is the set's std (circular for theta).

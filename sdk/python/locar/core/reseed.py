@@ -25,7 +25,7 @@ from numba import njit
 from locar.core.range_models import range_loglik
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _solve_horizontal(ax, ay, az, z, p0y, start_x, start_z, sigma, iterations):
     """Robust Gauss-Newton for the horizontal position (x, z) given the vertical p0y; Huber weights."""
     n = ax.shape[0]
@@ -75,7 +75,7 @@ def _solve_horizontal(ax, ay, az, z, p0y, start_x, start_z, sigma, iterations):
     return x, zz
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _window_cost(ax, ay, az, z, px, py, pz, model_id, params, table):
     cost = 0.0
     for j in range(ax.shape[0]):
@@ -86,7 +86,7 @@ def _window_cost(ax, ay, az, z, px, py, pz, model_id, params, table):
     return cost
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def search_window(z, display, cumulative, thetas, levels, sigma, model_id, params, table, out):
     """Score (theta, level, start) candidates on a window of ranges.
 
