@@ -80,3 +80,17 @@ def test_monitor_rate_uses_the_board_clock_and_survives_a_reboot():
         monitor.add(RangeReading(101.0 + k, "a", "b", 2.0, board_time_s=0.5 * k))
     assert monitor.rows()[0]["rate_hz"] == pytest.approx(2.0)
     assert "a" in monitor.format_table() and "-60" in monitor.format_table()
+
+
+def test_device_ranges_replays_a_recording_spec(tmp_path, capsys):
+    import numpy as np
+
+    from locar.io.model import NodeInfo, PoseTable, RangeTable, Recording
+    from locar.io.recording import write_recording
+
+    t = np.arange(5) * 0.1
+    ranges = RangeTable(t, np.array(["a"] * 5, dtype=object), np.array(["b"] * 5, dtype=object), np.full(5, 3.25))
+    write_recording(Recording("r", (NodeInfo("a", "static"), NodeInfo("b", "static")), PoseTable.empty(), ranges, PoseTable.empty()), tmp_path / "rec")
+    assert main(["device", "ranges", f"replay:{tmp_path / 'rec'}#a", "--duration", "0.8", "--record", str(tmp_path / "copy")]) == 0
+    copy = read_recording(tmp_path / "copy")
+    assert copy.ranges.range_m.tolist() == [3.25] * 5 and "3.250" in capsys.readouterr().out

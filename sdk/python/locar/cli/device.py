@@ -39,7 +39,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     p.add_argument("--reboot", action="store_true", help="reboot the board after configuring it")
 
     p = sub.add_parser("ranges", help="live table of a board's ranges; --record DIR writes a recording")
-    p.add_argument("port", help="serial port (locar, pans), or BLE address or advertised name (ble)")
+    p.add_argument("port", help="serial port (locar, pans), BLE address or advertised name (ble), or a link spec "
+                   "(locar:PORT, pans:PORT, pans-lec:PORT, ble:NAME, replay:DIR#NODE; see docs/driver.md)")
     p.add_argument("--backend", choices=("locar", "pans", "ble"), default="locar",
                    help="locar: LocAR firmware over USB (default); pans: stock PANS over USB; ble: GATT location data")
     p.add_argument("--pans-mode", choices=("tlv", "lec"), default="tlv", help="PANS interface: binary TLV API or shell lec stream")
@@ -103,6 +104,13 @@ def _int(text: str, flag: str) -> int:
 
 
 def _open_link(args):
+    from locar.driver.factory import SCHEMES, link_from_spec
+
+    if args.port.partition(":")[0] in SCHEMES:  # a link spec names its backend itself
+        options = {"own_id": args.own_id} if args.own_id and not args.port.startswith(("locar:", "replay:")) else {}
+        if args.port.startswith("replay:"):
+            options["speed"] = 1.0
+        return link_from_spec(args.port, **options)
     if args.backend == "locar":
         from locar.driver.serial_link import SerialLink
 
@@ -123,7 +131,9 @@ def _ranges(args) -> int:
     link = _open_link(args)
     link.open()
     monitor, readings = RangeMonitor(), []
-    started = args.backend == "locar" and not args.no_start
+    from locar.driver.serial_link import SerialLink
+
+    started = isinstance(link, SerialLink) and not args.no_start
     tty = sys.stdout.isatty()
     try:
         if started:
