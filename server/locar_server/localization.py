@@ -31,12 +31,11 @@ import collections
 import itertools
 import logging
 import math
-import os
 import time
 import uuid
 from collections.abc import AsyncIterator
 from concurrent.futures import ThreadPoolExecutor
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -159,7 +158,6 @@ class TeamRuntime:
         self._mqtt_last_vio: dict[str, float] = {}
         self._last_back_pressure = -math.inf
         self.last_activity = time.monotonic()
-        self._sequence = itertools.count(1)
         self.started_wall = time.time()
         self.worker = asyncio.get_running_loop().create_task(self._work(), name=f"locar-team-{team}")
 
@@ -832,6 +830,3 @@ async def serve(config: ServerConfig, *, ready: Any = None) -> None:
     log.info("shutting down (grace %.1f s)", config.grace_s)
     await server.stop()
 
-
-def default_filter_workers() -> int:
-    return max(1, min(4, os.cpu_count() or 1))
