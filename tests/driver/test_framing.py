@@ -142,6 +142,12 @@ def test_text_and_json_lines_of_every_kind():
         b"{not json",
         b"hello world",
         b"+lower:case",
+        b"+RANGE:1,5,1,70000,1.000,-70,I",  # ids are 16-bit
+        b"+RANGE:1,-5,1,2,1.000,-70,I",
+        b"+RANGE:1,5,1,2,nan,-70,I",
+        b"+RANGE:1,5,1,2,1.000,-700,I",
+        b'{"v":1,"type":"range","t_ms":1,"self":1,"peer":2,"range_m":NaN,"rssi":-70,"role":"I"}',
+        b"+DROP:1,1,65536,timeout",
     ],
 )
 def test_malformed_lines_are_counted_and_do_not_stop_the_stream(line):

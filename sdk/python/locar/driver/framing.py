@@ -29,6 +29,7 @@ from __future__ import annotations
 
 import json
 import logging
+import math
 import struct
 from dataclasses import dataclass, field
 from typing import Iterator, Union
@@ -141,6 +142,22 @@ def _int(text: str) -> int:
         raise _BadLine(f"{text!r} is not an integer") from err
 
 
+def _checked(report: Report) -> Report:
+    """Text and JSON carry numbers of any size: keep the binary format's field ranges."""
+    for name in ("board", "peer"):
+        value = getattr(report, name, 0)
+        if not 0 <= value <= 0xFFFF:
+            raise _BadLine(f"{name} id {value} is not a 16-bit value")
+    if not 0 <= report.t_ms <= 0xFFFFFFFF:
+        raise _BadLine(f"t_ms {report.t_ms} is not a 32-bit millisecond count")
+    if isinstance(report, RangeReport):
+        if not -128 <= report.rssi_dbm <= 127:
+            raise _BadLine(f"rssi {report.rssi_dbm} dBm is not an int8")
+        if not math.isfinite(report.range_m):
+            raise _BadLine("range is not finite")
+    return report
+
+
 def _version(v) -> None:
     if v != REPORT_VERSION:
         raise _BadLine(f"report format version {v} (this driver reads version {REPORT_VERSION})")
@@ -159,25 +176,25 @@ def parse_text_line(line: str) -> Report:
             range_m = float(f[4])
         except ValueError as err:
             raise _BadLine(f"range {f[4]!r} is not a number") from err
-        return RangeReport(_int(f[2]), _int(f[3]), range_m, _int(f[5]), _int(f[1]), f[6] == "I")
+        return _checked(RangeReport(_int(f[2]), _int(f[3]), range_m, _int(f[5]), _int(f[1]), f[6] == "I"))
     if line.startswith("+BOOT:"):
         f = line[6:].split(",")
         if len(f) != 6:
             raise _BadLine("+BOOT needs 6 fields v,t_ms,id,fw,reset,settings")
         _version(_int(f[0]))
-        return BootReport(_int(f[2]), f[3], f[4], f[5], _int(f[1]))
+        return _checked(BootReport(_int(f[2]), f[3], f[4], f[5], _int(f[1])))
     if line.startswith("+DROP:"):
         f = line[6:].split(",")
         if len(f) != 4:
             raise _BadLine("+DROP needs 4 fields v,t_ms,peer,reason")
         _version(_int(f[0]))
-        return DropReport(_int(f[2]), f[3], _int(f[1]))
+        return _checked(DropReport(_int(f[2]), f[3], _int(f[1])))
     if line.startswith("+ERROR:"):
         f = line[7:].split(",", 3)
         if len(f) != 4:
             raise _BadLine("+ERROR needs 4 fields v,t_ms,code,text")
         _version(_int(f[0]))
-        return ErrorReport(_int(f[2]), f[3], _int(f[1]))
+        return _checked(ErrorReport(_int(f[2]), f[3], _int(f[1])))
     if line == "OK" or line.startswith("ERROR"):
         return ReplyLine(line)
     if line.startswith("+") and ":" in line:
@@ -200,13 +217,13 @@ def _parse_json_line(line: str) -> Report:
         if kind == "range":
             if obj["role"] not in ("I", "R"):
                 raise _BadLine(f"role {obj['role']!r}")
-            return RangeReport(int(obj["self"]), int(obj["peer"]), float(obj["range_m"]), int(obj["rssi"]), int(obj["t_ms"]), obj["role"] == "I")
+            return _checked(RangeReport(int(obj["self"]), int(obj["peer"]), float(obj["range_m"]), int(obj["rssi"]), int(obj["t_ms"]), obj["role"] == "I"))
         if kind == "boot":
-            return BootReport(int(obj["id"]), str(obj["fw"]), str(obj["reset"]), str(obj["settings"]), int(obj["t_ms"]))
+            return _checked(BootReport(int(obj["id"]), str(obj["fw"]), str(obj["reset"]), str(obj["settings"]), int(obj["t_ms"])))
         if kind == "drop":
-            return DropReport(int(obj["peer"]), str(obj["reason"]), int(obj["t_ms"]))
+            return _checked(DropReport(int(obj["peer"]), str(obj["reason"]), int(obj["t_ms"])))
         if kind == "error":
-            return ErrorReport(int(obj["code"]), str(obj["text"]), int(obj["t_ms"]))
+            return _checked(ErrorReport(int(obj["code"]), str(obj["text"]), int(obj["t_ms"])))
     except (KeyError, TypeError, ValueError) as err:
         raise _BadLine(f"JSON report lacks or mistypes a field: {err}") from err
     raise _BadLine(f"unknown JSON report type {kind!r}")

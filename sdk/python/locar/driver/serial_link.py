@@ -165,17 +165,20 @@ class SerialLink(PortLink):
         items = list(self.decoder.feed(data))
         self._presync_clock(items)
         for item in items:
-            if isinstance(item, RangeReport):
-                self._on_range(item)
-            elif isinstance(item, ReplyLine):
-                self._replies.put(item)
-            elif isinstance(item, BootReport):
-                self._on_boot(item)
-            elif isinstance(item, DropReport):
-                self._emit(NeighbourEvent(self._clock(), "dropped", board_node_id(item.peer), item.reason))
-            elif isinstance(item, ErrorReport):
-                log.warning("board %s reports error %d: %s", self.node_id, item.code, item.text)
-                self.board_errors = (self.board_errors + [item])[-100:]
+            self._guard(self._dispatch, item)  # one bad item must not take the rest of the chunk along
+
+    def _dispatch(self, item) -> None:
+        if isinstance(item, RangeReport):
+            self._on_range(item)
+        elif isinstance(item, ReplyLine):
+            self._replies.put(item)
+        elif isinstance(item, BootReport):
+            self._on_boot(item)
+        elif isinstance(item, DropReport):
+            self._emit(NeighbourEvent(self._clock(), "dropped", board_node_id(item.peer), item.reason))
+        elif isinstance(item, ErrorReport):
+            log.warning("board %s reports error %d: %s", self.node_id, item.code, item.text)
+            self.board_errors = (self.board_errors + [item])[-100:]
 
     def _set_board(self, board: int) -> None:
         if board != self.board_id and 0 < board < 0xFFFF:
