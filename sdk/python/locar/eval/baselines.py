@@ -220,6 +220,7 @@ class _WorldPoseFilter:
 
     def __init__(self, config, n: int, rng: np.random.Generator, static: bool = False) -> None:
         from locar.core.motion import NodeTrack
+        from locar.core.noise import normal_table
         from locar.core.range_models import build_range_likelihood
         from locar.core.resampling import resampling_scheme, uniforms_needed
 
@@ -228,6 +229,7 @@ class _WorldPoseFilter:
         self.rng = rng
         self.static = static
         self.likelihood = build_range_likelihood(config)
+        self.noise_table = normal_table(rng)  # the estimator's table-driven kernel noise, from our Generator
         self.scheme = resampling_scheme(config.resampling)
         self.n_uniforms = uniforms_needed(self.scheme, n)
         self.track = None if static else NodeTrack(
@@ -310,6 +312,7 @@ class _WorldPoseFilter:
 
     def add_range(self, t: float, anchor: np.ndarray, z: float) -> None:
         from locar.core.motion import motion_noise, move_target_particles
+        from locar.core.noise import kernel_seed
         from locar.core.range_models import range_loglik_many
         from locar.core.resampling import ess_of_logweights, normalize_logweights, resample_rows, roughen_rows
 
@@ -336,9 +339,9 @@ class _WorldPoseFilter:
                 yaw_sigma_per_sqrt_m=cfg.vio_yaw_sigma_per_sqrt_m, extra_pos_var=disp.extra_pos_var,
                 extra_yaw_var=disp.extra_yaw_var,
             )
-            noise = self.rng.standard_normal(self.parts.shape).astype(np.float32)
             move_target_particles(
-                self.parts, disp.d.astype(np.float64), sp, sp * cfg.vio_vertical_noise_ratio, st, 0.0, noise
+                self.parts, disp.d.astype(np.float64), sp, sp * cfg.vio_vertical_noise_ratio, st, 0.0,
+                self.noise_table, kernel_seed(self.rng),
             )
             for key in self.path_since_anchor:
                 self.path_since_anchor[key] += disp.path_m
@@ -395,9 +398,9 @@ class _WorldPoseFilter:
                 self.parts, self.logw = out_parts, out_logw
             else:
                 resample_rows(self.parts, self.logw, rows, self.scheme, uniforms, self.parts, self.logw)
-            noise = self.rng.standard_normal(self.parts.shape).astype(np.float32)
             roughen_rows(self.parts, rows, cfg.roughening, cfg.roughening_min_m,
-                         0.0 if self.static else cfg.roughening_min_rad, 0.0, False, noise)
+                         0.0 if self.static else cfg.roughening_min_rad, 0.0, False, self.noise_table,
+                         kernel_seed(self.rng))
             if self.static:
                 self.parts[..., 3] = 0.0
 
