@@ -25,7 +25,7 @@ from locar_server.localization import create_server  # noqa: E402
 TOKENS = {"team-a": ("token-a",), "team-b": ("token-b",)}
 
 
-def run(coro, timeout: float = 60.0):
+def run(coro, timeout: float = 180.0):
     return asyncio.run(asyncio.wait_for(coro, timeout))
 
 
@@ -105,6 +105,15 @@ async def session_error(port: int, token: str | None, requests: list, *, team: s
     return code, details
 
 
+async def eventually(condition, timeout: float = 15.0) -> None:
+    """Wait until ``condition()`` holds (generous timeout: CI machines are shared and slow)."""
+    loop = asyncio.get_running_loop()
+    deadline = loop.time() + timeout
+    while not condition():
+        assert loop.time() < deadline, "condition not met in time"
+        await asyncio.sleep(0.02)
+
+
 def join(team="team-a", node="mallory", **kw):
     return svc_pb2.SessionRequest(join=svc_pb2.SessionJoin(team_id=team, node_id=node, **kw))
 
@@ -151,10 +160,7 @@ def test_nan_is_dropped_and_named_by_default_and_rejected_in_strict_mode():
             mallory = PhoneClient(f"127.0.0.1:{port}", "team-a", "mallory", "token-a")
             await mallory.join()
             await mallory.send(vio("mallory", 101.0, x=math.nan))
-            for _ in range(200):
-                if mallory.notices:
-                    break
-                await asyncio.sleep(0.02)
+            await eventually(lambda: any(n.kind == types_pb2.NOTICE_KIND_DROPPED for n in mallory.notices))
             (notice,) = [n for n in mallory.notices if n.kind == types_pb2.NOTICE_KIND_DROPPED]
             assert "vio.position_m.x" in notice.message and notice.dropped_count == 1
             assert not mallory.call.done()
@@ -205,15 +211,17 @@ def test_out_of_order_and_off_clock_samples_are_dropped_and_counted():
             await dave.send(vio("dave", now - 2.0))  # 2.5 s back: beyond the 0.25 s reorder window
             await dave.send(vio("dave", now + 1e6))  # another clock altogether
             stub = svc_grpc.LocalizationServiceStub(dave.channel)
-            for _ in range(200):
+            loop = asyncio.get_running_loop()
+            deadline = loop.time() + 15
+            while True:
                 stats = await stub.GetSessionStats(svc_pb2.GetSessionStatsRequest(team_id="team-a"),
                                                    metadata=[("authorization", "Bearer token-a")])
                 node = {n.node_id: n for n in stats.nodes}["dave"]
-                if node.dropped >= 2:
+                if node.dropped >= 2 or loop.time() > deadline:
                     break
                 await asyncio.sleep(0.02)
             assert node.dropped == 2 and node.vio_received == 3 and node.connected
-            assert any("vio.time_s" in n.message for n in dave.notices)
+            await eventually(lambda: any("vio.time_s" in n.message for n in dave.notices))
             assert not dave.call.done()
             await pair.progress()
             await dave.close()
@@ -371,7 +379,7 @@ def test_caps_on_phones_per_team_and_idle_teams_are_dropped():
             await b.join()
             assert [p.node_id for p in b.joined.peers] == ["alice"]
             loop = asyncio.get_running_loop()
-            deadline = loop.time() + 5
+            deadline = loop.time() + 15
             while not any(n.kind == types_pb2.NOTICE_KIND_PEER_JOINED and n.node_id == "bob" for n in a.notices):
                 assert loop.time() < deadline, "alice was not told that bob joined"
                 await asyncio.sleep(0.02)
@@ -379,7 +387,7 @@ def test_caps_on_phones_per_team_and_idle_teams_are_dropped():
             assert code == grpc.StatusCode.RESOURCE_EXHAUSTED and "max_phones_per_team" in details
             assert not a.call.done() and not b.call.done()
             await b.close()
-            deadline = loop.time() + 5
+            deadline = loop.time() + 15
             while not any(n.kind == types_pb2.NOTICE_KIND_PEER_LEFT and n.node_id == "bob" for n in a.notices):
                 assert loop.time() < deadline, "alice was not told that bob left"
                 await asyncio.sleep(0.02)

@@ -36,7 +36,7 @@ def collector():
     return inbox, inbox.put
 
 
-def take(inbox: queue.Queue, n: int = 1, timeout: float = 5.0) -> list:
+def take(inbox: queue.Queue, n: int = 1, timeout: float = 15.0) -> list:
     got = []
     deadline = time.monotonic() + timeout
     while len(got) < n:

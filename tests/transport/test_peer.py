@@ -34,10 +34,13 @@ def test_two_devices_exchange_vio_and_ranges(make_mosquitto_broker):
     outsider = MqttTransport(broker.url, username="team-b", password="token-b").connect()
     rng = np.random.default_rng(0)
     duration, hz = 4.0, 60.0
-    start = time.monotonic()
     try:
-        time.sleep(0.3)  # subscriptions settle
-        assert exchanges["alice"].peers().get("bob") is True
+        deadline = time.monotonic() + 15
+        # Each sees the other's retained "online" status: the subscriptions are in place.
+        while exchanges["alice"].peers().get("bob") is not True or exchanges["bob"].peers().get("alice") is not True:
+            assert time.monotonic() < deadline, "the devices never saw each other online"
+            time.sleep(0.02)
+        start = time.monotonic()
         # Same world frame for simplicity of the truth; the filters do not know that.
         for k in range(int(duration * hz)):
             t = 100.0 + k / hz
@@ -59,7 +62,15 @@ def test_two_devices_exchange_vio_and_ranges(make_mosquitto_broker):
                 rogue.publish("team-a", "mallory", "vio", envelope_pb2.Envelope(vio=spoof))
                 # Another team cannot inject: the broker's ACL refuses the publish.
                 outsider.publish("team-a", "bob", "vio", envelope_pb2.Envelope(vio=spoof))
-        time.sleep(0.5)
+        # Let the last QoS 0 messages land: wait until both counters stop moving (loopback: milliseconds).
+        deadline = time.monotonic() + 10
+        previous = None
+        while time.monotonic() < deadline:
+            time.sleep(0.3)
+            current = [(exchanges[n].stats()["peer_vio"], exchanges[n].stats()["peer_ranges"]) for n in nodes]
+            if current == previous:
+                break
+            previous = current
         elapsed = duration
         stats = {n: exchanges[n].stats() for n in nodes}
         estimates = {n: exchanges[n].estimates() for n in nodes}
