@@ -20,7 +20,7 @@ def test_locar_serve_process_health_and_sigterm(tmp_path):
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
     )
     try:
-        deadline = time.monotonic() + 30
+        deadline = time.monotonic() + 120  # start includes the filter warm-up (numba JIT on a cold cache)
         while not port_file.exists() or not port_file.read_text().strip():
             assert proc.poll() is None, proc.stderr.read()
             assert time.monotonic() < deadline
