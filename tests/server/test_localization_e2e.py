@@ -86,14 +86,15 @@ async def stream_team(port: int, stream, *, until_tick: float, nodes=NODES) -> d
     return {n: c.batches for n, c in clients.items()}
 
 
-def run_and_compare(stream, nodes, *, last_tick: float, seed: int = 7) -> int:
+def run_and_compare(stream, nodes, *, last_tick: float, seed: int = 7, broker_url: str | None = None) -> int:
     """Stream to a real server, compare every received batch with the offline reference; returns the
-    number of estimates compared."""
+    number of estimates compared. With ``broker_url`` the server also bridges to MQTT (its own echoes
+    must not disturb anything)."""
 
     async def main():
         # The phones stream far faster than real time here, so the filters lag on purpose: no shedding.
         server, port = create_server("127.0.0.1:0", tokens={TEAM: (TOKEN,)}, outbox_batches=10_000, seed=seed,
-                                     max_lag_s=0.0)
+                                     max_lag_s=0.0, broker_url=broker_url)
         await server.start()
         try:
             return await stream_team(port, stream, until_tick=last_tick, nodes=nodes)
@@ -128,11 +129,11 @@ def run_and_compare(stream, nodes, *, last_tick: float, seed: int = 7) -> int:
 
 
 @pytest.mark.slow
-def test_server_estimates_equal_an_offline_localizer_bit_for_bit():
+def test_server_estimates_equal_an_offline_localizer_bit_for_bit(mosquitto_broker):
     duration = 6.0
     stream = team_streams(NODES, duration, seed=3)
     last_tick = math.floor((100.0 + duration - 0.1) * RATE_HZ) / RATE_HZ - 0.2
-    assert run_and_compare(stream, NODES, last_tick=last_tick) > 3 * 2 * 40
+    assert run_and_compare(stream, NODES, last_tick=last_tick, broker_url=mosquitto_broker.url) > 3 * 2 * 40
 
 
 def simulated_stream(users: int, duration_s: float, seed: int):
