@@ -1,6 +1,6 @@
 import numpy as np
 
-from locar.sim.mac import COLLISION, OK, ble_neighbour_lists, ble_rssi_dbm, simulate_mac
+from locar.sim.mac import COLLISION, ble_neighbour_lists, ble_rssi_dbm, simulate_mac
 from locar.sim.scenario import MacSpec
 
 
@@ -64,7 +64,6 @@ def test_channel_failures_lower_the_rate_and_trigger_backoff():
     nb, pf = _fully_connected(3, 60.0, spec, p_fail=0.5)
     ex = simulate_mac(60.0, nb, pf, 0.5, spec, np.random.default_rng(1))
     assert 0.35 < ex.ok.mean() < 0.6
-    clean, _ = _fully_connected(3, 60.0, spec)
     ex_clean = simulate_mac(60.0, nb, np.zeros_like(pf), 0.5, spec, np.random.default_rng(1))
     assert ex.t.size < ex_clean.t.size  # backoff after failures: fewer polls in the same time
 
