@@ -94,3 +94,43 @@ def test_device_ranges_replays_a_recording_spec(tmp_path, capsys):
     assert main(["device", "ranges", f"replay:{tmp_path / 'rec'}#a", "--duration", "0.8", "--record", str(tmp_path / "copy")]) == 0
     copy = read_recording(tmp_path / "copy")
     assert copy.ranges.range_m.tolist() == [3.25] * 5 and "3.250" in capsys.readouterr().out
+
+
+def test_device_ranges_publishes_renamed_ranges_on_mqtt(fake_board, mosquitto_broker, capsys):
+    import threading
+
+    from locar.transport.mqtt import MqttTransport
+    from locar.transport.topics import subscription
+
+    board = fake_board(board_id=7, peers={3: 2.5})
+    got, lock = [], threading.Lock()
+
+    def on_message(message):
+        with lock:
+            got.append(message)
+
+    listener = MqttTransport(mosquitto_broker.url, on_message=on_message).connect()
+    try:
+        listener.subscribe(subscription("team-a", "range"), 0)
+        rc = main(["device", "ranges", str(board.link), "--duration", "0.8", "--mqtt", mosquitto_broker.url,
+                   "--team", "team-a", "--rename", "0x0007=alice", "--rename", "3=bob"])
+        import time
+
+        time.sleep(0.3)
+    finally:
+        listener.close()
+    assert rc == 0
+    with lock:
+        messages = list(got)
+    assert len(messages) >= 5
+    assert {m.node for m in messages} == {"alice"}
+    assert {(m.envelope.range.initiator_id, m.envelope.range.responder_id, m.envelope.range.distance_m) for m in messages} == {("alice", "bob", 2.5)}
+    assert [m.envelope.sequence for m in messages] == sorted(m.envelope.sequence for m in messages)
+    assert "published" in capsys.readouterr().out
+
+
+def test_device_ranges_rejects_mqtt_without_team_and_bad_renames(capsys):
+    assert main(["device", "ranges", "/dev/null", "--mqtt", "mqtt://127.0.0.1:1", "--duration", "0.1"]) == 1
+    assert "--team" in capsys.readouterr().err
+    assert main(["device", "ranges", "/dev/null", "--rename", "alice", "--duration", "0.1"]) == 1
+    assert "BOARD=NODE" in capsys.readouterr().err

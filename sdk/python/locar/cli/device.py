@@ -49,6 +49,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     p.add_argument("--interval", type=float, default=1.0, metavar="S", help="table refresh period (default 1 s)")
     p.add_argument("--no-start", action="store_true", help="do not send AT+STARTUWB (the board already ranges)")
     p.add_argument("--record", metavar="DIR", help="write the ranges as a recording directory (ranges.csv + meta.toml)")
+    p.add_argument("--rename", action="append", default=[], metavar="BOARD=NODE",
+                   help="name board id BOARD as session node NODE in records and MQTT (e.g. 0x0002=alice); repeatable")
+    p.add_argument("--mqtt", metavar="URL", help="also publish every range as a locar.v1 Envelope on "
+                   "locar/v1/TEAM/NODE/range (URL like mqtt://host:1883 or mqtts://user:token@host:8883)")
+    p.add_argument("--team", help="team id of the --mqtt topics")
 
 
 def _list(args) -> int:
@@ -124,12 +129,59 @@ def _open_link(args):
     return BleLink(resolve_board(args.port), own_id=args.own_id or args.port)
 
 
+def _link_node(link) -> str:
+    """The node a link's board is (the MQTT topic it publishes on)."""
+    for name in ("node_id", "own_id", "node"):
+        value = getattr(link, name, None)
+        if isinstance(value, str) and value:
+            return value
+    return "board"
+
+
+class _Publisher:
+    """Ranges onto the team's MQTT topics (the CLI wires driver and transport; the library keeps them apart)."""
+
+    def __init__(self, url: str, team: str) -> None:
+        from locar.transport.mqtt import MqttTransport
+        from locar.v1 import envelope_pb2
+
+        self._envelope = envelope_pb2.Envelope
+        self.team = team
+        self.transport = MqttTransport(url).connect()
+        self.sequence = 0
+        self.published = 0
+        self.negative_skipped = 0
+
+    def publish(self, node: str, reading) -> None:
+        if reading.distance_m < 0.0:
+            self.negative_skipped += 1  # the contract's ranges are >= 0; a board may report -5..0 m
+            return
+        self.sequence += 1
+        if self.transport.publish(self.team, node, "range", self._envelope(sequence=self.sequence, range=reading.to_proto())):
+            self.published += 1
+
+    def close(self) -> None:
+        self.transport.close()
+
+
 def _ranges(args) -> int:
     from locar.driver.base import NeighbourEvent, RangeReading
     from locar.driver.monitor import RangeMonitor
+    from locar.driver.record import parse_renames, rename
 
+    names = parse_renames(args.rename)
+    if args.mqtt and not args.team:
+        from locar.errors import LocarInputError
+
+        raise LocarInputError("--team", "--mqtt needs the team id of the topics (--team TEAM)")
+    publisher = _Publisher(args.mqtt, args.team) if args.mqtt else None
     link = _open_link(args)
-    link.open()
+    try:
+        link.open()
+    except BaseException:
+        if publisher is not None:
+            publisher.close()
+        raise
     monitor, readings = RangeMonitor(), []
     from locar.driver.serial_link import SerialLink
 
@@ -143,9 +195,13 @@ def _ranges(args) -> int:
         while end is None or time.monotonic() < end:
             event = link.poll(0.05)
             if isinstance(event, RangeReading):
+                event = rename(event, names)
                 monitor.add(event)
                 if args.record:
                     readings.append(event)
+                if publisher is not None:
+                    node = _link_node(link)
+                    publisher.publish(names.get(node, node), event)
             elif isinstance(event, NeighbourEvent):
                 print(f"[{event.kind}] {event.node} {event.detail}".rstrip(), file=sys.stderr)
             if time.monotonic() >= next_print:
@@ -160,7 +216,12 @@ def _ranges(args) -> int:
             except Exception:  # the board may be gone; the recording below still gets written
                 pass
         link.close()
+        if publisher is not None:
+            publisher.close()
     print(monitor.format_table())
+    if publisher is not None:
+        skipped = f", {publisher.negative_skipped} negative ranges not published" if publisher.negative_skipped else ""
+        print(f"published {publisher.published} ranges on locar/v1/{args.team}/+/range{skipped}")
     if args.record:
         from locar.driver.record import readings_to_recording
         from locar.io.recording import write_recording

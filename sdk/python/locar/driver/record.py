@@ -7,7 +7,8 @@ VIO log on the same host clock lines up with it by that offset.
 
 from __future__ import annotations
 
-from typing import Iterable
+from dataclasses import replace
+from typing import Iterable, Mapping
 
 import numpy as np
 
@@ -39,3 +40,29 @@ def readings_to_recording(readings: Iterable[RangeReading], *, name: str, t0_uni
     ids = sorted(set(initiator.tolist()) | set(responder.tolist()))
     info = {"t0_unix": t0_unix, **(meta or {})}
     return Recording(name, tuple(NodeInfo(i, "static") for i in ids), PoseTable.empty(), ranges, PoseTable.empty(), meta=info)
+
+
+def rename(reading: RangeReading, names: Mapping[str, str]) -> RangeReading:
+    """``reading`` with board ids replaced by session node ids (``{"0x0002": "alice"}``); ids not in
+    ``names`` stay as they are. Boards know 16-bit ids; a session knows its users."""
+    if not names:
+        return reading
+    return replace(reading, initiator=names.get(reading.initiator, reading.initiator),
+                   responder=names.get(reading.responder, reading.responder))
+
+
+def parse_renames(pairs: Iterable[str]) -> dict[str, str]:
+    """``["0x0002=alice", ...]`` -> ``{"0x0002": "alice"}``; a decimal board id (``2=alice``) is
+    accepted too. Raises LocarInputError naming a malformed pair."""
+    from locar.driver.base import board_node_id
+    from locar.errors import LocarInputError
+
+    out: dict[str, str] = {}
+    for pair in pairs:
+        board, sep, node = pair.partition("=")
+        if not sep or not board or not node:
+            raise LocarInputError("rename", f"expected BOARD=NODE (e.g. 0x0002=alice), got {pair!r}")
+        if board.isdigit():
+            board = board_node_id(int(board))
+        out[board] = node
+    return out
