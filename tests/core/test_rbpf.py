@@ -53,6 +53,7 @@ def test_unknown_yaw_offset_of_a_moving_target_converges():
         assert _camera_error(loc, world, "B") < 0.3
 
 
+@pytest.mark.slow
 def test_collaborative_beats_independent_with_drifting_display_vio_and_four_tags():
     duration = 90.0
     t = np.arange(0.0, duration, 1 / 60)
@@ -123,3 +124,34 @@ def test_independent_is_the_same_filter_with_one_display_particle():
     loc = RelativeLocalizer("D", FilterConfig(**SMALL), method="independent")
     assert loc.filter.m_count == 1 and not loc.filter.display_noise
     assert loc.filter.k_max == SMALL["display_particles"] * SMALL["target_particles"]
+
+
+@pytest.mark.slow
+def test_range_bias_self_calibration_recovers_an_uncalibrated_antenna_delay():
+    """Boards 0.4 m long on every range: with the bias dimension the error drops and the bias is found."""
+    duration = 60.0
+    t = np.arange(0.0, duration, 1 / 60)
+    errors = {False: [], True: []}
+    biases = []
+    for seed in range(2):
+        display = mobile_loop("D", t, (0.0, 0.0), 3.0, 25.0, wobble=0.1)
+        target = mobile_loop("B", t, (5.0, 3.0), 2.5, 20.0, phase=1.0, frame_yaw=2.0 + seed)
+        tag = static_node("T", t, (-3.0, 1.2, 4.0))
+        world = World("D", {"D": display, "B": target, "T": tag}, duration=duration)
+        events = [(e[0], e[1], e[2], e[3] + 0.4) if e[0] == "range" else e
+                  for e in world.events(np.random.default_rng(seed), vio_every=6)]
+        for estimate_bias in (False, True):
+            cfg = FilterConfig(display_particles=16, target_particles=128, target_particles_min=64,
+                               estimate_range_bias=estimate_bias)
+            loc = RelativeLocalizer("D", cfg, seed=seed)
+            loc.add_static_peer("T")
+            feed(loc, events)
+            loc.flush()
+            for peer in ("B", "T"):
+                errors[estimate_bias].append(_camera_error(loc, world, peer))
+                if estimate_bias:
+                    biases.append(loc.estimate(peer).range_bias)
+                else:
+                    assert loc.estimate(peer).range_bias is None
+    assert np.mean(errors[True]) < 0.6 * np.mean(errors[False]), errors
+    assert abs(np.median(biases) - 0.4) < 0.15, biases

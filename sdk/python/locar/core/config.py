@@ -47,7 +47,9 @@ class FilterConfig:
             minimum) is a reset (relocalization), not motion. tracking_loss_speed_mps: position noise
             rate while a node's VIO was lost.
         extrapolation_max_s: how far a node's last VIO pose is extrapolated to a range's timestamp.
-    Resampling: resampling scheme, resample_threshold (ESS/N), roughening coefficient and floors.
+    Resampling: resampling scheme, resample_threshold (ESS/K of a target set), display_resample_threshold
+        (ESS/M of the display particles), roughening coefficient and floors.
+    display_noise_scale multiplies the motion noise of the display particles (``locar`` only).
     Height prior (design.md 3.3): height_prior, floor_height_m, floor_levels (levels above and below),
         height_sigma_m (device height spread), height_prior_weight (exponent applied per range update).
         floor_constraint: with multi_floor, the building has floor_levels + 1 floors, so a vertical offset
@@ -100,6 +102,8 @@ class FilterConfig:
 
     resampling: str = "systematic"
     resample_threshold: float = 0.5
+    display_resample_threshold: float = 0.5
+    display_noise_scale: float = 1.0
     roughening: float = 0.5
     roughening_min_m: float = 0.005
     roughening_min_rad: float = 0.002
@@ -192,6 +196,10 @@ class FilterConfig:
             raise ConfigError("nlos_prob", "the paper model needs 0 < nlos_prob < 0.5 (P_nlos floor)")
         if not 0.0 < self.tempering_min_exponent <= 1.0:
             raise ConfigError("tempering_min_exponent", "must be in (0, 1]")
+        if not 0.0 < self.display_resample_threshold <= 1.0:
+            raise ConfigError("display_resample_threshold", "must be in (0, 1]")
+        if self.display_noise_scale < 0.0:
+            raise ConfigError("display_noise_scale", "must be >= 0")
         if not 0.0 < self.resample_threshold <= 1.0:
             raise ConfigError("resample_threshold", "must be in (0, 1]")
         for name in ("recovery_alpha_slow", "recovery_alpha_fast"):

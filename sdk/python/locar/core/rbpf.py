@@ -389,6 +389,7 @@ class CollaborativeRBPF:
         self.display_y_max = max(self.display_y_max, y)
         if self.display_noise:
             sigma, _ = self._noise(Displacement(disp.d, disp.path_m, disp.dt_s, 0.0, 0.0, False))
+            sigma *= self.config.display_noise_scale
             if sigma > 0.0:
                 scale = np.array([sigma, sigma * self.config.vio_vertical_noise_ratio, sigma])
                 self.display_pos += scale * self.rng.standard_normal((self.m_count, 3))
@@ -491,7 +492,7 @@ class CollaborativeRBPF:
             self.display_logw += marginal
             normalize_logweights(self.display_logw)
             w = np.exp(self.display_logw)
-            if 1.0 / float(np.dot(w, w)) < c.resample_threshold * self.m_count:
+            if 1.0 / float(np.dot(w, w)) < c.display_resample_threshold * self.m_count:
                 self._resample_display(w)
 
         if c.reseed_interval > 0 and ts.updates % c.reseed_interval == 0 and t - ts.last_reseed_t >= c.reseed_period_s:
