@@ -164,3 +164,10 @@ def test_deterministic_across_processes(short):
     r = simulate(short, seed=3, duration_s=12.0)
     h = hashlib.sha256(r.ranges.range_m.tobytes() + r.vio.position.tobytes() + "".join(r.ranges.initiator).encode())
     assert out.stdout.strip() == h.hexdigest()
+
+
+def test_plot_plan_writes_a_png(detail, tmp_path):
+    from locar.sim.plot import plot_plan
+
+    out = plot_plan(detail, tmp_path / "plan.png", dpi=40)
+    assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
