@@ -71,13 +71,6 @@ def make_recording(
 
 def true_pair_error_rms(rec: Recording, calibration=None) -> float:
     """RMS over pairs of the median (range - true distance - correction)."""
-    from locar.datasets.range_tables import pairs_from_recording
+    from locar.datasets.calibration import groundtruth_pair_error_rms
 
-    pairs = pairs_from_recording(rec)
-    keys = pairs.pair_keys()
-    out = []
-    for k in sorted(set(keys.tolist())):
-        a, b = k.split("|")
-        corr = calibration.pair_bias(a, b) if calibration is not None else 0.0
-        out.append(float(np.median(pairs.error_m[keys == k])) - corr)
-    return float(np.sqrt(np.mean(np.square(out))))
+    return groundtruth_pair_error_rms(rec, calibration)

@@ -34,17 +34,22 @@ def test_dw1000_units():
 def test_groundtruth_calibration_recovers_node_biases():
     rng = np.random.default_rng(0)
     b = biases(rng)
-    rec = make_recording(rng, b, moving=("u1", "u2"), duration_s=10.0)
+    rec = make_recording(rng, b, moving=("u1", "u2"), duration_s=10.0, sigma=0.05)
     cal = calibrate_with_groundtruth(pairs_from_recording(rec))
+    # Pairs are judged by their lower quartile (NLOS only adds distance): with N(0, 0.05) noise each
+    # board comes out 0.674 * 0.05 / 2 low, by design.
     for n in NODES:
-        assert cal.node_bias_m[n] == pytest.approx(b[n], abs=0.01)
+        assert cal.node_bias_m[n] == pytest.approx(b[n] - 0.674 * 0.05 / 2, abs=0.01)
     assert cal.rms_after_m < 0.01 < cal.rms_before_m
+    exact = calibrate_with_groundtruth(pairs_from_recording(make_recording(rng, b, duration_s=10.0, sigma=0.0)))
+    for n in NODES:
+        assert exact.node_bias_m[n] == pytest.approx(b[n], abs=0.002)
     assert cal.notes == []
 
 
 def test_groundtruth_single_pair_is_split_and_flagged():
     rng = np.random.default_rng(1)
-    rec = make_recording(rng, {"a": 0.1, "b": 0.3}, duration_s=5.0)
+    rec = make_recording(rng, {"a": 0.1, "b": 0.3}, duration_s=5.0, sigma=0.0)
     cal = calibrate_with_groundtruth(pairs_from_recording(rec))
     assert cal.node_bias_m["a"] == pytest.approx(0.2, abs=0.01)
     assert cal.pair_bias("a", "b") == pytest.approx(0.4, abs=0.01)

@@ -34,6 +34,7 @@ def run(args: argparse.Namespace) -> int:
         calibrate_from_geometry,
         calibrate_recording,
         calibrate_with_groundtruth,
+        groundtruth_pair_error_rms,
         write_to_boards,
     )
     from locar.datasets.range_tables import pairs_from_recording
@@ -50,7 +51,11 @@ def run(args: argparse.Namespace) -> int:
         print(f"  {node:16s} {cal.node_bias_m[node]:+8.3f} {cal.node_bias_std_m[node]:6.3f} {units:+13d}")
     for node, why in cal.excluded.items():
         print(f"  {node:16s} not estimated: {why}")
-    print(f"pair constants RMS {cal.rms_before_m:.3f} m -> {cal.rms_after_m:.3f} m after correction")
+    print(f"pair constants RMS {cal.rms_before_m:.3f} m -> {cal.rms_after_m:.3f} m after correction (fit)")
+    judged_before = groundtruth_pair_error_rms(rec)
+    if judged_before is not None:
+        print(f"against ground truth: per-pair median error RMS {judged_before:.3f} m -> "
+              f"{groundtruth_pair_error_rms(rec, cal):.3f} m")
     for note in cal.notes:
         print(f"note: {note}")
     if args.out:

@@ -3,14 +3,15 @@
 Model: the constant part of the range error of pair (i, j) is ``b_i + b_j``, one bias per board (its
 antenna delays). Two estimators:
 
-- **with ground truth** (:func:`calibrate_with_groundtruth`): per-pair median of ``range - true distance``,
+- **with ground truth** (:func:`calibrate_with_groundtruth`): per-pair lower quartile of ``range - true
+  distance`` (``PAIR_QUANTILE``: NLOS only adds distance),
   then weighted least squares for ``b``. Identifiable when the pair graph has an odd cycle (three boards
   that all range each other); with a bipartite graph (e.g. one pair) only sums are determined, and the
   ridge term below splits them evenly.
 - **from geometry alone** (:func:`calibrate_from_geometry`): nodes that do not move during the recording
   (static peers, and nodes whose VIO path stays under ``static_path_m``). Unknowns: their horizontal
   positions (2D: the boards are assumed near one height; a 0.3 m height difference changes a 3 m range by
-  1.5 cm) and their biases; per-pair median ranges ``m_ij = ||p_i - p_j|| + b_i + b_j``. Initialized by
+  1.5 cm) and their biases; per-pair lower-quartile ranges ``m_ij = ||p_i - p_j|| + b_i + b_j``. Initialized by
   classical multidimensional scaling, solved with robust nonlinear least squares (scipy).
   Gauge: positions only up to a rigid motion and a reflection (neither changes b). Identifiability:
   n nodes give n(n-1)/2 pair equations for 2n-3 position + n bias unknowns, so n >= 6 fully-connected
@@ -38,6 +39,15 @@ SPEED_OF_LIGHT_AIR_MPS = 299_702_547.0
 DWT_TIME_UNITS_S = 1.0 / (128.0 * 499.2e6)
 METRES_PER_DW_UNIT = SPEED_OF_LIGHT_AIR_MPS * DWT_TIME_UNITS_S
 DEFAULT_ANTENNA_DELAY = 16436
+# Each pair's constant is taken as the lower quartile of its errors (ranges) over time, not the median:
+# NLOS only ever adds distance, and a pair that is blocked part of the time is best judged by its
+# unblocked moments, so a wall is not mistaken for an antenna delay (on the simulated office floor with
+# calibrated boards the mean |bias| found drops from 0.17 m with medians to 0.05 m; on the TIERS
+# line-of-sight data the result is unchanged within 0.02 m). The price: with symmetric noise of std s a
+# pair reads 0.674 s low, so each board is under-corrected by about 0.34 s, which the filter's NLOS-tolerant
+# likelihood absorbs far better than an over-correction. Pairs with fewer than 20 ranges (glimpses at the
+# edge of range, mostly through walls) are left out.
+PAIR_QUANTILE = 0.25
 
 
 def metres_to_dw_units(bias_m: float) -> int:
@@ -169,13 +179,13 @@ def _odd_cycle(keys: list[tuple[str, str]]) -> bool:
     return False
 
 
-def calibrate_with_groundtruth(pairs: RangePairs, *, min_samples: int = 5, ridge: float = 1e-3) -> Calibration:
+def calibrate_with_groundtruth(pairs: RangePairs, *, min_samples: int = 20, ridge: float = 1e-3) -> Calibration:
     """Per-node biases from ranges paired with true distances (module docstring)."""
     table = _pair_table(pairs.initiator, pairs.responder, pairs.error_m)
     table = {k: v for k, v in table.items() if v.size >= min_samples}
     if not table:
         raise DatasetError(f"{pairs.source}: no pair has {min_samples} ranges with ground truth")
-    medians = {k: float(np.median(v)) for k, v in table.items()}
+    medians = {k: float(np.quantile(v, PAIR_QUANTILE)) for k, v in table.items()}
     weights = {k: 1.0 for k in table}
     bias, std, _ = _solve_biases(medians, weights, ridge)
     notes = []
@@ -226,11 +236,12 @@ def calibrate_from_geometry(
     prior_std_m: float = 0.5,
     spread_std_m: float = 0.1,
     static_path_m: float = 0.3,
-    min_samples: int = 5,
+    min_samples: int = 20,
     pair_systematic_m: float = 0.05,
     samples_per_pair: int = 60,
     use_moving: bool = True,
     pair_weight_samples: float = 1.0,
+    nlos_weight: float = 0.3,
 ) -> Calibration:
     """Per-node biases without ground truth (module docstring).
 
@@ -241,7 +252,9 @@ def calibrate_from_geometry(
     as ``pair_weight_samples`` independent ranges: a pair's ranges share most of their error, its
     multipath constant, so a pair is about one equation for the biases). Prior: ``b_i ~ N(beta,
     spread_std_m^2)``, ``beta ~ N(prior_mean_m, prior_std_m^2)``: boards of one kind have similar delays,
-    and the common part is left to the data.
+    and the common part is left to the data. ``nlos_weight``: a range longer than the model costs this
+    fraction of one equally shorter (walls add distance; 0.3 keeps a simulated office's NLOS from being
+    taken for antenna delays: mean bias error 0.07 m instead of 0.11 m on calibrated boards).
     """
     from scipy.optimize import least_squares
 
@@ -263,7 +276,7 @@ def calibrate_from_geometry(
         )
     sidx = {v: k for k, v in enumerate(static)}
     keys = sorted(table)
-    med = np.array([float(np.median(table[k])) for k in keys])
+    med = np.array([float(np.quantile(table[k], PAIR_QUANTILE)) for k in keys])
     # Pair medians of a few hundred ranges are precise to millimetres; what limits them is each pair's
     # own systematic error (antenna orientation, multipath: about +-0.05 to 0.15 m on the shared data).
     sigma = pair_systematic_m
@@ -337,15 +350,20 @@ def calibrate_from_geometry(
             out[mov, 1] += -s_ * lx + c * lz
         return out
 
-    def residuals(x):
+    def residuals(x, asymmetric=True):
         p = x[: 2 * n].reshape(n, 2)
         b = x[2 * n: 3 * n]
         common = x[3 * n]
+        w_long = nlos_weight if asymmetric else 1.0
         d = np.linalg.norm(p[ii] - p[jj], axis=1)
-        parts = [(d + b[ii] + b[jj] - med) / sigma]
+        # Asymmetric: a range longer than the model (NLOS adds distance) costs nlos_weight as much as a
+        # range shorter than it, so walls pull the biases up less than antenna delays do.
+        r_static = (med - d - b[ii] - b[jj]) / sigma
+        parts = [np.where(r_static > 0, w_long * r_static, r_static)]
         if sz.size:
             ds = np.linalg.norm(world(x, sa, va) - world(x, sb, vb), axis=1)
-            parts.append((ds + b[sa] + b[sb] - sz) * sw)
+            r_moving = (sz - ds - b[sa] - b[sb]) * sw
+            parts.append(np.where(r_moving > 0, w_long * r_moving, r_moving))
         parts += [(b - common) / spread_std_m, [(common - prior_mean_m) / prior_std_m]]
         return np.concatenate(parts)
 
@@ -371,7 +389,7 @@ def calibrate_from_geometry(
     layouts = (pos0, pos0 * np.array([1.0, -1.0])) if mm else (pos0,)
     starts = [initial(layout) for layout in layouts]
 
-    def solve(prior: tuple[float, float]):
+    def solve(prior: tuple[float, float], asymmetric: bool):
         nonlocal spread_std_m, prior_std_m
         spread_std_m, prior_std_m = prior
         best_sol = None
@@ -379,20 +397,21 @@ def calibrate_from_geometry(
             x0 = start.copy()
             x0[2 * n: 3 * n + 1] = prior_mean_m
             # lsmr: no dense SVD of the Jacobian per step (slow and thread-hungry on a shared machine).
-            sol = least_squares(residuals, x0, loss="soft_l1", f_scale=3.0, tr_solver="lsmr")
+            sol = least_squares(lambda x: residuals(x, asymmetric), x0, loss="soft_l1", f_scale=3.0, tr_solver="lsmr")
             if best_sol is None or sol.cost < best_sol.cost:
                 best_sol = sol
         return best_sol, float(np.sum(best_sol.fun[:n_data] ** 2))
 
     free_prior = (spread_std_m, prior_std_m)
-    sol, chi2_free = solve(free_prior)
     # Do the biases explain the ranges better than the layout alone? (calibrated boards must be left
     # alone: fitting n free constants to per-pair multipath would otherwise add error.) Chi-square test
-    # of the n bias parameters at 0.1 %, with the pair noise taken as the larger of the assumed systematic
-    # error and the free fit's own residual scale.
+    # of the n bias parameters at 0.1 %, on symmetric fits (under the asymmetric loss "every range reads
+    # long" would look cheap), with the pair noise taken as the larger of the assumed systematic error and
+    # the free fit's own residual scale. Only if it passes are the biases estimated, asymmetrically.
+    _, chi2_free = solve(free_prior, asymmetric=False)
     prior_mean_free = prior_mean_m
     prior_mean_m = 0.0
-    sol0, chi2_zero = solve((1e-6, 1e-6))
+    sol0, chi2_zero = solve((1e-6, 1e-6), asymmetric=False)
     prior_mean_m = prior_mean_free
     from scipy.stats import chi2 as chi2_dist
 
@@ -403,8 +422,7 @@ def calibrate_from_geometry(
     threshold = float(chi2_dist.ppf(0.999, n))
     biases_significant = delta > threshold
     spread_std_m, prior_std_m = free_prior
-    if not biases_significant:
-        sol = sol0
+    sol = solve(free_prior, asymmetric=True)[0] if biases_significant else sol0
     p = sol.x[: 2 * n].reshape(n, 2)
     b = sol.x[2 * n: 3 * n] if biases_significant else np.zeros(n)
     # Gauge: rigid motions leave every residual unchanged -> pinv drops those null directions.
@@ -524,3 +542,21 @@ def write_to_boards(calibration: Calibration, ports: dict[str, str], *, send=Non
             raise CommandError(f"AT+CALIBRATE {value}", reply.strip() or "no reply")
         written[node] = value
     return written
+
+
+def groundtruth_pair_error_rms(rec: Recording, calibration: Calibration | None = None) -> float | None:
+    """Judge a calibration against ground truth: RMS over pairs of the median of (range - true distance
+    - correction). None when the recording has no pair with ground truth at both ends."""
+    from locar.datasets.range_tables import pairs_from_recording
+
+    try:
+        pairs = pairs_from_recording(rec)
+    except DatasetError:
+        return None
+    keys = pairs.pair_keys()
+    out = []
+    for k in sorted(set(keys.tolist())):
+        a, b = k.split("|")
+        corr = calibration.pair_bias(a, b) if calibration is not None else 0.0
+        out.append(float(np.median(pairs.error_m[keys == k])) - corr)
+    return float(np.sqrt(np.mean(np.square(out))))
