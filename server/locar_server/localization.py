@@ -278,7 +278,7 @@ class TeamRuntime:
             return
         if isinstance(event, VioEvent):
             last = self._mqtt_last_vio.get(source, -math.inf)
-            if event.t - last < 1.0 / self.server.config.mqtt_vio_rate_hz - 1e-9:
+            if event.t - last < 1.0 / self.server.config.mqtt_vio_rate_hz - 1e-9 and not event.relocalized and event.tracking:
                 return
             self._mqtt_last_vio[source] = event.t
             bridge.publish(self.team, source, "vio", envelope_pb2.Envelope(vio=convert.vio_sample(event)))

@@ -63,11 +63,13 @@ class VioEvent:
     position: tuple[float, float, float]
     orientation: tuple[float, float, float, float]
     tracking: bool = True
+    relocalized: bool = False
 
 
 @dataclass(frozen=True, slots=True)
 class RangeEvent:
-    """A UWB range between ``initiator`` and ``responder``, metres; ``quality`` as add_range kwargs."""
+    """A UWB range between ``initiator`` and ``responder``, metres; ``quality`` as add_range kwargs
+    (``rssi_dbm``, ``quality``, ``nlos_hint`` = "los" | "nlos")."""
 
     t: float
     initiator: str
@@ -132,7 +134,10 @@ class PhoneFilter:
         """
         if isinstance(event, RangeEvent):
             return self.node in (event.initiator, event.responder)
-        if event.node == self.node or self.peer_vio_period_s == 0.0:
+        if event.node == self.node or self.peer_vio_period_s == 0.0 or event.relocalized or not event.tracking:
+            # Own VIO, no thinning, or a sample that marks a reset / tracking loss: always kept.
+            if event.node != self.node and self.peer_vio_period_s:
+                self._last_peer_vio_t[event.node] = event.t
             return True
         last = self._last_peer_vio_t.get(event.node, -math.inf)
         if event.t - last >= self.peer_vio_period_s - 1e-9:
@@ -188,7 +193,10 @@ def add_event(localizer: Any, display: str, event: Event) -> bool:
     """
     try:
         if isinstance(event, VioEvent):
-            localizer.add_vio(event.node, event.t, event.position, event.orientation, tracking=event.tracking)
+            if event.relocalized:
+                localizer.add_vio(event.node, event.t, event.position, event.orientation, tracking=event.tracking, relocalized=True)
+            else:
+                localizer.add_vio(event.node, event.t, event.position, event.orientation, tracking=event.tracking)
             return True
         return bool(localizer.add_range_between(event.initiator, event.responder, event.t, event.distance_m, **dict(event.quality)))
     except LocarInputError as err:

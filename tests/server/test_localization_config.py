@@ -151,3 +151,15 @@ def test_remote_sources_are_capped():
     assert not team.push("r2", vio("r2", 1.0), local=False)
     assert team.stats.remote_refused == 1 and "r2" not in team.sources
     assert team.push("r1", vio("r1", 1.1), local=False)
+
+
+def test_peer_vio_is_thinned_but_resets_are_kept():
+    from locar_server.localization_team import PhoneFilter
+
+    phone = PhoneFilter("a", RecordingLocalizer("a"), 10.0, peer_vio_rate_hz=10.0)
+    own = [VioEvent(1.0 + k / 60, "a", (0.0, 0.0, 0.0), (0.0, 0.0, 0.0, 1.0)) for k in range(12)]
+    peer = [VioEvent(1.0 + k / 60, "b", (0.0, 0.0, 0.0), (0.0, 0.0, 0.0, 1.0), relocalized=(k == 3)) for k in range(12)]
+    kept = [e for e in sorted(own + peer, key=lambda e: (e.t, e.node)) if phone.wants(e)]
+    assert sum(e.node == "a" for e in kept) == 12
+    # b: 10 Hz, the reset at 1.05 kept and the 10 Hz grid restarting from it.
+    assert [round(e.t, 4) for e in kept if e.node == "b"] == [1.0, 1.05, 1.15]

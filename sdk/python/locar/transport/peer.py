@@ -94,12 +94,19 @@ class PeerExchange:
         # Every byte counts on a 10 Hz neighbour link (paper: < 16 kbit/s); sequence lets receivers count losses.
         return envelope_pb2.Envelope(sequence=next(self._sequence), **payload)
 
-    def add_own_vio(self, t: float, position: Any, orientation: Any, tracking: bool = True) -> None:
-        """This device's VIO pose (t s, position (3,) m, orientation (qx, qy, qz, qw)) in its own frame."""
+    def add_own_vio(self, t: float, position: Any, orientation: Any, tracking: bool = True, relocalized: bool = False) -> None:
+        """This device's VIO pose (t s, position (3,) m, orientation (qx, qy, qz, qw)) in its own frame.
+
+        relocalized=True: the tracker's frame jumped just before this sample (published as RELOCALIZED,
+        which neighbours' filters treat as a reset, so it is never thinned away).
+        """
         with self._lock:
-            self.localizer.add_vio(self.node, t, position, orientation, tracking=tracking)
+            if relocalized:
+                self.localizer.add_vio(self.node, t, position, orientation, tracking=tracking, relocalized=True)
+            else:
+                self.localizer.add_vio(self.node, t, position, orientation, tracking=tracking)
             self._counts["own_vio"] += 1
-            publish = t - self._last_published_vio_t >= self.vio_period_s - 1e-9
+            publish = relocalized or t - self._last_published_vio_t >= self.vio_period_s - 1e-9
             if publish:
                 self._last_published_vio_t = t
         if publish:
@@ -107,7 +114,8 @@ class PeerExchange:
             sample = types_pb2.VioSample(
                 node_id=self.node, time_s=float(t), position_m=types_pb2.Vec3(x=p[0], y=p[1], z=p[2]),
                 orientation=types_pb2.Quaternion(x=q[0], y=q[1], z=q[2], w=q[3]),
-                tracking_state=types_pb2.TRACKING_STATE_NORMAL if tracking else types_pb2.TRACKING_STATE_NOT_AVAILABLE,
+                tracking_state=(types_pb2.TRACKING_STATE_NOT_AVAILABLE if not tracking
+                                else types_pb2.TRACKING_STATE_RELOCALIZED if relocalized else types_pb2.TRACKING_STATE_NORMAL),
             )
             if self.transport.publish(self.team, self.node, "vio", self._envelope(vio=sample)):
                 self._count("vio_published")
@@ -146,11 +154,12 @@ class PeerExchange:
                 if envelope.vio.node_id != message.node:
                     raise LocarInputError("vio.node_id", f"{envelope.vio.node_id!r} published on {message.node!r}'s topic")
                 v = envelope.vio
+                extra = {"relocalized": True} if v.tracking_state == types_pb2.TRACKING_STATE_RELOCALIZED else {}
                 with self._lock:
                     self.localizer.add_vio(
                         v.node_id, v.time_s, (v.position_m.x, v.position_m.y, v.position_m.z),
                         (v.orientation.x, v.orientation.y, v.orientation.z, v.orientation.w),
-                        tracking=v.tracking_state != types_pb2.TRACKING_STATE_NOT_AVAILABLE,
+                        tracking=v.tracking_state != types_pb2.TRACKING_STATE_NOT_AVAILABLE, **extra,
                     )
                     self._counts["peer_vio"] += 1
             elif message.kind == "range":
