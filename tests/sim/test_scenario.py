@@ -104,6 +104,13 @@ def test_defective_scenario_files_are_refused_naming_the_key(tmp_path, mutate, k
     assert str(path) in str(err.value)
 
 
+def test_unknown_key_suggests_the_close_one():
+    data = _reference_dict()
+    data["uwb"]["sigma"] = 0.1
+    with pytest.raises(ScenarioError, match="did you mean 'sigma_m'"):
+        Scenario.from_dict(data)
+
+
 def test_unreadable_and_malformed_files_are_scenario_errors(tmp_path):
     with pytest.raises(ScenarioError, match="cannot read"):
         load_scenario(tmp_path / "missing.toml")

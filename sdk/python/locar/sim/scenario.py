@@ -10,6 +10,7 @@ naming the dotted key (``"uwb.sigma_m"``) and the file.
 from __future__ import annotations
 
 import dataclasses
+import difflib
 import math
 import tomllib
 from dataclasses import dataclass, field
@@ -249,7 +250,9 @@ def _build(cls: type, data: dict, prefix: str, source: Any, require: bool) -> An
         if key not in fields:
             dotted = f"{prefix}{key}"
             known = ", ".join(sorted(fields))
-            raise ScenarioError(dotted, f"unknown key (known keys here: {known})", source=source)
+            close = difflib.get_close_matches(str(key), list(fields), n=1)
+            hint = f"did you mean {close[0]!r}? " if close else ""
+            raise ScenarioError(dotted, f"unknown key; {hint}(known keys here: {known})", source=source)
     kwargs: dict[str, Any] = {}
     for name, f in fields.items():
         dotted = f"{prefix}{name}"
