@@ -778,6 +778,10 @@ class LocalizationServer:
         """Graceful shutdown: NOT_SERVING, refuse new joins, let streams end within ``grace`` s."""
         self.closing = True
         await self.health.enter_graceful_shutdown()
+        # Open streams end with UNAVAILABLE (docs/protocol.md: reconnect with backoff), not a cancellation.
+        for runtime in list(self.teams.values()):
+            for session in list(runtime.sessions.values()):
+                session.fail(SessionAbort(grpc.StatusCode.UNAVAILABLE, "server is shutting down; reconnect with backoff"))
         await self.grpc_server.stop(self.config.grace_s if grace is None else grace)
         for runtime in self.teams.values():
             runtime.worker.cancel()

@@ -312,7 +312,7 @@ def test_health_reflection_and_graceful_shutdown():
         await server.stop(0.5)
         # The open stream ends (no hang) within the grace period.
         code = await asyncio.wait_for(phone.status(), 5)
-        assert code in (grpc.StatusCode.UNAVAILABLE, grpc.StatusCode.CANCELLED, grpc.StatusCode.OK)
+        assert code == grpc.StatusCode.UNAVAILABLE and "shutting down" in await phone.call.details()
         assert loop.time() - start < 5
         await phone.close()
         await channel.close()
