@@ -130,6 +130,8 @@ def test_cli_fit_writes_a_fragment(tmp_path, capsys):
     frag = tomllib.loads((tmp_path / "fit.toml").read_text())
     assert frag["range_model"] == "mixture" and frag["range_bias_m"] == pytest.approx(0.3, abs=0.05)
     assert main(["fit-range-model", str(tmp_path / "missing.csv")]) == 1
+    assert main(["fit-range-model", str(tmp_path / "pairs.csv"), "--evaluate", "defaults"]) == 0
+    assert "evaluated" in capsys.readouterr().out
 
 
 # ---- the shared tables ----------------------------------------------------------------------------

@@ -21,7 +21,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="first remove per-node biases (least squares on the same data): the model a calibrated board sees",
     )
     parser.add_argument("--evaluate", type=Path, default=None, metavar="FRAGMENT.toml",
-                        help="do not fit: judge the range model in this config fragment on the sources")
+                        help="do not fit: judge the range model in this config fragment (or 'defaults': the "
+                             "filter's built-in defaults) on the sources")
     parser.add_argument("--out", type=Path, default=None, help="write the fitted model as a TOML config fragment")
     parser.add_argument("--json", type=Path, default=None, help="write the fit and goodness of fit as JSON")
 
@@ -42,13 +43,17 @@ def run(args: argparse.Namespace) -> int:
         node_biases = {k: round(v, 4) for k, v in cal.node_bias_m.items()}
         pairs = subtract_node_biases(pairs, cal.node_bias_m)
     if args.evaluate is not None:
-        try:
-            fragment = tomllib.loads(args.evaluate.read_text())
-        except (OSError, tomllib.TOMLDecodeError) as err:
-            raise ConfigError("<file>", f"cannot read the fragment: {err}", source=args.evaluate) from err
-        model = fragment.pop("range_model", "mixture")
         from locar.core.config import FilterConfig
 
+        if str(args.evaluate) == "defaults":
+            fragment = {}
+            model = FilterConfig().range_model
+        else:
+            try:
+                fragment = tomllib.loads(args.evaluate.read_text())
+            except (OSError, tomllib.TOMLDecodeError) as err:
+                raise ConfigError("<file>", f"cannot read the fragment: {err}", source=args.evaluate) from err
+            model = fragment.pop("range_model", "mixture")
         config = FilterConfig.from_dict(fragment)  # validates the keys
         keys = ("range_bias_m", "range_sigma_m", "range_band_m", "nlos_prob", "nlos_bias_mean_m",
                 "outlier_prob", "outlier_range_m")
