@@ -41,7 +41,7 @@ def test_variants_differ_where_they_should():
     assert los.building.floors == 1 and los.building.layout == "open"
     for n in (1, 3, 5, 7, 9):
         c = load_scenario(SCENARIOS / f"collab-1user-{n}tags.toml")
-        assert (c.users.count, c.static_tags.count) == (1, n)
+        assert (c.users.count, c.static_tags.count, c.beacons.count) == (1, n, 0)
     assert load_scenario(SCENARIOS / "scale-20users.toml").users.count == 20
 
 
