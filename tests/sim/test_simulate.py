@@ -82,6 +82,19 @@ def test_static_tags_have_groundtruth_but_no_vio(reference):
     assert rec.node("t1").position is None  # unknown to the estimator
 
 
+def test_static_tag_placement_key(reference, building):
+    import dataclasses
+
+    s = reference.replace(duration_s=5.0)
+    s = dataclasses.replace(s, users=dataclasses.replace(s.users, count=1),
+                            static_tags=dataclasses.replace(s.static_tags, count=6, placement="corridor"))
+    rec = simulate(s)
+    for tag in rec.ids_of_kind("static"):
+        p = rec.groundtruth.for_node(tag).position[0]
+        region = building.regions[building.region_index_at(p[0], p[1], p[2])]
+        assert region.kind == "corridor"
+
+
 def test_antenna_delay_key_adds_a_per_node_constant(reference):
     import dataclasses
 

@@ -77,6 +77,7 @@ class StaticTagsSpec:
     height_min_m: float = _spec(0.7, lo=0.0, hi=3.0, doc="tag height above its floor, uniform")
     height_max_m: float = _spec(1.8, lo=0.0, hi=3.0, doc="")
     floors_used: int = _spec(0, lo=0, hi=20, doc="tags on the lowest N floors; 0 = same floors as the users")
+    placement: str = _spec("any", choices=("any", "rooms", "corridor"), doc="where tags go (uniform, area-weighted)")
 
 
 @dataclass(frozen=True)

@@ -107,6 +107,9 @@ def simulate_detailed(scenario: Scenario, *, seed: int | None = None, duration_s
     n = len(ids)
     tag_floors = scenario.static_tags.floors_used or floors
     tag_regions = building.walkable_regions(tag_floors)
+    if scenario.static_tags.placement != "any":
+        kind = "corridor" if scenario.static_tags.placement == "corridor" else "room"
+        tag_regions = tag_regions[np.array([building.regions[k].kind == kind for k in tag_regions], dtype=bool)]
     static_pos = []
     static_quat = []
     for _ in range(n_tags):
