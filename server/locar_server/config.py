@@ -62,6 +62,8 @@ class ServerConfig:
         (joins beyond them: RESOURCE_EXHAUSTED; unknown MQTT nodes beyond the cap are ignored, counted).
     team_idle_s: a team without sessions for this long is dropped from memory (its stats too).
     filter_workers: threads running filter updates (the event loop only does I/O and bookkeeping).
+    filter_processes: 0 = filters run in those threads (one core at most: the numba kernels hold the GIL);
+        N > 0 = in N worker processes, each team's filters in one of them (several cores, same results).
     seed: base seed; each phone's filter gets ``phone_seed(seed, team, node)``.
     method: "locar" (collaborative RBPF) or "independent".
     invalid_sample_policy: "drop" (docs/protocol.md: an invalid sample is dropped, counted and reported
@@ -103,6 +105,7 @@ class ServerConfig:
     max_remote_sources: int = 256
     team_idle_s: float = 60.0
     filter_workers: int = 2
+    filter_processes: int = 0
     seed: int = 0
     method: str = "locar"
     invalid_sample_policy: str = "drop"
@@ -150,6 +153,8 @@ class ServerConfig:
             raise ConfigError("estimate_rate_hz", f"{self.estimate_rate_hz} is outside {self.min_estimate_rate_hz}..{self.max_estimate_rate_hz}")
         if self.method not in METHODS:
             raise ConfigError("method", f"unknown method {self.method!r}; expected one of {', '.join(METHODS)}")
+        if not isinstance(self.filter_processes, int) or not 0 <= self.filter_processes <= 64:
+            raise ConfigError("filter_processes", f"must be an integer in 0..64, got {self.filter_processes!r}")
         if self.invalid_sample_policy not in INVALID_SAMPLE_POLICIES:
             raise ConfigError("invalid_sample_policy", f"expected one of {', '.join(INVALID_SAMPLE_POLICIES)}, got {self.invalid_sample_policy!r}")
         if (self.tls_cert is None) != (self.tls_key is None):

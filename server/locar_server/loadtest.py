@@ -300,6 +300,7 @@ def run_server_load(*, teams: int, phones: int, duration_s: float, vio_hz: float
     return {
         "teams": teams, "phones_per_team": phones, "phones": teams * phones, "duration_s": duration_s,
         "instances": instances,
+        "server_args": extra_args or [],
         "vio_hz": vio_hz, "range_hz": range_hz, "cpu_count": os.cpu_count(),
         "send_wall_s": round(send_wall, 2),
         "samples_sent_per_s": round((sent_vio + sent_ranges) / duration_s, 1),
@@ -384,6 +385,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--range-hz", type=float, default=10.0)
     parser.add_argument("--workers", type=int, default=2, help="server filter threads")
     parser.add_argument("--instances", type=int, default=1, help="locar serve processes (team i -> instance i mod N)")
+    parser.add_argument("--filter-processes", type=int, default=0, help="filter worker processes per instance (locar serve --processes)")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--mqtt-link-s", type=float, default=10.0, help="duration of the MQTT link measurement (0 = skip)")
     parser.add_argument("--skip-server", action="store_true", help="only the MQTT link measurement")
@@ -406,10 +408,13 @@ def main(argv: list[str] | None = None) -> int:
         handle.write("\n".join(lines) + "\n")
         handle.close()
         args.server_config = handle.name
+    extra = ["--config", args.server_config] if args.server_config else []
+    if args.filter_processes:
+        extra += ["--processes", str(args.filter_processes)]
     if not args.skip_server:
         report["server"] = run_server_load(teams=args.teams, phones=args.phones, duration_s=args.duration,
                                            vio_hz=args.vio_hz, range_hz=args.range_hz, seed=args.seed, workers=args.workers,
-                                           instances=args.instances, extra_args=["--config", args.server_config] if args.server_config else None)
+                                           instances=args.instances, extra_args=extra)
     if args.filter:
         os.unlink(args.server_config)
     if args.mqtt_link_s > 0:

@@ -159,6 +159,8 @@ class TeamRuntime:
         self._last_back_pressure = -math.inf
         self.last_activity = time.monotonic()
         self.started_wall = time.time()
+        # The team's filters: in this process (threads) or in one of the server's filter processes.
+        self.proc = server.filter_pool.assign(team) if server.filter_pool is not None else None
         self.worker = asyncio.get_running_loop().create_task(self._work(), name=f"locar-team-{team}")
 
     def _make_localizer(self, node: str) -> Any:
@@ -193,6 +195,8 @@ class TeamRuntime:
                     if self.server.teams.get(self.team) is self:
                         del self.server.teams[self.team]
                     log.info("team %s idle for %.0f s: dropped", self.team, self.server.config.team_idle_s)
+                    if self.proc is not None:
+                        await loop.run_in_executor(executor, self.server.filter_pool.release, self.proc, self.team)
                     return
             else:
                 self.last_activity = time.monotonic()
@@ -210,21 +214,29 @@ class TeamRuntime:
                         self._publish_event(source, event)
                 elif kind == "join":
                     (session,) = args
-                    await loop.run_in_executor(executor, state.add_phone, session.node, session.rate_hz)
+                    if self.proc is None:
+                        await loop.run_in_executor(executor, state.add_phone, session.node, session.rate_hz)
+                    else:
+                        state.add_local_source(session.node)
+                        await loop.run_in_executor(executor, self.proc.call, "add_phone", self.team, session.node, session.rate_hz)
                 elif kind == "leave":
                     (session,) = args
                     state.remove_phone(session.node)
+                    if self.proc is not None:
+                        await loop.run_in_executor(executor, self.proc.call, "remove_phone", self.team, session.node)
                     self._prune_counters()
                 elif kind == "static":
                     (node,) = args
                     state.declare_static(node)
+                    if self.proc is not None:
+                        await loop.run_in_executor(executor, self.proc.call, "declare_static", self.team, node)
             if not state.pending:
                 continue
             shed_before = state.stats.shed
             events, until = state.release()
             if state.stats.shed > shed_before:
                 self._notify_back_pressure(state.stats.shed)
-            if not events and not state.phones:
+            if not events and not state.phones and not self.sessions:
                 continue
             try:
                 ticks = await loop.run_in_executor(executor, self._process, events, until)
@@ -260,6 +272,10 @@ class TeamRuntime:
 
     def _process(self, events: list, until: float) -> list[types_pb2.EstimateBatch]:
         """Executor side: run the filters, convert their ticks to protobuf (CPU work off the loop)."""
+        if self.proc is not None:
+            raw, cpu_s = self.proc.call("process", self.team, events, until)
+            self.state.filter_cpu_s += cpu_s
+            return [types_pb2.EstimateBatch.FromString(b) for b in raw]
         ticks: list[TickOutput] = self.state.process(events, until)
         return [convert.estimate_batch(tick) for tick in ticks]
 
@@ -682,7 +698,9 @@ class LocalizationServer:
         self.tokens = TokenTable(config.tokens, allow_anonymous=config.allow_anonymous)
         self.filter_config = config.filter_config()
         self.instance_id = config.instance_id or f"serve-{uuid.uuid4().hex[:8]}"
-        self.executor = ThreadPoolExecutor(max_workers=config.filter_workers, thread_name_prefix="locar-filter")
+        self.executor = ThreadPoolExecutor(max_workers=max(config.filter_workers, config.filter_processes),
+                                           thread_name_prefix="locar-filter")
+        self.filter_pool: Any = None
         self.teams: dict[str, TeamRuntime] = {}
         self.mqtt: MqttBridge | None = None
         self.closing = False
@@ -751,8 +769,17 @@ class LocalizationServer:
         if self.config.broker_url:
             self.mqtt = MqttBridge(self, asyncio.get_running_loop())
             await asyncio.get_running_loop().run_in_executor(None, self.mqtt.connect)
-        # Compile the filter kernels (numba) before the first phone joins, not while it waits.
-        await asyncio.get_running_loop().run_in_executor(self.executor, self._warm_up)
+        loop = asyncio.get_running_loop()
+        if self.config.filter_processes > 0:
+            from locar_server.localization_procs import FilterPool
+
+            c = self.config
+            self.filter_pool = await loop.run_in_executor(None, lambda: FilterPool(
+                c.filter_processes, filter_config=self.filter_config, method=c.method, seed=c.seed,
+                max_catchup_ticks=c.max_catchup_ticks, peer_vio_rate_hz=c.peer_vio_rate_hz))
+        else:
+            # Compile the filter kernels (numba) before the first phone joins, not while it waits.
+            await loop.run_in_executor(self.executor, self._warm_up)
         await self.grpc_server.start()
         await self.health.set("", health_pb2.HealthCheckResponse.SERVING)
         await self.health.set(SERVICE_NAME, health_pb2.HealthCheckResponse.SERVING)
@@ -793,6 +820,8 @@ class LocalizationServer:
         if self.mqtt is not None:
             await asyncio.get_running_loop().run_in_executor(None, self.mqtt.close)
         self.executor.shutdown(wait=True, cancel_futures=True)
+        if self.filter_pool is not None:
+            await asyncio.get_running_loop().run_in_executor(None, self.filter_pool.close)
 
     async def wait_for_termination(self) -> None:
         await self.grpc_server.wait_for_termination()

@@ -268,12 +268,16 @@ class TeamState:
         self.phones[node] = phone
         for static in sorted(self.static_nodes):
             _declare_static(phone, static)
+        self.add_local_source(node)
+        return phone
+
+    def add_local_source(self, node: str) -> None:
+        """Register a connected phone as a watermark source (its filter may live in another process)."""
         source = self.sources.get(node)
         if source is None or not source.local:
             self.sources[node] = Source(node, local=True, last_wall=self.clock())
         else:
             source.last_wall = self.clock()
-        return phone
 
     def declare_static(self, node: str) -> None:
         """``node`` is a static UWB tag (no VIO) that a phone ranges to: every filter may track it."""

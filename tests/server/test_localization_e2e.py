@@ -86,7 +86,8 @@ async def stream_team(port: int, stream, *, until_tick: float, nodes=NODES) -> d
     return {n: c.batches for n, c in clients.items()}
 
 
-def run_and_compare(stream, nodes, *, last_tick: float, seed: int = 7, broker_url: str | None = None) -> int:
+def run_and_compare(stream, nodes, *, last_tick: float, seed: int = 7, broker_url: str | None = None,
+                    **server_options) -> int:
     """Stream to a real server, compare every received batch with the offline reference; returns the
     number of estimates compared. With ``broker_url`` the server also bridges to MQTT (its own echoes
     must not disturb anything)."""
@@ -94,7 +95,7 @@ def run_and_compare(stream, nodes, *, last_tick: float, seed: int = 7, broker_ur
     async def main():
         # The phones stream far faster than real time here, so the filters lag on purpose: no shedding.
         server, port = create_server("127.0.0.1:0", tokens={TEAM: (TOKEN,)}, outbox_batches=10_000, seed=seed,
-                                     max_lag_s=0.0, broker_url=broker_url)
+                                     max_lag_s=0.0, broker_url=broker_url, **server_options)
         await server.start()
         try:
             return await stream_team(port, stream, until_tick=last_tick, nodes=nodes)
@@ -177,3 +178,11 @@ def test_simulated_phones_match_offline_localizers():
     end = max(req.vio.time_s for _, req in stream if req.HasField("vio"))
     last_tick = math.floor((end - 0.1) * RATE_HZ) / RATE_HZ - 0.2
     assert run_and_compare(stream, phones, last_tick=last_tick) > 3 * 2 * 50
+
+
+@pytest.mark.slow
+def test_filters_in_worker_processes_give_the_same_estimates():
+    duration = 4.0
+    stream = team_streams(NODES, duration, seed=9)
+    last_tick = math.floor((100.0 + duration - 0.1) * RATE_HZ) / RATE_HZ - 0.2
+    assert run_and_compare(stream, NODES, last_tick=last_tick, filter_processes=1) > 3 * 2 * 20

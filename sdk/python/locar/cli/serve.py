@@ -22,6 +22,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--seed", type=int, help="base seed of the per-phone filters (default 0)")
     parser.add_argument("--method", choices=["locar", "independent"], help="estimator (default locar)")
     parser.add_argument("--workers", dest="filter_workers", type=int, help="filter threads (default 2)")
+    parser.add_argument("--processes", dest="filter_processes", type=int,
+                        help="run the filters in N worker processes to use N cores (default 0: in-process threads)")
     parser.add_argument("--strict", action="store_true", default=None,
                         help="end a session with INVALID_ARGUMENT on an invalid sample (default: drop, count, notify)")
     parser.add_argument("--broker", dest="broker_url", help="MQTT broker URL (mqtt://host:1883 or mqtts://host:8883)")
@@ -56,7 +58,7 @@ def run(args: argparse.Namespace) -> int:
 
     config = load_config(args.config) if args.config else ServerConfig()
     changes: dict = {}
-    for key in ("address", "allow_anonymous", "estimate_rate_hz", "seed", "method", "filter_workers", "broker_url",
+    for key in ("address", "allow_anonymous", "estimate_rate_hz", "seed", "method", "filter_workers", "filter_processes", "broker_url",
                 "broker_username", "broker_ca_file", "instance_id", "tls_cert", "tls_key", "tls_client_ca"):
         value = getattr(args, key)
         if value is not None:
