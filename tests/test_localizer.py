@@ -16,7 +16,10 @@ from locar.localizer import RelativeLocalizer
 sys.path.insert(0, str(Path(__file__).parent / "core"))
 from synthetic_world import World, feed, mobile_loop, rot_y, static_node  # noqa: E402
 
-SMALL = FilterConfig(display_particles=12, target_particles=128, target_particles_min=64)
+# LOS ranges with 0.1 m noise in these worlds: the range model is configured to match (defaults are tuned
+# for the NLOS-heavy reference scenario).
+SMALL = FilterConfig(display_particles=12, target_particles=128, target_particles_min=64, range_sigma_m=0.1,
+                     nlos_prob=0.1, nlos_bias_mean_m=0.8)
 UNIT_Q = [0.0, 0.0, 0.0, 1.0]
 
 

@@ -30,7 +30,8 @@ def test_single_floor_prior_keeps_targets_near_display_height():
 
 
 def test_multi_floor_prior_puts_mass_on_reachable_floor_levels():
-    cfg = FilterConfig(height_prior="multi_floor", floor_height_m=4.0, floor_levels=2, height_sigma_m=0.2)
+    cfg = FilterConfig(height_prior="multi_floor", floor_height_m=4.0, floor_levels=2, height_sigma_m=0.2,
+                       range_sigma_m=0.1)
     parts = sample_shell(np.random.default_rng(2), np.zeros((1, 3)), 6000, 9.0, cfg)
     y = parts[0, :, 1]
     level = np.round(y / 4.0)

@@ -12,7 +12,10 @@ from locar.core.rbpf import HISTORY, CollaborativeRBPF
 from locar.localizer import RelativeLocalizer
 from synthetic_world import World, feed, mobile_loop, random_walk_drift, static_node
 
-SMALL = dict(display_particles=8, target_particles=128, target_particles_min=64)
+# The synthetic worlds range in line of sight with 0.1 m noise: configure the range model to match, as a
+# user would with a fitted model (the defaults are tuned for the NLOS-heavy 3-floor reference scenario).
+LOS = dict(range_sigma_m=0.1, nlos_prob=0.1, nlos_bias_mean_m=0.8)
+SMALL = dict(display_particles=8, target_particles=128, target_particles_min=64, **LOS)
 
 
 def _camera_error(loc, world, peer):
@@ -43,7 +46,7 @@ def test_unknown_yaw_offset_of_a_moving_target_converges():
         display = mobile_loop("D", t, (0.0, 0.0), 3.0, 25.0, wobble=0.1)
         target = mobile_loop("B", t, (5.0, 3.0), 2.5, 20.0, phase=1.0, frame_yaw=2.0 + seed, frame_offset=(3, 0, -7))
         world = World("D", {"D": display, "B": target}, duration=60.0)
-        loc = RelativeLocalizer("D", FilterConfig(display_particles=16, target_particles=128, target_particles_min=64), seed=seed)
+        loc = RelativeLocalizer("D", FilterConfig(display_particles=16, target_particles=128, target_particles_min=64, **LOS), seed=seed)
         feed(loc, world.events(np.random.default_rng(200 + seed), vio_every=6))  # peer VIO shared at 10 Hz
         loc.flush()
         est = loc.estimate("B")
@@ -69,7 +72,7 @@ def test_collaborative_beats_independent_with_drifting_display_vio_and_four_tags
         world = World("D", {"D": display, **tags}, duration=duration, range_rate_hz=2.5)
         events = world.events(rng)
         for method in mean_error:
-            loc = RelativeLocalizer("D", FilterConfig(display_particles=16, target_particles=128, target_particles_min=64),
+            loc = RelativeLocalizer("D", FilterConfig(display_particles=16, target_particles=128, target_particles_min=64, **LOS),
                                     seed=seed, method=method)
             for tag in tags:
                 loc.add_static_peer(tag)
@@ -142,7 +145,7 @@ def test_range_bias_self_calibration_recovers_an_uncalibrated_antenna_delay():
                   for e in world.events(np.random.default_rng(seed), vio_every=6)]
         for estimate_bias in (False, True):
             cfg = FilterConfig(display_particles=16, target_particles=128, target_particles_min=64,
-                               estimate_range_bias=estimate_bias)
+                               estimate_range_bias=estimate_bias, **LOS)
             loc = RelativeLocalizer("D", cfg, seed=seed)
             loc.add_static_peer("T")
             feed(loc, events)

@@ -78,11 +78,11 @@ class FilterConfig:
     independent_particles: int = 0
 
     range_model: str = "mixture"
-    range_sigma_m: float = 0.15
+    range_sigma_m: float = 0.3
     range_band_m: float = 0.10
     range_bias_m: float = 0.0
-    nlos_prob: float = 0.4
-    nlos_bias_mean_m: float = 1.2
+    nlos_prob: float = 0.7
+    nlos_bias_mean_m: float = 3.0
     outlier_prob: float = 0.02
     outlier_range_m: float = 300.0
     range_tempering: bool = True
@@ -102,7 +102,7 @@ class FilterConfig:
 
     resampling: str = "systematic"
     resample_threshold: float = 0.5
-    display_resample_threshold: float = 0.5
+    display_resample_threshold: float = 0.2
     display_noise_scale: float = 1.0
     roughening: float = 0.5
     roughening_min_m: float = 0.005
