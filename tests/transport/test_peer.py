@@ -94,3 +94,35 @@ def test_two_devices_exchange_vio_and_ranges(make_mosquitto_broker):
     # One neighbour link (alice -> bob: VIO at 10 Hz + alice's ranges), payload bytes per second.
     link_bytes_per_s = stats["alice"]["published_bytes"] / elapsed
     assert link_bytes_per_s * 8 < 16_000
+
+
+def test_exchange_survives_a_broker_restart(mosquitto_broker):
+    """After a broker restart both devices reconnect, resubscribe and republish their status."""
+    exchanges = {}
+    for i, n in enumerate(("alice", "bob")):
+        transport = MqttTransport(mosquitto_broker.url, status_identity=("team-a", n), reconnect_min_s=0.05, reconnect_max_s=0.5)
+        exchanges[n] = PeerExchange(transport, "team-a", n, RelativeLocalizer(n, seed=i)).start()
+
+    def wait(condition, what):
+        deadline = time.monotonic() + 15
+        while not condition():
+            assert time.monotonic() < deadline, what
+            time.sleep(0.02)
+
+    try:
+        wait(lambda: exchanges["bob"].peers().get("alice") is True, "bob never saw alice online")
+        mosquitto_broker.restart()  # no persistence: retained statuses and subscriptions are gone
+        wait(lambda: all(e.transport.stats()["connects"] == 2 for e in exchanges.values()), "no reconnect")
+        # The new broker knows alice's retained "online" again: she republished it on reconnect.
+        seen = []
+        watcher = MqttTransport(mosquitto_broker.url, on_message=seen.append).connect()
+        watcher.subscribe("locar/v1/team-a/alice/status", qos=1)
+        wait(lambda: any(m.retained and m.kind == "status" for m in seen), "alice's status was not republished")
+        watcher.close()
+        before = exchanges["bob"].stats()["peer_vio"]
+        for k in range(20):
+            exchanges["alice"].add_own_vio(200.0 + k * 0.1, (0.1 * k, 1.3, 0.0), (0.0, 0.0, 0.0, 1.0))
+        wait(lambda: exchanges["bob"].stats()["peer_vio"] >= before + 19, "alice's VIO did not reach bob after the restart")
+    finally:
+        for exchange in exchanges.values():
+            exchange.close()
