@@ -16,7 +16,7 @@ from locar.datasets.calibration import (
     write_to_boards,
 )
 from locar.datasets.range_tables import pairs_from_recording
-from locar.errors import CommandError, DatasetError, DeviceError
+from locar.errors import CommandError, DatasetError
 
 NODES = [f"u{k}" for k in range(8)]
 
@@ -139,17 +139,57 @@ def test_write_to_boards_adds_the_increment():
         write_to_boards(cal, {"a": "/dev/x"}, send=lambda port, line: "ERROR busy\r\n")
 
 
-def test_write_to_boards_without_a_driver_backend_says_so():
-    pytest.importorskip("locar.driver")
-    import locar.driver
+def test_write_to_boards_over_the_serial_driver_on_a_pty(tmp_path):
+    """Through the real SerialLink on a real pseudo-terminal; the board side is a stand-in answering the
+    three commands involved exactly like firmware/core/src/node.c (tests/test_node.c pins the replies)."""
+    import os
+    import threading
+    import tty
 
-    if hasattr(locar.driver, "at_command"):
-        pytest.skip("the driver has an AT-command backend")
-    rng = np.random.default_rng(7)
-    rec = make_recording(rng, {"a": 0.15, "b": 0.25, "c": 0.05}, duration_s=5.0)
-    cal = calibrate_with_groundtruth(pairs_from_recording(rec))
-    with pytest.raises(DeviceError, match="AT\\+CALIBRATE"):
-        write_to_boards(cal, {"a": "/dev/ttyACM0"})
+    master, slave = os.openpty()
+    tty.setraw(slave)
+    port = os.ttyname(slave)
+    state = {"delay": 16436, "lines": []}
+    stop = threading.Event()
+
+    def board():
+        buf = b""
+        while not stop.is_set():
+            try:
+                chunk = os.read(master, 256)
+            except OSError:
+                return
+            buf += chunk
+            while b"\n" in buf or b"\r" in buf:
+                cut = min(i for i in (buf.find(b"\r"), buf.find(b"\n")) if i >= 0)
+                line, buf = buf[:cut].decode().strip(), buf[cut + 1:]
+                if not line:
+                    continue
+                state["lines"].append(line)
+                if line == "AT+ID":
+                    os.write(master, b"+ID:7\r\nOK\r\n")
+                elif line == "AT+CALIBRATE":
+                    os.write(master, f"+CALIBRATE:{state['delay']}\r\nOK\r\n".encode())
+                elif line.startswith("AT+CALIBRATE "):
+                    state["delay"] = int(line.split()[1])
+                    os.write(master, b"OK\r\n")
+                else:
+                    os.write(master, b"ERROR unknown command\r\n")
+
+    thread = threading.Thread(target=board, daemon=True)
+    thread.start()
+    try:
+        rng = np.random.default_rng(7)
+        rec = make_recording(rng, {"a": 0.15, "b": 0.25, "c": 0.05}, duration_s=5.0, sigma=0.0)
+        cal = calibrate_with_groundtruth(pairs_from_recording(rec))
+        written = write_to_boards(cal, {"b": port})
+        assert written == {"b": 16436 + metres_to_dw_units(cal.node_bias_m["b"])}
+        assert state["delay"] == written["b"]
+        assert "AT+CALIBRATE" in state["lines"] and f"AT+CALIBRATE {written['b']}" in state["lines"]
+    finally:
+        stop.set()
+        os.close(slave)
+        os.close(master)
 
 
 def test_cli_calibrate_on_a_recording(tmp_path, capsys):

@@ -499,18 +499,27 @@ def _pair_rows(a: np.ndarray, b: np.ndarray, rows: np.ndarray) -> dict[tuple[str
     return {k: np.asarray(v) for k, v in out.items()}
 
 
-def _driver_command_sender():
-    """The driver's AT command call, ``send(port, line) -> reply``, if ``locar.driver`` provides one."""
-    try:
-        from locar.driver import at_command  # type: ignore[attr-defined]
-    except ImportError:
-        from locar.errors import DeviceError
+class _SerialSender:
+    """``send(port, line) -> reply text`` over :class:`locar.driver.serial_link.SerialLink`, one link per
+    port, opened on first use and closed by :meth:`close`."""
 
-        raise DeviceError(
-            "locar.driver has no serial AT-command backend yet, so corrections cannot be written to boards; "
-            "apply them by hand: AT+CALIBRATE <value> on each board (values printed above)"
-        ) from None
-    return at_command
+    def __init__(self) -> None:
+        self._links: dict = {}
+
+    def __call__(self, port: str, line: str) -> str:
+        from locar.driver.serial_link import SerialLink
+
+        link = self._links.get(port)
+        if link is None:
+            link = SerialLink(port)
+            link.open(timeout_s=5.0)
+            self._links[port] = link
+        return "\r\n".join(link.command(line) + ["OK"])
+
+    def close(self) -> None:
+        for link in self._links.values():
+            link.close()
+        self._links.clear()
 
 
 def write_to_boards(calibration: Calibration, ports: dict[str, str], *, send=None) -> dict[str, int]:
@@ -518,13 +527,23 @@ def write_to_boards(calibration: Calibration, ports: dict[str, str], *, send=Non
 
     ``ports`` node -> serial port. For each board: read the current value (``AT+CALIBRATE`` answers
     ``+CALIBRATE:<units>``), add the node's increment, write it back and check the echo. ``send(port,
-    line) -> reply text`` defaults to the driver's command call. Returns node -> value written.
+    line) -> reply text`` defaults to :class:`locar.driver.serial_link.SerialLink` commands (errors:
+    :class:`locar.errors.CommandError` / :class:`DeviceError` from the driver). Returns node -> value.
     """
+    own = send is None
+    send = send or _SerialSender()
+    try:
+        return _write_to_boards(calibration, ports, send)
+    finally:
+        if own:
+            send.close()
+
+
+def _write_to_boards(calibration: Calibration, ports: dict[str, str], send) -> dict[str, int]:
     import re
 
     from locar.errors import CommandError, LocarInputError
 
-    send = send or _driver_command_sender()
     unknown = [n for n in ports if n not in calibration.node_bias_m]
     if unknown:
         raise LocarInputError("--write-to", f"no correction for {', '.join(unknown)} in this calibration")
