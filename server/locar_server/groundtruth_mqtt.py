@@ -40,7 +40,7 @@ from locar.errors import LocarError, LocarInputError, TransportError
 from locar.transport import codec
 from locar.transport.codec import is_online
 from locar.transport.mqtt import MqttMessage, MqttTransport, parse_broker_url
-from locar.transport.topics import QOS, TOPIC_ROOT, check_topic_level, parse_topic, subscription
+from locar.transport.topics import QOS, TOPIC_ROOT, check_topic_level, parse_topic, subscription, topic
 from locar.v1 import envelope_pb2, types_pb2
 from locar_server.groundtruth_rounds import Round
 from locar_server.gt_store import StoreError
@@ -54,11 +54,11 @@ MAX_PENDING = 10_000
 
 
 def round_topic(team: str, server_id: str) -> str:
-    return f"{TOPIC_ROOT}/{check_topic_level(team, 'team')}/{check_topic_level(server_id, 'server_id')}/{ROUND_KIND}"
+    return topic(team, server_id, ROUND_KIND)
 
 
 def result_topic(team: str, node: str) -> str:
-    return f"{TOPIC_ROOT}/{check_topic_level(team, 'team')}/{check_topic_level(node, 'node')}/{RESULT_KIND}"
+    return topic(team, node, RESULT_KIND)
 
 
 class GroundTruthMqttBridge:

@@ -106,6 +106,15 @@ def test_dashboard_page_shows_the_team_and_updates_live(mosquitto_broker):
             # a new estimate arrives over MQTT: the page follows without reloading
             phone.publish("t1", "alice", "estimate", _estimate("alice", "bob", 4.0, 6.5, -2.25))
             page.wait_for_function("document.querySelector('#floors').dataset.positions.includes('bob@6.50,-2.25')", timeout=10_000)
+            # the ground-truth server announces a round on its retained round topic
+            gt_server = MqttTransport(mosquitto_broker.url).connect()
+            gt_server.publish("t1", "groundtruth", "round", envelope_pb2.Envelope(check_in_round=types_pb2.CheckInRound(
+                round_id="r7", team_id="t1", state=types_pb2.ROUND_STATE_OPEN, instruction="go to the nearest tag",
+                node_statuses=[types_pb2.NodeCheckInStatus(node_id="alice", status=types_pb2.CHECK_IN_STATUS_ACCEPTED),
+                               types_pb2.NodeCheckInStatus(node_id="bob", status=types_pb2.CHECK_IN_STATUS_PENDING)])), retain=True)
+            page.wait_for_function("document.querySelector('#round').dataset.state === 'open'", timeout=10_000)
+            assert "1/2 checked in" in page.text_content("#round")
+            gt_server.close()
             assert page.text_content("#conn") == "live"
             ARTIFACTS.mkdir(exist_ok=True)
             page.screenshot(path=str(ARTIFACTS / "dashboard.png"), full_page=True)

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from locar.transport.mqtt import MqttMessage, MqttTransport
-from locar.transport.topics import KINDS, subscription
+from locar.transport.topics import KINDS, QOS, subscription
 from locar_server.dashboard.state import DashboardState
 
 
@@ -16,6 +16,6 @@ def subscribe_dashboard(state: DashboardState, broker_url: str, *, username: str
 
     transport = MqttTransport(broker_url, username=username, password=password, on_message=on_message)
     for kind in KINDS:
-        transport.subscribe(subscription(state.team, kind), qos=1 if kind in ("checkin", "status") else 0)
+        transport.subscribe(subscription(state.team, kind), qos=QOS[kind])
     transport.connect()
     return transport

@@ -23,6 +23,9 @@ PAYLOAD_CASES: dict[str, tuple[str, ...]] = {
     "estimate": ("estimate_batch", "estimate"),
     "checkin": ("check_in",),
     "status": ("notice",),
+    "round": ("check_in_round",),
+    # an accepted check-in's pose, or a notice "rejected: <reason>"
+    "groundtruth": ("ground_truth", "notice"),
 }
 
 

@@ -17,17 +17,13 @@ TOPIC_ROOT: Final = "locar/v1"
 
 #: kind -> MQTT QoS. Streams (vio, range, estimate) are fire-and-forget: a lost sample is replaced
 #: 100 ms later, and QoS 1 retransmissions would only add latency. Check-ins and status must arrive.
-QOS: Final[dict[str, int]] = {"vio": 0, "range": 0, "estimate": 0, "checkin": 1, "status": 1}
-KINDS: Final = tuple(QOS)
-
-#: kind -> ``Envelope`` payload field that a message on that topic must carry.
-ENVELOPE_FIELD: Final[dict[str, str]] = {
-    "vio": "vio",
-    "range": "range",
-    "estimate": "estimate",
-    "checkin": "check_in",
-    "status": "status",
+QOS: Final[dict[str, int]] = {
+    "vio": 0, "range": 0, "estimate": 0, "checkin": 1, "status": 1,
+    # published by the ground-truth server: round states (retained, on its own node id) and the
+    # outcome of each check-in (on the checked-in node's id)
+    "round": 1, "groundtruth": 1,
 }
+KINDS: Final = tuple(QOS)
 
 _FORBIDDEN = frozenset("/+#\x00")
 
