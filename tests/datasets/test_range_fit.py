@@ -194,3 +194,25 @@ def test_shipped_fragments_fit_held_out_calibrated_data():
         scores[name] = evaluate("mixture", frag, pairs).loglik_per_sample
     assert scores["tiers-20221011-calibrated"] > 1.1
     assert scores["recommended"] > 0.9  # the heavier NLOS tail costs < 0.3 nats per range on LOS data
+
+
+def test_cli_import_range_table_and_inspect(tmp_path, capsys):
+    from tiers_bag_factory import write_tiers_bag
+
+    from locar.cli.main import main
+
+    e = sample_mixture(np.random.default_rng(9), 40, TRUE)
+    write_range_pairs(pairs_from_errors(e), tmp_path / "a.csv")
+    (tmp_path / "b.csv").write_text(
+        "timestamp,node1,node2,uwb_range,mocap_range,tb_node1_yaw,tb_node2_yaw,error\n"
+        "100.5,1.0,3.0,4.44,4.15,3.04,0.02,0.29\n101.0,1.0,4.0,4.46,4.21,3.04,0.0,0.25\n"
+    )
+    assert main(["import", "range-table", str(tmp_path / "a.csv"), str(tmp_path / "b.csv"),
+                 "--out", str(tmp_path / "pairs.csv")]) == 0
+    pairs = read_range_table(tmp_path / "pairs.csv")
+    assert len(pairs) == 42
+    assert list(pairs.initiator[-2:]) == ["turtlebot1", "turtlebot1"] and pairs.responder[-1] == "turtlebot4"
+    bag = write_tiers_bag(tmp_path / "bag", odometry=(2,))
+    assert main(["import", "inspect", str(bag)]) == 0
+    out = capsys.readouterr().out
+    assert "/cali/turtle02/odom" in out and "mocap bodies: chair, turtlebot1" in out
