@@ -43,6 +43,9 @@ class FilterConfig:
         vio_sigma_per_sqrt_m / vio_sigma_per_sqrt_s: position random walk per sqrt(path metre) and per
             sqrt(second); vio_vertical_noise_ratio scales it for y (VIO is gravity aligned and measures
             height changes well). vio_yaw_sigma_per_sqrt_s / vio_yaw_sigma_per_sqrt_m: yaw-offset random walk.
+        display_yaw_sigma_per_sqrt_s / relative_sigma_per_sqrt_s: the display's heading drift rotates every
+            target about the display, and a slow relative random walk moves it; applied to a target's sets
+            for the time since its previous range (static targets have no other process noise).
         vio_max_speed_mps / vio_reset_min_jump_m: a VIO step faster than this (and longer than the jump
             minimum) is a reset (relocalization), not motion. tracking_loss_speed_mps: position noise
             rate while a node's VIO was lost.
@@ -95,6 +98,8 @@ class FilterConfig:
     vio_vertical_noise_ratio: float = 0.2
     vio_yaw_sigma_per_sqrt_s: float = 0.01
     vio_yaw_sigma_per_sqrt_m: float = 0.005
+    display_yaw_sigma_per_sqrt_s: float = 0.0
+    relative_sigma_per_sqrt_s: float = 0.0
     vio_max_speed_mps: float = 5.0
     vio_reset_min_jump_m: float = 0.15
     tracking_loss_speed_mps: float = 0.5
@@ -178,7 +183,7 @@ class FilterConfig:
             if getattr(self, name) <= 0.0:
                 raise ConfigError(name, f"must be > 0, got {getattr(self, name)}")
         non_negative = (
-            "range_band_m", "vio_sigma_per_sqrt_m", "vio_sigma_per_sqrt_s", "vio_vertical_noise_ratio", "vio_yaw_sigma_per_sqrt_s",
+            "range_band_m", "vio_sigma_per_sqrt_m", "vio_sigma_per_sqrt_s", "vio_vertical_noise_ratio", "display_yaw_sigma_per_sqrt_s", "relative_sigma_per_sqrt_s", "vio_yaw_sigma_per_sqrt_s",
             "vio_yaw_sigma_per_sqrt_m", "vio_reset_min_jump_m", "tracking_loss_speed_mps",
             "extrapolation_max_s", "roughening", "roughening_min_m", "roughening_min_rad",
             "height_prior_weight", "min_display_baseline_m", "range_bias_sigma_per_sqrt_s",

@@ -449,6 +449,14 @@ class CollaborativeRBPF:
         if ts.pending_reset:
             force_inject = True
             ts.pending_reset = False
+        # The display's own heading drift rotates the world about the display, and slow position drift
+        # moves it: applied lazily, for the time since this target's previous range.
+        since = t - ts.last_t
+        if since > 0.0 and (c.display_yaw_sigma_per_sqrt_s > 0.0 or c.relative_sigma_per_sqrt_s > 0.0):
+            root = math.sqrt(since)
+            sigma_rel = c.relative_sigma_per_sqrt_s * root
+            perturb_sets(ts.parts, self.display_pos, sigma_rel, sigma_rel * c.vio_vertical_noise_ratio,
+                         c.display_yaw_sigma_per_sqrt_s * root, self.noise_table, kernel_seed(self.rng))
         alpha = ts.tempering.exponent(t, moved)
         marginal, ess = self._marginal, self._ess
         range_update_kernel(
