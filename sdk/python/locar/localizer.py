@@ -310,6 +310,7 @@ class RelativeLocalizer:
             and self._display_baseline >= c.min_display_baseline_m
             and spread < c.converged_position_m
             and (ts.static or moments.yaw_spread < c.converged_yaw_rad)
+            and not (c.reseed_interval > 0 and ts.ambiguous)
         )
         return PeerEstimate(
             target=peer,
