@@ -158,3 +158,31 @@ def test_range_bias_self_calibration_recovers_an_uncalibrated_antenna_delay():
                     assert loc.estimate(peer).range_bias is None
     assert np.mean(errors[True]) < 0.6 * np.mean(errors[False]), errors
     assert abs(np.median(biases) - 0.4) < 0.15, biases
+
+
+@pytest.mark.slow
+def test_range_bias_self_calibration_costs_little_with_calibrated_boards():
+    """Half of the bias prior sits at exactly 0, so calibrated boards keep (nearly) their accuracy."""
+    duration = 60.0
+    t = np.arange(0.0, duration, 1 / 60)
+    errors = {False: [], True: []}
+    biases = []
+    for seed in range(2):
+        display = mobile_loop("D", t, (0.0, 0.0), 3.0, 25.0, wobble=0.1)
+        target = mobile_loop("B", t, (5.0, 3.0), 2.5, 20.0, phase=1.0, frame_yaw=2.0 + seed)
+        tag = static_node("T", t, (-3.0, 1.2, 4.0))
+        world = World("D", {"D": display, "B": target, "T": tag}, duration=duration)
+        events = world.events(np.random.default_rng(seed), vio_every=6)
+        for estimate_bias in (False, True):
+            cfg = FilterConfig(display_particles=16, target_particles=128, target_particles_min=64,
+                               estimate_range_bias=estimate_bias, **LOS)
+            loc = RelativeLocalizer("D", cfg, seed=seed)
+            loc.add_static_peer("T")
+            feed(loc, events)
+            loc.flush()
+            for peer in ("B", "T"):
+                errors[estimate_bias].append(_camera_error(loc, world, peer))
+                if estimate_bias:
+                    biases.append(loc.estimate(peer).range_bias)
+    assert np.mean(errors[True]) < 0.25, errors
+    assert np.median(biases) < 0.2, biases

@@ -66,12 +66,13 @@ def sample_shell(
     *,
     bias: np.ndarray | None = None,
     static: bool = False,
+    radius_offset: np.ndarray | None = None,
 ) -> np.ndarray:
     """Particles on the range shell around each center.
 
     centers: (M, 3) display particle positions (internal frame, m); z: the measured range (m) after the
     configured constant bias was subtracted; bias: optional (M, n) per-particle range biases (m) taken off
-    the radius. Returns (M, n, 5) float32 (x, y, z, theta, bias); theta uniform on [-pi, pi) (0 for static
+    the radius; radius_offset: optional (M,) bias of each display particle, also taken off. Returns (M, n, 5) float32 (x, y, z, theta, bias); theta uniform on [-pi, pi) (0 for static
     targets, which have no frame).
     """
     m_count = centers.shape[0]
@@ -85,6 +86,8 @@ def sample_shell(
         radius = np.where(nlos, z - rng.exponential(config.nlos_bias_mean_m, size=shape), radius)
     if bias is not None:
         radius = radius - bias
+    if radius_offset is not None:  # (M,) per display particle (its own antenna-delay share)
+        radius = radius - radius_offset[:, None]
     radius = np.maximum(radius, 0.05)
 
     if config.height_prior == "none":

@@ -41,6 +41,13 @@ from locar.core.resampling import (
 )
 
 
+def _bias_prior(rng: np.random.Generator, config: FilterConfig, size) -> np.ndarray:
+    """Draws of one node's share of a pair's range bias: half exactly 0 (calibrated boards must not lose
+    accuracy), half uniform on [0, range_bias_prior_max_m / 2]."""
+    values = rng.uniform(0.0, 0.5 * config.range_bias_prior_max_m, size=size)
+    return np.where(rng.random(size) < 0.5, 0.0, values)
+
+
 def _rot(theta: float) -> np.ndarray:
     c, s = math.cos(theta), math.sin(theta)
     return np.array([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]])
@@ -48,12 +55,13 @@ def _rot(theta: float) -> np.ndarray:
 
 @njit(cache=True, nogil=True)
 def range_update_kernel(
-    parts, logw, display_pos, z, model_id, params, table, alpha, h_params, h_table, h_weight, y_lo, y_hi,
-    y_penalty, marginal, ess
+    parts, logw, display_pos, display_bias, z, model_id, params, table, alpha, h_params, h_table, h_weight, y_lo,
+    y_hi, y_penalty, marginal, ess
 ):
     """Weight update of one target's sets for one range (in place).
 
     parts (M, K, 5) float32; logw (M, K) float64 normalised per row; display_pos (M, 3) float64;
+    display_bias (M,) the display particles' own range-bias share (m, zeros unless self-calibrating);
     z: range (m) minus the configured constant bias; alpha: tempering exponent; h_*: height prior table
     and its exponent; a particle whose vertical offset to the display lies outside [y_lo, y_hi] (the floor
     levels the building allows, see ``floor_constraint``) loses y_penalty nats. Writes marginal (M,) = log sum_k w_mk p(z|mk)^alpha (+ height term) and ess (M,).
@@ -63,13 +71,14 @@ def range_update_kernel(
         d0 = display_pos[m, 0]
         d1 = display_pos[m, 1]
         d2 = display_pos[m, 2]
+        zm = z - display_bias[m]
         mx = -np.inf
         for k in range(k_count):
             dx = parts[m, k, 0] - d0
             dy = parts[m, k, 1] - d1
             dz = parts[m, k, 2] - d2
             predicted = math.sqrt(dx * dx + dy * dy + dz * dz)
-            ll = alpha * range_loglik(model_id, params, table, z - predicted - parts[m, k, 4])
+            ll = alpha * range_loglik(model_id, params, table, zm - predicted - parts[m, k, 4])
             if h_weight > 0.0:
                 ll += h_weight * range_loglik(MODEL_TABLE, h_params, h_table, dy)
             if dy < y_lo or dy > y_hi:
@@ -359,6 +368,11 @@ class CollaborativeRBPF:
         self.scheme = resampling_scheme(config.resampling)
         self.targets: dict[str, TargetSet] = {}
         self.counters = FilterCounters()
+        # Range-bias self-calibration: half of the prior goes to the display's own antenna delay, shared by
+        # every target (so every range informs it), half to each target's.
+        self.display_bias = np.zeros(display_particles)
+        if config.estimate_range_bias:
+            self.display_bias = _bias_prior(rng, config, display_particles)
         self.display_cumulative = np.zeros(3)
         self.display_y_min = 0.0
         self.display_y_max = 0.0
@@ -460,7 +474,7 @@ class CollaborativeRBPF:
         alpha = ts.tempering.exponent(t, moved)
         marginal, ess = self._marginal, self._ess
         range_update_kernel(
-            ts.parts, ts.logw, self.display_pos, z_eff, self.likelihood.model_id, self.likelihood.params,
+            ts.parts, ts.logw, self.display_pos, self.display_bias, z_eff, self.likelihood.model_id, self.likelihood.params,
             self.likelihood.table, alpha, self.height.params, self.height.table, self.height.weight, y_lo, y_hi,
             c.floor_constraint_penalty, marginal, ess,
         )
@@ -617,7 +631,7 @@ class CollaborativeRBPF:
             fresh[:, sel, 2] = pos_now[2] + offset[:, None, 2] + 0.3 * noise[..., 2]
             fresh[:, sel, 3] = 0.0 if ts.static else np.remainder(th + 0.03 * noise[..., 3] + math.pi, 2 * math.pi) - math.pi
         if c.estimate_range_bias:
-            fresh[..., 4] = self.rng.uniform(0.0, c.range_bias_prior_max_m, size=(self.m_count, n_inject))
+            fresh[..., 4] = _bias_prior(self.rng, c, (self.m_count, n_inject))
         else:
             fresh[..., 4] = 0.0
         ts.parts[:, idx, :] = fresh
@@ -632,8 +646,9 @@ class CollaborativeRBPF:
         c = self.config
         bias = None
         if c.estimate_range_bias:
-            bias = self.rng.uniform(0.0, c.range_bias_prior_max_m, size=(self.m_count, self.k_max))
-        parts = sample_shell(self.rng, self.display_pos, self.k_max, z_eff, c, bias=bias, static=static)
+            bias = _bias_prior(self.rng, c, (self.m_count, self.k_max))
+        parts = sample_shell(self.rng, self.display_pos, self.k_max, z_eff, c, bias=bias, static=static,
+                             radius_offset=self.display_bias)
         logw = np.full((self.m_count, self.k_max), -math.log(self.k_max))
         tempering = PairTempering(c.range_correlation_s, c.range_decorrelation_m, c.tempering_min_exponent, c.range_tempering)
         tempering.exponent(t, 0.0)
@@ -670,8 +685,9 @@ class CollaborativeRBPF:
         idx = self.rng.choice(k_count, size=n_inject, replace=False)
         bias = None
         if c.estimate_range_bias:
-            bias = self.rng.uniform(0.0, c.range_bias_prior_max_m, size=(self.m_count, n_inject))
-        fresh = sample_shell(self.rng, self.display_pos, n_inject, z_eff, c, bias=bias, static=static)
+            bias = _bias_prior(self.rng, c, (self.m_count, n_inject))
+        fresh = sample_shell(self.rng, self.display_pos, n_inject, z_eff, c, bias=bias, static=static,
+                             radius_offset=self.display_bias)
         ts.parts[:, idx, :] = fresh
         # Injected particles get the mean weight of their set, then the rows are renormalised.
         ts.logw[:, idx] = -math.log(k_count)
@@ -687,6 +703,9 @@ class CollaborativeRBPF:
 
         resample_indices(weights / weights.sum(), self.scheme, self.rng.random(n_u), self.m_count, idx)
         self.display_pos = self.display_pos[idx]
+        if self.config.estimate_range_bias:
+            jitter = 0.01 * self.rng.standard_normal(self.m_count)
+            self.display_bias = np.abs(self.display_bias[idx] + jitter)
         for ts in self.targets.values():
             ts.parts = ts.parts[idx]
             ts.logw = ts.logw[idx]
@@ -730,7 +749,9 @@ class CollaborativeRBPF:
         resultant = math.hypot(c_mean, s_mean)
         theta = math.atan2(s_mean, c_mean) if not ts.static else 0.0
         yaw_spread = 0.0 if ts.static else math.sqrt(-2.0 * math.log(min(max(resultant, 1e-12), 1.0)))
-        return TargetMoments(mean=mean, covariance=cov, theta=theta, yaw_spread=yaw_spread, bias=float(out[14]))
+        display_share = float(np.exp(self.display_logw) @ self.display_bias / np.exp(self.display_logw).sum())
+        return TargetMoments(mean=mean, covariance=cov, theta=theta, yaw_spread=yaw_spread,
+                             bias=float(out[14]) + display_share)
 
     def target_moments(self, target_id: str, d_target: np.ndarray, d_display: np.ndarray) -> TargetMoments | None:
         ts = self.targets.get(target_id)
@@ -741,7 +762,8 @@ class CollaborativeRBPF:
     @property
     def nbytes(self) -> int:
         """Bytes held by the filter's arrays (particles, weights, model tables)."""
-        total = self.display_pos.nbytes + self.display_logw.nbytes + self._marginal.nbytes + self._ess.nbytes
+        total = self.display_pos.nbytes + self.display_logw.nbytes + self.display_bias.nbytes
+        total += self._marginal.nbytes + self._ess.nbytes
         total += self.likelihood.nbytes + self.height.table.nbytes + self.noise_table.nbytes
         for ts in self.targets.values():
             total += ts.nbytes
@@ -749,7 +771,7 @@ class CollaborativeRBPF:
 
     def state_arrays(self) -> list[np.ndarray]:
         """Every array of the filter state (for snapshots in tests)."""
-        arrays = [self.display_pos, self.display_logw]
+        arrays = [self.display_pos, self.display_logw, self.display_bias]
         for key in sorted(self.targets):
             ts = self.targets[key]
             arrays += [ts.parts, ts.logw, np.array([ts.w_slow, ts.w_fast, ts.updates, ts.tempering.count])]
