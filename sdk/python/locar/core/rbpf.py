@@ -179,18 +179,20 @@ def set_moments_kernel(parts, logw, out):
     """Per display particle m, weighted moments of its target set (weights normalised per row).
 
     out (M, 12): [0:3] E_m[p], [3:9] E_m[p p^T] as (xx, xy, xz, yy, yz, zz), [9] E_m[cos theta],
-    [10] E_m[sin theta], [11] E_m[bias]; p in the internal frame.
+    [10] E_m[sin theta], [11] E_m[bias]; p in the internal frame. The circular moments come from an even
+    subsample of at most 128 particles per set (reweighted), as the trigonometry dominates the cost.
     """
     m_count, k_count = parts.shape[0], parts.shape[1]
+    stride = max(1, k_count // 128)
     for m in range(m_count):
         for i in range(12):
             out[m, i] = 0.0
+        wc = 0.0
         for k in range(k_count):
             w = math.exp(logw[m, k])
             x = parts[m, k, 0]
             y = parts[m, k, 1]
             z = parts[m, k, 2]
-            th = parts[m, k, 3]
             out[m, 0] += w * x
             out[m, 1] += w * y
             out[m, 2] += w * z
@@ -200,9 +202,15 @@ def set_moments_kernel(parts, logw, out):
             out[m, 6] += w * y * y
             out[m, 7] += w * y * z
             out[m, 8] += w * z * z
-            out[m, 9] += w * math.cos(th)
-            out[m, 10] += w * math.sin(th)
             out[m, 11] += w * parts[m, k, 4]
+            if k % stride == 0:
+                th = parts[m, k, 3]
+                out[m, 9] += w * math.cos(th)
+                out[m, 10] += w * math.sin(th)
+                wc += w
+        if wc > 0.0:
+            out[m, 9] /= wc
+            out[m, 10] /= wc
 
 
 @njit(cache=True, nogil=True)

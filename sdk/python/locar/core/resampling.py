@@ -177,12 +177,16 @@ def roughen_rows(parts, rows, coefficient, min_pos, min_theta, min_bias, rough_b
                 dv = parts[m, k, d] - mean
                 var += dv * dv
             sig[d] = max(scale * math.sqrt(var / k_count), min_pos)
+        # Circular spread from an even subsample of at most 64 particles (trig dominates the cost).
+        stride = max(1, k_count // 64)
         cs = 0.0
         sn = 0.0
-        for k in range(k_count):
+        used = 0
+        for k in range(0, k_count, stride):
             cs += math.cos(parts[m, k, 3])
             sn += math.sin(parts[m, k, 3])
-        resultant = math.sqrt(cs * cs + sn * sn) / k_count
+            used += 1
+        resultant = math.sqrt(cs * cs + sn * sn) / used
         resultant = min(max(resultant, 1e-12), 1.0)
         sig[3] = max(scale * math.sqrt(-2.0 * math.log(resultant)), min_theta)
         sig[4] = 0.0
