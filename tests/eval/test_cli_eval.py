@@ -89,3 +89,10 @@ def test_demo_writes_its_report(tmp_path):
     names = {p.name for p in paths}
     assert set(PLOTS) <= names and "summary.md" in names
     assert "locar demo --duration 15" in (tmp_path / "rep" / "summary.md").read_text()
+
+
+def test_json_to_stdout_is_pure_json(capsys):
+    assert main(["eval", str(REFERENCE), "--methods", "vio-only", "--duration", "10", "--json", "-"]) == 0
+    js = json.loads(capsys.readouterr().out)
+    _stable(js, ["vio-only"])
+    assert js["duration_s"] == pytest.approx(10.0, abs=0.2)
