@@ -295,3 +295,21 @@ def test_synthesized_vio_uses_the_simulator_model(tmp_path):
         assert np.median(np.diff(rec.vio.for_node("turtlebot3").t)) == pytest.approx(1 / 60, rel=1e-3)
     assert errors["none"] < 0.01  # perfect odometry, only a random frame
     assert errors["none"] < errors["arkit-typical"] < 1.0
+
+
+def test_docs_example_for_other_bags_runs(tmp_path, monkeypatch):
+    """docs/datasets.md's "A ROS 2 bag with other topics" snippet, on a factory bag with its topic names."""
+    from pathlib import Path
+
+    from locar.io.recording import read_recording
+
+    doc = (Path(__file__).resolve().parents[2] / "docs" / "datasets.md").read_text()
+    code = doc.split("```python\n")[1].split("```")[0]
+    code = (code.replace('"/alice/pose"', '"/vrpn_client_node/turtlebot1/pose"')
+                .replace('"/bob/pose"', '"/vrpn_client_node/turtlebot2/pose"')
+                .replace('"/uwb/alice_bob"', '"/uwb/tof/n_1/n_2/distance"'))
+    write_tiers_bag(tmp_path / "my_bag")
+    monkeypatch.chdir(tmp_path)
+    exec(compile(code, "docs/datasets.md", "exec"), {})
+    rec = read_recording(tmp_path / "rec" / "my-run")
+    assert [n.id for n in rec.nodes] == ["alice", "bob"] and len(rec.ranges) > 10 and len(rec.vio) > 100
