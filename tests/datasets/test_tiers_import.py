@@ -142,6 +142,12 @@ def test_corrupt_message_bytes_name_the_topic(tmp_path):
         import_tiers_bag(bag)
 
 
+def test_db3_path_is_accepted_and_names_the_recording_after_the_directory(tmp_path):
+    bag = write_tiers_bag(tmp_path / "seq7", odometry=(1, 2, 3))
+    rec = import_tiers_bag(next(bag.glob("*.db3")))
+    assert rec.name == "seq7"
+
+
 def test_not_a_bag(tmp_path):
     with pytest.raises(DatasetError, match="no such bag"):
         import_tiers_bag(tmp_path / "absent")

@@ -84,6 +84,11 @@ def _bag_dir(path: Path) -> Path:
     return path
 
 
+def bag_directory(path: str | Path) -> Path:
+    """The bag directory of ``path`` (the directory itself, or the parent of its .db3 file)."""
+    return _bag_dir(Path(path))
+
+
 def _open_reader(path: Path):
     from rosbags.rosbag2 import Reader
     from rosbags.rosbag2.errors import ReaderError

@@ -410,7 +410,7 @@ def import_tiers_bag_report(
         "mirrored_ranges_merged": int(mirrored),
     }
     rec = Recording(
-        name=name or path.name,
+        name=name or rosbag.bag_directory(path).name,
         nodes=tuple(nodes),
         vio=vio,
         ranges=ranges,
