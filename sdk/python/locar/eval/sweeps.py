@@ -66,7 +66,7 @@ def _static_tag_count(path: Path) -> int:
 def _row(path: Path, result) -> dict[str, Any]:
     js = result.to_json()
     return {"scenario": path.stem, "source": str(path), "duration_s": js["duration_s"],
-            "static_tags": js["static"], "methods": js["methods"]}
+            "static_tags": js["static"], "methods": js["methods"], "skipped": js["skipped"]}
 
 
 def run_family(family: Family, scenarios_dir: Path, out_dir: Path, *, seed=None, duration_s=None,
@@ -123,7 +123,10 @@ def _markdown(family: Family, rows: list[dict], duration_s) -> str:
     for r in rows:
         cells = [r["scenario"], f"{r['duration_s']:.0f}"]
         for m in family.methods:
-            cells.append(f"{_median(r, m):.2f} ({_p90(r, m):.2f})")
+            if m not in r["methods"]:
+                cells.append("skipped" if m in r.get("skipped", {}) else "-")
+                continue
+            cells.append(f"{_f(r['methods'][m]['error_3d_m']['median'])} ({_f(r['methods'][m]['error_3d_m']['p90'])})")
         dpe = r["methods"].get("locar", {}).get("dpe", {})
         cells.append(f"{_f(dpe.get('median'), 3)} ({_f(dpe.get('p99'), 3)})")
         lines.append("| " + " | ".join(cells) + " |")
