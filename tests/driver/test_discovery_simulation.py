@@ -45,7 +45,7 @@ def test_simulated_link_delivers_exactly_the_nodes_simulated_ranges():
     from locar.driver.simulation import SimulatedLink
     from locar.sim import load_scenario, simulate
 
-    scenario = load_scenario(Path(__file__).parents[2] / "scenarios" / "collab-1user-1tags.toml")
+    scenario = load_scenario(Path(__file__).parents[2] / "scenarios" / "paper-3floor-5users.toml")
     link = SimulatedLink(scenario, "u1", simulate=simulate, seed=3, duration_s=10.0, speed=0)
     link.open()
     readings = list(link.events(timeout=0.5))

@@ -29,7 +29,10 @@ def test_second_instance_on_the_same_broker_serves_the_same_team(make_mosquitto_
     seen_estimates: list = []
 
     async def main():
-        common = dict(tokens=TOKENS, broker_url=broker.url, broker_username="locar-server", broker_password="server-pw")
+        # The synthetic team ranges in clean line of sight (0.1 m noise): configure the filters for it, as a
+        # deployment would with a fitted range model (the defaults are tuned for NLOS-heavy buildings).
+        los = {"range_sigma_m": 0.1, "nlos_prob": 0.1, "nlos_bias_mean_m": 0.8}
+        common = dict(tokens=TOKENS, broker_url=broker.url, broker_username="locar-server", broker_password="server-pw", filter=los)
         server_a, port_a = create_server("127.0.0.1:0", instance_id="serve-a", **common)
         server_b, port_b = create_server("127.0.0.1:0", instance_id="serve-b", **common)
         await server_a.start()
