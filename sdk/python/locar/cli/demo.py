@@ -10,7 +10,7 @@ import time
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--out", default="locar-report", metavar="DIR", help="report folder (default: %(default)s)")
     parser.add_argument("--duration", type=float, default=None, metavar="S",
-                        help="simulated seconds (default: 240; the full reference run is 900)")
+                        help="simulated seconds (default: 600; the full reference run is 900)")
     parser.add_argument("--seed", type=int, default=None, help="simulation and filter seed (default: the scenario's)")
     parser.add_argument("--methods", default="locar,independent,vio-only,oracle", help="comma-separated methods")
     parser.add_argument("--workers", type=int, default=2, help="processes for per-display replays (default: 2)")

@@ -13,7 +13,7 @@ from pathlib import Path
 
 from locar.eval.methods import DEFAULT_METHODS
 
-DEMO_DURATION_S = 240.0
+DEMO_DURATION_S = 600.0
 DEMO_OUT = "locar-report"
 
 # The reference scenario (scenarios/paper-3floor-5users.toml), shortened to DEMO_DURATION_S.
