@@ -19,7 +19,7 @@ from locar.eval.runner import EvalResult
 
 log = logging.getLogger(__name__)
 
-# Paper (section 6.3, Figs. 8-9): medians of the 3D error (m) and LoCAR's DPE median / p99.
+# Paper ("Localization Accuracy"): medians of the 3D error (m) and LoCAR's DPE median / p99.
 PAPER = {
     "locar": {"error_median_m": 0.9, "dpe_median": 0.1, "dpe_p99": 0.5},
     "vio-only": {"error_median_m": 2.5},

@@ -1,7 +1,7 @@
 """Scenario sweeps of the paper's section 6.5 and 7: collaborative impact and sensitivity.
 
 - ``collab``: 1 mobile user + N static tags (the ``collab-*`` scenarios), ``locar`` vs ``independent``:
-  median 3D error vs N (paper Fig. 11: independent stays near 0.9 m, the RBPF falls to 0.22 m at 9 tags).
+  median 3D error vs N (paper: independent stays near 0.9 m, the RBPF falls to 0.22 m at 9 tags).
 - ``mobility``: walking in pairs / random / fast (``mobility-*`` scenarios).
 - ``nlos``: mostly-LOS single floor / mixed / 3 floors heavy NLOS (``nlos-*`` scenarios).
 
@@ -134,7 +134,7 @@ def _markdown(family: Family, rows: list[dict], duration_s) -> str:
            + (f" --duration {duration_s:g}" if duration_s else ""))
     lines += ["", f"Command: `{cmd}`", ""]
     if family.name == "collab":
-        lines.append("Paper (Fig. 11): with 1 tag both near 0.9 m; with 9 tags `locar` 0.22 m, `independent` ~0.9 m.")
+        lines.append("Paper (section \"Impact of Collaborative Localization\"): with 1 tag both near 0.9 m; with 9 tags `locar` 0.22 m, `independent` ~0.9 m.")
     return "\n".join(lines) + "\n"
 
 
