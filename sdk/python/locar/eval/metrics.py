@@ -4,7 +4,7 @@ Every position here is a target position expressed in the display's *camera fram
 camera looks along -z), in metres: ``est`` from a method, ``true`` from ground truth, both (N, 3).
 
 - 3D geometric error: ``||est - true||``.
-- Display-proportional error (DPE, paper section 6.2): the camera is turned to look straight at the true
+- Display-proportional error (DPE, the paper's "Evaluation Metrics"): the camera is turned to look straight at the true
   target; the error vector ``e = est - true`` is split into ``eps_xy`` (across the view direction, what moves
   the overlay on screen) and ``eps_z`` (along the view direction, positive = the estimate lies *farther*
   than the truth, so ``|dist + eps_z|`` is the depth of the estimate); then

@@ -1,4 +1,4 @@
-"""Scenario sweeps of the paper's "Impact of Collaborative Localization" and "Sensitivity Analysis": collaborative impact and sensitivity.
+"""Scenario sweeps of the paper's "Impact of Collaborative Localization" and "Sensitivity Analysis".
 
 - ``collab``: 1 mobile user + N static tags (the ``collab-*`` scenarios), ``locar`` vs ``independent``:
   median 3D error vs N (paper: independent stays near 0.9 m, the RBPF falls to 0.22 m at 9 tags).
