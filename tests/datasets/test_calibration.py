@@ -229,3 +229,12 @@ def test_real_sequences_calibration_gain():
             static = calibrate_from_geometry(rec, use_moving=False)
             assert "not significant" in static.notes[-1]
             assert all(v == 0.0 for v in static.node_bias_m.values())
+
+
+def test_uncalibrated_scenario_loads():
+    from pathlib import Path
+
+    from locar.sim import load_scenario
+
+    sc = load_scenario(Path(__file__).parent / "scenarios" / "collab-1user-5tags-uncalibrated.toml")
+    assert sc.uwb.antenna_delay_mean_m == 0.25 and sc.uwb.antenna_delay_std_m == 0.10
