@@ -286,9 +286,19 @@ def write_report(result: EvalResult, out_dir: str | Path, command: str | None = 
     paths = plot_cdfs(result, out)
     paths.append(plot_vs_distance(result, out))
     paths.append(plot_over_time(result, out))
+    from locar.eval.overlay_view import write_overlay_view
+
+    # what a user would see, drawn with locar's estimates (or the first method's when locar did not run)
+    view_method = "locar" if "locar" in result.methods else next(iter(result.methods), None)
+    view = None if view_method is None else write_overlay_view(result, out, method=view_method)
+    if view is not None:
+        paths.append(view)
     js = out / "results.json"
     js.write_text(json.dumps(results_json(result), indent=2) + "\n")
     md = out / "summary.md"
-    md.write_text(summary_markdown(result, command))
+    text = summary_markdown(result, command)
+    if view is not None:
+        text += f"\nWhat a user sees ({view_method}'s estimates drawn on a display's camera view): [{view.name}]({view.name})\n"
+    md.write_text(text)
     log.info("report written to %s", out)
     return paths + [js, md]
