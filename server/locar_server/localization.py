@@ -810,9 +810,11 @@ class LocalizationServer:
             for session in list(runtime.sessions.values()):
                 session.fail(SessionAbort(grpc.StatusCode.UNAVAILABLE, "server is shutting down; reconnect with backoff"))
         await self.grpc_server.stop(self.config.grace_s if grace is None else grace)
-        for runtime in self.teams.values():
+        # Snapshot: a team whose last session ends while we wait is removed from self.teams meanwhile.
+        runtimes = list(self.teams.values())
+        for runtime in runtimes:
             runtime.worker.cancel()
-        for runtime in self.teams.values():
+        for runtime in runtimes:
             try:
                 await runtime.worker
             except (asyncio.CancelledError, Exception):  # noqa: BLE001
