@@ -7,6 +7,7 @@ time, 0 as fast as the consumer reads; ``host_time_s`` keeps the recording's clo
 
 from __future__ import annotations
 
+import queue
 import threading
 import time
 
@@ -74,7 +75,7 @@ class ReplayLink(RangingLink):
                         try:
                             self._events.put(reading, timeout=0.1)
                             break
-                        except Exception:
+                        except queue.Full:
                             continue
             self.finished.set()
 
