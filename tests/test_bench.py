@@ -32,3 +32,19 @@ def test_bench_cli_writes_rows_with_stable_keys(tmp_path, capsys):
 def test_bench_cli_rejects_bad_user_lists(capsys):
     assert main(["bench", "--users", "1"]) == 1
     assert main(["bench", "--users", "two"]) == 1
+
+
+def test_bench_replays_a_simulated_scenario_for_the_display(tmp_path):
+    from pathlib import Path
+
+    from locar.bench import bench_users, scenario_stream
+
+    scenario = Path(__file__).resolve().parents[1] / "scenarios" / "paper-3floor-5users.toml"
+    display, events, static = scenario_stream(scenario, 3, 20.0)
+    assert display == "u1" and static == []
+    nodes = {e[2] for e in events if e[0] == "vio"}
+    assert nodes == {"u1", "u2", "u3"}  # the file's 5 users replaced by 3
+    assert all(e[0] == "vio" or e[2] != "u1" for e in events)  # ranges are named by the peer
+    row = bench_users(3, 20.0, scenario=scenario, measure_heap=False)
+    assert row.users == 3 and row.cpu_percent > 0.0 and row.ranges_per_s > 0.0
+    assert row.ranges_per_s < 20.0  # the simulator's MAC, walls and beacons: fewer than the worst case

@@ -107,19 +107,53 @@ def synthetic_stream(users: int, duration_s: float, seed: int = 0) -> list[tuple
     return events
 
 
-def _replay(events: list[tuple], config: FilterConfig, method: str, seed: int, until_s: float | None = None):
+def scenario_stream(scenario_path, users: int, duration_s: float, seed: int = 0) -> tuple[str, list[tuple], list[str]]:
+    """Events of display ``u1`` in a simulated scenario with ``users`` mobile users (the file's count
+    replaced; its static tags and beacons kept): every user's VIO at 60 Hz and the ranges u1 takes part in,
+    on the simulator's MAC (BLE discovery, round robin, backoff, collisions, NLOS drops). Returns
+    (display, events in the ``synthetic_stream`` format, static peers)."""
+    from dataclasses import replace
+
+    from locar.sim import load_scenario, simulate
+
+    scenario = load_scenario(scenario_path)
+    scenario = replace(scenario, users=replace(scenario.users, count=users))
+    rec = simulate(scenario, seed=seed or None, duration_s=duration_s)
+    display = "u1"
+    t0 = rec.start_time
+    events: list[tuple] = []
+    vio = rec.vio
+    for i in range(len(vio)):
+        events.append(("vio", float(vio.t[i] - t0), str(vio.node[i]), vio.position[i], vio.orientation[i]))
+    r = rec.ranges
+    for i in range(len(r)):
+        a, b = str(r.initiator[i]), str(r.responder[i])
+        if display in (a, b) and r.range_m[i] >= 0.0:
+            events.append(("range", float(r.t[i] - t0), b if a == display else a, float(r.range_m[i])))
+    events.sort(key=lambda e: (e[1], 0 if e[0] == "vio" else 1, e[2]))
+    return display, events, rec.ids_of_kind("static")
+
+
+def _replay(events: list[tuple], config: FilterConfig, method: str, seed: int, until_s: float | None = None,
+            *, display: str = "u0", static: tuple[str, ...] = ()):
     from locar.localizer import RelativeLocalizer
 
-    loc = RelativeLocalizer("u0", config=config, seed=seed, method=method)
+    loc = RelativeLocalizer(display, config=config, seed=seed, method=method)
+    for peer in static:
+        loc.add_static_peer(peer)
     next_estimate = 0.0
     period = 1.0 / ESTIMATE_HZ
+    # Peers the display has heard VIO from: a range to anyone else (a beacon, a peer whose VIO has not
+    # arrived yet) is dropped, as a device would drop it.
+    heard: set[str] = set(static)
     started = time.process_time()
     for kind, t, node, a, *rest in events:
         if until_s is not None and t > until_s:
             break
         if kind == "vio":
             loc.add_vio(node, t, a, rest[0])
-        else:
+            heard.add(node)
+        elif node in heard:
             loc.add_range(node, t, a)
         if t >= next_estimate:
             loc.estimates()
@@ -137,16 +171,22 @@ def bench_users(
     method: str = "locar",
     seed: int = 0,
     measure_heap: bool = True,
+    scenario=None,
 ) -> BenchRow:
-    """Measure one row: a ``users``-node session of ``duration_s`` seconds seen by one display."""
+    """Measure one row: a ``users``-node session of ``duration_s`` seconds seen by one display, from the
+    synthetic worst-case stream or, with ``scenario`` (a scenario TOML path), from the simulator."""
     config = config or FilterConfig()
-    events = synthetic_stream(users, duration_s, seed)
-    loc, cpu = _replay(events, config, method, seed)
+    if scenario is None:
+        display, events, static = "u0", synthetic_stream(users, duration_s, seed), []
+    else:
+        display, events, static = scenario_stream(scenario, users, duration_s, seed)
+    replay_kw = {"display": display, "static": tuple(static)}
+    loc, cpu = _replay(events, config, method, seed, **replay_kw)
     stats = loc.stats()
     peak_mb = float("nan")
     if measure_heap:
         tracemalloc.start()
-        _replay(events, config, method, seed, until_s=min(duration_s, 10.0))
+        _replay(events, config, method, seed, until_s=min(duration_s, 10.0), **replay_kw)
         _, peak = tracemalloc.get_traced_memory()
         tracemalloc.stop()
         peak_mb = peak / 2**20
@@ -183,11 +223,13 @@ def run_bench(
     method: str = "locar",
     seed: int = 0,
     measure_heap: bool = True,
+    scenario=None,
 ) -> list[BenchRow]:
     warm_up(config, method)
     rows = []
     for n in users:
-        row = bench_users(n, duration_s, config=config, method=method, seed=seed, measure_heap=measure_heap)
+        row = bench_users(n, duration_s, config=config, method=method, seed=seed, measure_heap=measure_heap,
+                          scenario=scenario)
         log.info("users=%d cpu=%.2f%% mem=%.2f MB", n, row.cpu_percent, row.memory_mb)
         rows.append(row)
     return rows

@@ -15,6 +15,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--config", type=Path, help="TOML/JSON file of FilterConfig overrides")
     parser.add_argument("--no-heap", action="store_true", help="skip the tracemalloc pass")
+    parser.add_argument("--scenario", type=Path, metavar="TOML",
+                        help="replay display u1 of this simulated scenario (its user count set per row) instead of "
+                             "the synthetic worst-case stream (every node polling every 100 ms, all in range)")
     parser.add_argument("--json", type=Path, help="write {\"rows\": [...]} here")
 
 
@@ -36,8 +39,10 @@ def run(args: argparse.Namespace) -> int:
     config = FilterConfig()
     if args.config is not None:
         config = FilterConfig.from_dict(_load_fragment(args.config))
+    if args.scenario is not None and not args.scenario.is_file():
+        raise ConfigError("--scenario", f"{args.scenario}: no such scenario file")
     rows = run_bench(users, args.duration, config=config, method=args.method, seed=args.seed,
-                     measure_heap=not args.no_heap)
+                     measure_heap=not args.no_heap, scenario=args.scenario)
     print(f"{'users':>5} {'cpu %':>7} {'memory MB':>10} {'realtime x':>11} {'particle upd/s':>15} {'ranges/s':>9} {'heap MB':>8}")
     for r in rows:
         print(f"{r.users:>5} {r.cpu_percent:>7.2f} {r.memory_mb:>10.2f} {r.realtime_factor:>11.1f} "
