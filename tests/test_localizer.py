@@ -182,12 +182,67 @@ def _rotate_quat(q, yaw):
                      aw * bz + ax * by - ay * bx + az * bw, aw * bw - ax * bx - ay * by - az * bz])
 
 
-def test_ranges_not_involving_the_display_are_ignored():
+def test_ranges_between_unknown_peers_or_with_peer_ranges_off_are_ignored_and_counted():
     loc = RelativeLocalizer("D", config=SMALL)
     loc.add_static_peer("T")
-    assert loc.add_range_between("X", "Y", 0.0, 3.0) is False
+    assert loc.add_range_between("X", "Y", 0.0, 3.0) is False  # nobody knows X or Y
+    assert loc.add_range_between("T", "X", 0.0, 3.0) is False
     assert loc.add_range_between("T", "D", 0.0, 3.0) is True
-    assert loc.stats()["ranges_ignored"] == 1 and loc.stats()["ranges_received"] == 1
+    assert loc.stats()["ranges_ignored"] == 2 and loc.stats()["ranges_received"] == 1
+    off = RelativeLocalizer("D", config=SMALL.replace(peer_ranges=False))
+    off.add_static_peer("T")
+    off.add_static_peer("U")
+    assert off.add_range_between("T", "U", 0.0, 3.0) is False
+    assert off.stats()["ranges_ignored"] == 1
+
+
+def _peer_range_world(seed: int):
+    """Display D and teammate B walk loops; the display hears tag T only in the first 3 s (its set is
+    still a shell of unknown bearing), but B ranges T at 4 Hz and shares those ranges."""
+    t = np.arange(0.0, 60.0, 1 / 60)
+    display = mobile_loop("D", t, (0.0, 0.0), 3.0, 20.0, wobble=0.1)
+    mate = mobile_loop("B", t, (9.0, 1.0), 2.5, 14.0, phase=1.0)
+    tag = static_node("T", t, (6.0, 1.0, 7.0))
+    world = World("D", {"D": display, "B": mate, "T": tag}, duration=60.0)
+    rng = np.random.default_rng(seed)
+    events = [e for e in world.events(rng, vio_every=2) if not (e[0] == "range" and e[2] == "T" and e[1] > 3.0)]
+    events += world.ranges_between(rng, "B", "T", 4.0)
+    events.sort(key=lambda e: (e[1], 0 if e[0] == "vio" else 1))
+    return world, events
+
+
+def test_teammate_ranges_sharpen_a_target_the_display_rarely_hears():
+    errors = {True: [], False: []}
+    for seed in range(3):
+        world, events = _peer_range_world(seed)
+        for on in (True, False):
+            loc = _run(events, seed=seed, config=SMALL.replace(peer_ranges=on))
+            est = loc.estimate("T")
+            errors[on].append(float(np.linalg.norm(est.position_camera - world.truth_camera("T", est.t))))
+            if on:
+                assert loc.stats()["peer_ranges_applied"] > 100
+    assert max(errors[True]) < 0.8 and min(errors[False]) > 1.5, errors
+
+
+@pytest.mark.parametrize("distance", [float("nan"), -1.0, 301.0, "far"])
+def test_bad_teammate_range_raises_and_leaves_state_untouched(distance):
+    loc = RelativeLocalizer("D", config=SMALL)
+    loc.add_static_peer("T")
+    loc.add_static_peer("U")
+    before = loc.state_fingerprint()
+    with pytest.raises(LocarInputError) as err:
+        loc.add_range_between("T", "U", 1.0, distance)
+    assert err.value.field == "distance_m"
+    assert loc.state_fingerprint() == before
+
+
+def test_teammate_range_before_either_peer_has_particles_changes_nothing():
+    loc = RelativeLocalizer("D", config=SMALL)
+    loc.add_static_peer("T")
+    loc.add_static_peer("U")
+    assert loc.add_range_between("T", "U", 1.0, 4.0) is True
+    loc.flush()
+    assert loc.stats()["peer_ranges_unused"] == 1 and loc.stats()["peer_ranges_applied"] == 0
 
 
 BAD_CALLS = [

@@ -129,6 +129,17 @@ class World:
         out.sort(key=lambda e: (e[1], 0 if e[0] == "vio" else 1, e[2]))
         return out
 
+    def ranges_between(self, rng: np.random.Generator, a: str, b: str, rate_hz: float) -> list[tuple]:
+        """("between", t, a, b, distance) events: ranges between two nodes at ``rate_hz``, LOS noise."""
+        na, nb = self.nodes[a], self.nodes[b]
+        dt_grid = na.t[1] - na.t[0]
+        out = []
+        for t in np.arange(0.07, self.duration - 0.1, 1.0 / rate_hz):
+            i = min(int(round(t / dt_grid)), len(na.t) - 1)
+            d = float(np.linalg.norm(na.position[i] - nb.position[min(i, len(nb.t) - 1)]))
+            out.append(("between", float(na.t[i]) + 2e-4, a, b, max(0.0, d + rng.normal(0.0, self.range_sigma))))
+        return out
+
     def truth_camera(self, peer: str, t: float) -> np.ndarray:
         """Peer in the display's true camera frame at time t."""
         disp = self.nodes[self.display]
@@ -146,6 +157,8 @@ def feed(loc, events, until: float | None = None) -> None:
             break
         if e[0] == "vio":
             loc.add_vio(e[2], e[1], e[3], e[4])
+        elif e[0] == "between":  # ("between", t, a, b, distance): a range between two peers
+            loc.add_range_between(e[2], e[3], e[1], e[4])
         else:
             loc.add_range(e[2], e[1], e[3])
 

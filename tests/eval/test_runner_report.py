@@ -96,3 +96,28 @@ def test_progress_bar_only_on_a_tty():
     bar("locar", 1.0)
     bar.close()
     assert "100.0%" in tty.getvalue() and tty.getvalue().endswith("\n")
+
+
+def test_building_prior_follows_the_recordings_building_and_explicit_settings_win(monkeypatch):
+    from dataclasses import replace
+
+    import locar.eval.runner as runner
+    from eval_synthetic import make_recording
+    from locar.eval.methods import MethodRun, MethodSpec
+
+    rec = make_recording(mobile=2, duration_s=5.0)
+    assert runner.building_prior(replace(rec, meta={})) == {}
+    assert runner.building_prior(replace(rec, meta={"building": {"floors": 1, "floor_height_m": 3.5}})) == {
+        "floor_levels": 0, "floor_height_m": 3.5}
+    assert runner.building_prior(replace(rec, meta={"building": {"floors": "two"}})) == {}
+    seen = []
+
+    def spy(recording, plan, context):
+        seen.append(context.filter_config)
+        return MethodRun(np.full((len(plan), 3), np.nan), 0.0, 1.0)
+
+    monkeypatch.setattr(runner, "get_method", lambda name: MethodSpec(name, spy, False, "spy"))
+    one_floor = replace(rec, meta={"building": {"floors": 1}})
+    runner.evaluate(one_floor, "locar")
+    runner.evaluate(one_floor, "locar", filter_config={"floor_levels": 3})
+    assert [c.floor_levels for c in seen] == [0, 3]

@@ -29,6 +29,19 @@ def test_display_streams_follow_the_replay_rules():
     involved = ((r.initiator == "m0") | (r.responder == "m0"))
     peer = np.where(r.initiator == "m0", r.responder, r.initiator)
     assert rng_rows.sum() == int((involved & ~np.char.startswith(peer.astype(str), "b")).sum())
+    # teammates' ranges: those m0 did not take part in, between two localized nodes one of which is a
+    # teammate (a static tag has no phone to share them), never with beacons, delayed, ~10 % lost
+    between = s.kind == 2
+    others = np.array(s.other, dtype=object)
+    pairs = {(a, b) for a, b in zip(nodes[between], others[between])}
+    assert pairs and all("m0" not in p and not any(x.startswith("b") for x in p) for p in pairs)
+    assert all(a.startswith("m") or b.startswith("m") for a, b in pairs)
+    assert np.all(s.arrival[between] > s.t[between])
+    a, b = r.initiator.astype(str), r.responder.astype(str)
+    eligible = ~involved & ~np.char.startswith(a, "b") & ~np.char.startswith(b, "b")
+    eligible &= np.char.startswith(a, "m") | np.char.startswith(b, "m")
+    assert s.shared_ranges == between.sum() and 0.8 * eligible.sum() < between.sum() < eligible.sum()
+    assert all(o is None for o in others[~between])
 
 
 def test_stream_seeds_are_distinct_and_stable():

@@ -39,7 +39,7 @@ MAX_RANGE_M = 300.0
 QUATERNION_NORM_TOLERANCE = 1e-3
 MIN_UPDATES_FOR_CONVERGED = 10
 
-_VIO, _RANGE = 0, 1  # processing order for equal timestamps: VIO first, then ranges
+_VIO, _RANGE, _PEER_RANGE = 0, 1, 2  # processing order for equal timestamps: VIO first, then ranges
 
 
 def _check_node(field: str, node: Any) -> str:
@@ -71,6 +71,26 @@ def _check_vector(field: str, value: Any, length: int) -> np.ndarray:
     if not math.isfinite(float(arr.sum())):
         raise LocarInputError(field, f"values must be finite, got {arr.tolist()}")
     return arr
+
+
+def _check_distance(distance_m: Any) -> float:
+    if isinstance(distance_m, bool):
+        raise LocarInputError("distance_m", f"must be a number of metres, got {distance_m!r}")
+    try:
+        d = float(distance_m)
+    except (TypeError, ValueError):
+        raise LocarInputError("distance_m", f"must be a number of metres, got {distance_m!r}") from None
+    if not math.isfinite(d) or d < 0.0 or d > MAX_RANGE_M:
+        raise LocarInputError("distance_m", f"must be within [0, {MAX_RANGE_M:g}] m, got {d}")
+    return d
+
+
+def _check_quality(quality: dict) -> None:
+    for key in ("rssi_dbm", "quality"):
+        if key in quality and quality[key] is not None:
+            value = quality[key]
+            if isinstance(value, bool) or not isinstance(value, (int, float, np.floating, np.integer)) or not math.isfinite(float(value)):
+                raise LocarInputError(key, f"must be a finite number, got {value!r}")
 
 
 class RelativeLocalizer:
@@ -121,7 +141,7 @@ class RelativeLocalizer:
         self._display_baseline = 0.0
         self._counts = {
             "vio_received": 0, "ranges_received": 0, "events_processed": 0, "late_dropped": 0,
-            "ranges_before_vio": 0, "ranges_ignored": 0,
+            "ranges_before_vio": 0, "ranges_ignored": 0, "peer_ranges_received": 0, "peer_ranges_unused": 0,
         }
 
     # -- input ----------------------------------------------------------------------------------------
@@ -167,25 +187,17 @@ class RelativeLocalizer:
                 "peer", f"unknown peer {peer!r}: send its VIO first or declare it with add_static_peer()"
             )
         t = _check_time(t)
-        if isinstance(distance_m, bool):
-            raise LocarInputError("distance_m", f"must be a number of metres, got {distance_m!r}")
-        try:
-            d = float(distance_m)
-        except (TypeError, ValueError):
-            raise LocarInputError("distance_m", f"must be a number of metres, got {distance_m!r}") from None
-        if not math.isfinite(d) or d < 0.0 or d > MAX_RANGE_M:
-            raise LocarInputError("distance_m", f"must be within [0, {MAX_RANGE_M:g}] m, got {d}")
-        for key in ("rssi_dbm", "quality"):
-            if key in quality and quality[key] is not None:
-                value = quality[key]
-                if isinstance(value, bool) or not isinstance(value, (int, float, np.floating, np.integer)) or not math.isfinite(float(value)):
-                    raise LocarInputError(key, f"must be a finite number, got {value!r}")
+        d = _check_distance(distance_m)
+        _check_quality(quality)
         self._counts["ranges_received"] += 1
         self._push(t, _RANGE, peer, d)
 
     def add_range_between(self, initiator: str, responder: str, t: float, distance_m: float, **quality: Any) -> bool:
-        """A range sample as streamed (initiator, responder). Ranges the display did not take part in are
-        ignored (ranges are display-target only) and counted; returns True when queued."""
+        """A range sample as streamed (initiator, responder); returns True when queued.
+
+        A range between two peers (a teammate's own range, shared over the network) is used when
+        ``config.peer_ranges`` is on and both peers are known (they sent VIO or are declared static);
+        otherwise it is ignored and counted (``stats()["ranges_ignored"]``)."""
         _check_node("initiator", initiator)
         _check_node("responder", responder)
         if initiator == self.self_id:
@@ -193,8 +205,16 @@ class RelativeLocalizer:
         elif responder == self.self_id:
             peer = initiator
         else:
-            self._counts["ranges_ignored"] += 1
-            return False
+            known = self._mobile | self._static
+            if not self.config.peer_ranges or initiator not in known or responder not in known or initiator == responder:
+                self._counts["ranges_ignored"] += 1
+                return False
+            t = _check_time(t)
+            d = _check_distance(distance_m)
+            _check_quality(quality)
+            self._counts["peer_ranges_received"] += 1
+            self._push(t, _PEER_RANGE, initiator, (responder, d))
+            return True
         self.add_range(peer, t, distance_m, **quality)
         return True
 
@@ -230,8 +250,10 @@ class RelativeLocalizer:
             self._counts["events_processed"] += 1
             if kind == _VIO:
                 self._process_vio(node, t, *payload)
-            else:
+            elif kind == _RANGE:
                 self._process_range(node, t, payload)
+            else:
+                self._process_peer_range(node, payload[0], t, payload[1])
 
     # -- processing -----------------------------------------------------------------------------------
 
@@ -272,6 +294,26 @@ class RelativeLocalizer:
             self._update_baseline()
         target_disp = None if static else target_track.take(t)
         self.filter.update(peer, t, distance, target_disp, display_path)
+
+    def _process_peer_range(self, a: str, b: str, t: float, distance: float) -> None:
+        # Both peers need particles (from the display's own ranges to them) and, when mobile, VIO up to
+        # now; otherwise the range cannot be placed and is counted as unused. A peer's displacement is only
+        # taken once it has particles, so none of its motion is lost.
+        displacements = []
+        for node in (a, b):
+            if node not in self.filter.targets:
+                self._counts["peer_ranges_unused"] += 1
+                return
+            if node in self._static:
+                displacements.append(None)
+                continue
+            track = self._tracks.get(node)
+            if track is None or not track.started:
+                self._counts["peer_ranges_unused"] += 1
+                return
+            displacements.append(track)
+        disp_a, disp_b = (None if d is None else d.take(t) for d in displacements)
+        self.filter.update_between(a, b, t, distance, disp_a, disp_b)
 
     # -- output ---------------------------------------------------------------------------------------
 
@@ -347,6 +389,7 @@ class RelativeLocalizer:
             queued=len(self._queue),
             processed_until=self._processed_until,
             ranges_applied=f.ranges_applied,
+            peer_ranges_applied=f.peer_ranges_applied,
             targets=len(self.filter.targets),
             display_resamples=f.display_resamples,
             target_resamples=f.target_resamples,

@@ -71,6 +71,10 @@ class FilterConfig:
     Outputs: converged_position_m (sqrt of covariance trace), converged_yaw_rad, min_display_baseline_m.
     Range-bias self-calibration: estimate_range_bias adds a per-target bias dimension with a uniform prior
         on [0, range_bias_prior_max_m] and random walk range_bias_sigma_per_sqrt_s.
+    Teammates' ranges (ranges between two peers, shared over the network): peer_ranges enables them;
+        each updates both peers' sets with the likelihood averaged over peer_range_samples draws of the
+        other's set, once the other's spread is below peer_range_gate_m, with exponent peer_range_weight
+        times the pair's tempering.
     Events: reorder_window_s.
     """
 
@@ -143,6 +147,11 @@ class FilterConfig:
     range_bias_prior_max_m: float = 0.8
     range_bias_sigma_per_sqrt_s: float = 0.002
 
+    peer_ranges: bool = True
+    peer_range_weight: float = 0.5
+    peer_range_gate_m: float = 3.0
+    peer_range_samples: int = 8
+
     reorder_window_s: float = 0.25
 
     def __post_init__(self) -> None:
@@ -167,7 +176,7 @@ class FilterConfig:
         self._check_choice("range_model", RANGE_MODELS)
         self._check_choice("resampling", RESAMPLING_SCHEMES)
         self._check_choice("height_prior", HEIGHT_PRIORS)
-        for name in ("display_particles", "target_particles", "target_particles_min"):
+        for name in ("display_particles", "target_particles", "target_particles_min", "peer_range_samples"):
             if getattr(self, name) < 1:
                 raise ConfigError(name, "must be at least 1")
         if self.target_particles_min > self.target_particles:
@@ -224,6 +233,10 @@ class FilterConfig:
             raise ConfigError("reseed_min_ranges", "must be >= 4")
         if not 0.0 < self.reseed_fraction <= 0.9:
             raise ConfigError("reseed_fraction", "must be in (0, 0.9]")
+        if not 0.0 < self.peer_range_weight <= 1.0:
+            raise ConfigError("peer_range_weight", "must be in (0, 1]")
+        if self.peer_range_gate_m <= 0.0:
+            raise ConfigError("peer_range_gate_m", f"must be > 0, got {self.peer_range_gate_m}")
         if self.floor_levels < 0:
             raise ConfigError("floor_levels", "must be >= 0")
 

@@ -148,6 +148,76 @@ def estimate_kernel(parts, logw, display_logw, display_pos, d_target, d_display,
     out[10] = out[8]
 
 
+@njit(cache=True, nogil=True)
+def sample_set_positions(parts, logw, uniforms, out):
+    """Per display particle m, draw S particles of a target set by systematic resampling.
+
+    parts (M, K, 5) float32, logw (M, K) normalised per row, uniforms (M,) in [0, 1); out (M, S, 4):
+    (x, y, z, bias) of the drawn particles."""
+    m_count, k_count = parts.shape[0], parts.shape[1]
+    s_count = out.shape[1]
+    for m in range(m_count):
+        cumulative = math.exp(logw[m, 0])
+        k = 0
+        for s in range(s_count):
+            u = (s + uniforms[m]) / s_count
+            while cumulative < u and k < k_count - 1:
+                k += 1
+                cumulative += math.exp(logw[m, k])
+            out[m, s, 0] = parts[m, k, 0]
+            out[m, s, 1] = parts[m, k, 1]
+            out[m, s, 2] = parts[m, k, 2]
+            out[m, s, 3] = parts[m, k, 4]
+
+
+@njit(cache=True, nogil=True)
+def peer_range_kernel(parts, logw, others, z, model_id, params, table, alpha, marginal, ess):
+    """Weight update of one target's sets for a range z between it and another target (in place).
+
+    Inside display particle m the other target's position is unknown but described by its own set there:
+    the likelihood of particle k is the mean over S draws of that set (``others`` (M, S, 4): x, y, z, bias,
+    from :func:`sample_set_positions`), p(z | V_k) ~ 1/S sum_s p(z - |V_k - O_s| - b_k - b_s), raised to
+    alpha. Writes marginal (M,) = log sum_k w_mk p(z | V_mk)^alpha and ess (M,)."""
+    m_count, k_count = parts.shape[0], parts.shape[1]
+    s_count = others.shape[1]
+    log_s = math.log(s_count)
+    for m in range(m_count):
+        mx = -np.inf
+        for k in range(k_count):
+            px = parts[m, k, 0]
+            py = parts[m, k, 1]
+            pz = parts[m, k, 2]
+            zk = z - parts[m, k, 4]
+            best = -np.inf
+            acc = 0.0
+            # log-mean-exp over the draws, one pass with a running maximum
+            for s in range(s_count):
+                dx = px - others[m, s, 0]
+                dy = py - others[m, s, 1]
+                dz = pz - others[m, s, 2]
+                ll = range_loglik(model_id, params, table, zk - others[m, s, 3] - math.sqrt(dx * dx + dy * dy + dz * dz))
+                if ll > best:
+                    acc = acc * math.exp(best - ll) + 1.0
+                    best = ll
+                else:
+                    acc += math.exp(ll - best)
+            v = logw[m, k] + alpha * (best + math.log(acc) - log_s)
+            logw[m, k] = v
+            if v > mx:
+                mx = v
+        s = 0.0
+        s2 = 0.0
+        for k in range(k_count):
+            w = math.exp(logw[m, k] - mx)
+            s += w
+            s2 += w * w
+        lse = mx + math.log(s)
+        marginal[m] = lse
+        for k in range(k_count):
+            logw[m, k] -= lse
+        ess[m] = s * s / s2
+
+
 HISTORY = 256  # ranges kept per target for window re-seeding
 
 
@@ -341,6 +411,7 @@ class FilterCounters:
     shrinks: int = 0
     grows: int = 0
     reseeds: int = 0
+    peer_ranges_applied: int = 0
     extra: dict = field(default_factory=dict)
 
 
@@ -386,6 +457,7 @@ class CollaborativeRBPF:
         self.display_y_max = 0.0
         self._marginal = np.empty(display_particles)
         self._ess = np.empty(display_particles)
+        self._peer_tempering: dict[tuple[str, str], PairTempering] = {}
 
     # -- motion ---------------------------------------------------------------------------------------
 
@@ -452,33 +524,10 @@ class CollaborativeRBPF:
             self._initialize(target_id, t, z_eff, static)
             return
         k_count = ts.particles_per_set
-        moved = display_path_m
-        force_inject = False
-        if not static:
-            sigma_pos, sigma_theta = self._noise(target_disp)
-            sigma_bias = c.range_bias_sigma_per_sqrt_s * math.sqrt(target_disp.dt_s) if c.estimate_range_bias else 0.0
-            move_target_particles(
-                ts.parts, target_disp.d, sigma_pos, sigma_pos * c.vio_vertical_noise_ratio, sigma_theta, sigma_bias,
-                self.noise_table, kernel_seed(self.rng),
-            )
-            moved += target_disp.path_m
-            force_inject = target_disp.reset
-            ts.cumulative = ts.cumulative + target_disp.d
-        if not static:
-            ts.cumulative_y_min = min(ts.cumulative_y_min, float(ts.cumulative[1]))
-            ts.cumulative_y_max = max(ts.cumulative_y_max, float(ts.cumulative[1]))
+        moved = display_path_m + self._move_target(ts, target_disp, t)
         y_lo, y_hi = self.allowed_vertical_offsets(ts)
-        if ts.pending_reset:
-            force_inject = True
-            ts.pending_reset = False
-        # The display's own heading drift rotates the world about the display, and slow position drift
-        # moves it: applied lazily, for the time since this target's previous range.
-        since = t - ts.last_t
-        if since > 0.0 and (c.display_yaw_sigma_per_sqrt_s > 0.0 or c.relative_sigma_per_sqrt_s > 0.0):
-            root = math.sqrt(since)
-            sigma_rel = c.relative_sigma_per_sqrt_s * root
-            perturb_sets(ts.parts, self.display_pos, sigma_rel, sigma_rel * c.vio_vertical_noise_ratio,
-                         c.display_yaw_sigma_per_sqrt_s * root, self.noise_table, kernel_seed(self.rng))
+        force_inject = ts.pending_reset
+        ts.pending_reset = False
         alpha = ts.tempering.exponent(t, moved)
         marginal, ess = self._marginal, self._ess
         range_update_kernel(
@@ -532,6 +581,106 @@ class CollaborativeRBPF:
         if c.adaptive_particles and self.k_min < self.k_max and ts.updates % 8 == 0:
             self._adapt(ts, inject_fraction > 0.01 or force_inject)
         ts.moment_cache = None
+
+    def _move_target(self, ts: TargetSet, target_disp: Displacement | None, t: float) -> float:
+        """Bring a target's sets to time t: its own VIO displacement since it was last moved (None for a
+        static target), with motion noise, and the display's heading/position drift for the time since.
+        A VIO reset is remembered (``pending_reset``) until the next display range re-injects particles.
+        Returns the target's path length (m)."""
+        c = self.config
+        path = 0.0
+        if target_disp is not None:
+            sigma_pos, sigma_theta = self._noise(target_disp)
+            sigma_bias = c.range_bias_sigma_per_sqrt_s * math.sqrt(target_disp.dt_s) if c.estimate_range_bias else 0.0
+            move_target_particles(
+                ts.parts, target_disp.d, sigma_pos, sigma_pos * c.vio_vertical_noise_ratio, sigma_theta, sigma_bias,
+                self.noise_table, kernel_seed(self.rng),
+            )
+            path = target_disp.path_m
+            ts.pending_reset = ts.pending_reset or target_disp.reset
+            ts.cumulative = ts.cumulative + target_disp.d
+            ts.cumulative_y_min = min(ts.cumulative_y_min, float(ts.cumulative[1]))
+            ts.cumulative_y_max = max(ts.cumulative_y_max, float(ts.cumulative[1]))
+        # The display's own heading drift rotates the world about the display, and slow position drift
+        # moves it: applied lazily, for the time since this target was last brought forward.
+        since = t - ts.last_t
+        if since > 0.0 and (c.display_yaw_sigma_per_sqrt_s > 0.0 or c.relative_sigma_per_sqrt_s > 0.0):
+            root = math.sqrt(since)
+            sigma_rel = c.relative_sigma_per_sqrt_s * root
+            perturb_sets(ts.parts, self.display_pos, sigma_rel, sigma_rel * c.vio_vertical_noise_ratio,
+                         c.display_yaw_sigma_per_sqrt_s * root, self.noise_table, kernel_seed(self.rng))
+        ts.moment_cache = None
+        return path
+
+    def update_between(
+        self,
+        a: str,
+        b: str,
+        t: float,
+        z: float,
+        disp_a: Displacement | None,
+        disp_b: Displacement | None,
+    ) -> bool:
+        """Apply a range z (m) between two targets at time t (a teammate's own range, shared with the display).
+
+        Inside each display particle the two targets' sets are independent, so the exact joint update is out
+        of reach; each set is instead weighted by the range's likelihood averaged over draws of the other's
+        set (``peer_range_kernel``), a one-step belief propagation. A set informs the other only once its
+        spread is below ``peer_range_gate_m`` (a shell of unknown bearing would only add noise), and both
+        exponents carry the pair's tempering times ``peer_range_weight``, which bounds double counting.
+        disp_a / disp_b: each target's displacement since it was last moved (None when static).
+        Returns False (nothing changed) when either target has no particles yet."""
+        c = self.config
+        ta, tb = self.targets.get(a), self.targets.get(b)
+        if ta is None or tb is None or a == b:
+            return False
+        z_eff = z - self.likelihood.offset_m
+        moved = self._move_target(ta, disp_a, t) + self._move_target(tb, disp_b, t)
+        ta.last_t = max(ta.last_t, t)
+        tb.last_t = max(tb.last_t, t)
+        key = (a, b) if a < b else (b, a)
+        tempering = self._peer_tempering.get(key)
+        if tempering is None:
+            tempering = PairTempering(c.range_correlation_s, c.range_decorrelation_m, c.tempering_min_exponent,
+                                      c.range_tempering)
+            self._peer_tempering[key] = tempering
+        alpha = c.peer_range_weight * tempering.exponent(t, moved)
+        gate = c.peer_range_gate_m
+        informs_a = self._spread(tb) < gate
+        informs_b = self._spread(ta) < gate
+        if not (informs_a or informs_b):
+            return True
+        s_count = c.peer_range_samples
+        draws_a = draws_b = None
+        if informs_b:
+            draws_a = np.empty((self.m_count, s_count, 4), dtype=np.float32)
+            sample_set_positions(ta.parts, ta.logw, self.rng.random(self.m_count), draws_a)
+        if informs_a:
+            draws_b = np.empty((self.m_count, s_count, 4), dtype=np.float32)
+            sample_set_positions(tb.parts, tb.logw, self.rng.random(self.m_count), draws_b)
+        # The display weights are left alone: weighting them by the sets' marginals here was measured and
+        # did not help (reference scenario median 0.90 -> 0.96 m).
+        for ts, draws in ((ta, draws_b), (tb, draws_a)):
+            if draws is None:
+                continue
+            ess, marginal = self._ess, self._marginal
+            peer_range_kernel(ts.parts, ts.logw, draws, z_eff, self.likelihood.model_id, self.likelihood.params,
+                              self.likelihood.table, alpha, marginal, ess)
+            ts.moment_cache = None
+            self.counters.particle_updates += self.m_count * ts.particles_per_set * s_count
+            k_count = ts.particles_per_set
+            rows = np.flatnonzero(ess < c.resample_threshold * k_count).astype(np.int64)
+            if rows.size:
+                self._resample_target_rows(ts, rows, k_count)
+                self.counters.target_resamples += int(rows.size)
+                ts.resamples += int(rows.size)
+        self.counters.peer_ranges_applied += 1
+        return True
+
+    def _spread(self, ts: TargetSet) -> float:
+        """sqrt of the trace of a target's position covariance (m), over all display particles."""
+        moments = self.moments(ts, np.zeros(3), np.zeros(3))
+        return math.sqrt(max(float(np.trace(moments.covariance)), 0.0))
 
     def allowed_vertical_offsets(self, ts: TargetSet) -> tuple[float, float]:
         """Range (m) of the target's vertical offset to the display that the building allows now.

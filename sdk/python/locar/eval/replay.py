@@ -6,6 +6,8 @@ What a display's filter sees, in arrival order (design.md 5, "network between de
 - every teammate's VIO shared at the network's rate (10 Hz) through the simulator's network model
   (latency, jitter, loss: :mod:`locar.eval.network`);
 - every range it took part in (as initiator or responder), local, no delay;
+- every range between two teammates (or a teammate and a static tag), shared by the teammate through the
+  same network model (its own board measured it; the display's filter uses it when ``peer_ranges`` is on);
 - static tags (kind ``static``) announced with ``add_static_peer`` at the start. Beacons are
   infrastructure (known positions): only the oracle uses them, so their ranges are not replayed here.
 
@@ -39,8 +41,9 @@ def stream_seed(seed: int, *keys: int) -> int:
 @dataclass(frozen=True)
 class _DisplayStreams:
     """Events of one display, sorted by arrival: ``arrival`` (E,) s, ``kind`` (E,) 0 = vio, 1 = range,
-    ``node`` (E,) peer or own id, ``t`` (E,) source time, ``a`` (E, 3) position or (range, 0, 0),
-    ``q`` (E, 4) orientation (unused for ranges)."""
+    2 = a range between two peers, ``node`` (E,) peer or own id (the initiator for kind 2), ``other`` (E,)
+    the responder for kind 2 (None otherwise), ``t`` (E,) source time, ``a`` (E, 3) position or
+    (range, 0, 0), ``q`` (E, 4) orientation (unused for ranges)."""
 
     arrival: np.ndarray
     kind: np.ndarray
@@ -50,6 +53,8 @@ class _DisplayStreams:
     q: np.ndarray
     dropped_vio: int
     shared_vio: int
+    other: list
+    shared_ranges: int = 0
 
 
 def build_streams(recording: Recording, display: str, network, rng: np.random.Generator) -> _DisplayStreams:
@@ -99,6 +104,27 @@ def build_streams(recording: Recording, display: str, network, rng: np.random.Ge
     parts_t.append(r.t[useful])
     parts_a.append(a)
     parts_q.append(np.zeros((n, 4)))
+    parts_other = [np.full(sum(x.size for x in parts_t), None, dtype=object)]
+    # Teammates' ranges: published by the teammate's phone, delivered like its VIO.
+    localized = np.array([kinds.get(x) in ("mobile", "static") for x in r.initiator.tolist()], dtype=bool)
+    localized &= np.array([kinds.get(x) in ("mobile", "static") for x in r.responder.tolist()], dtype=bool)
+    between = localized & ~involved & (r.initiator != r.responder)
+    # A static tag has no phone: a range between a tag and a teammate is shared by the teammate.
+    between &= np.array([kinds.get(a) == "mobile" or kinds.get(b) == "mobile"
+                         for a, b in zip(r.initiator.tolist(), r.responder.tolist())], dtype=bool)
+    t_between = r.t[between]
+    arrival_between, ok = deliver(network, t_between, rng)
+    keep = np.flatnonzero(between)[ok]
+    n = int(keep.size)
+    a = np.zeros((n, 3))
+    a[:, 0] = r.range_m[keep]
+    parts_arrival.append(arrival_between[ok])
+    parts_kind.append(np.full(n, 2, dtype=np.int8))
+    parts_node.append(r.initiator[keep].astype(object))
+    parts_other.append(r.responder[keep].astype(object))
+    parts_t.append(r.t[keep])
+    parts_a.append(a)
+    parts_q.append(np.zeros((n, 4)))
     arrival = np.concatenate(parts_arrival)
     kind = np.concatenate(parts_kind)
     order = np.lexsort((kind, arrival))
@@ -111,6 +137,8 @@ def build_streams(recording: Recording, display: str, network, rng: np.random.Ge
         q=np.concatenate(parts_q)[order],
         dropped_vio=dropped,
         shared_vio=shared,
+        other=np.concatenate(parts_other)[order].tolist(),
+        shared_ranges=n,
     )
 
 
@@ -151,6 +179,7 @@ def replay_display(
     bounds = list(first) + [rows.size]
 
     arrival, kind, node, ts, a, q = streams.arrival, streams.kind, streams.node, streams.t, streams.a, streams.q
+    other = streams.other
     a_list = a.tolist()
     q_list = q.tolist()
     n_events = arrival.size
@@ -170,6 +199,8 @@ def replay_display(
                 if kind[i] == 0:
                     loc.add_vio(node[i], float(ts[i]), a_list[i], q_list[i])
                     known.add(node[i])
+                elif kind[i] == 2:
+                    loc.add_range_between(node[i], other[i], float(ts[i]), a_list[i][0])
                 elif node[i] in known:
                     loc.add_range(node[i], float(ts[i]), a_list[i][0])
                 else:
@@ -190,6 +221,7 @@ def replay_display(
             progress(i / max(n_events, 1))
     cpu = time.process_time() - started
     stats = {"shared_vio": streams.shared_vio, "dropped_vio": streams.dropped_vio,
+             "shared_ranges": streams.shared_ranges,
              "ranges_before_peer_vio": early_ranges, "rejected_inputs": rejected}
     try:
         stats.update({k: v for k, v in dict(loc.stats()).items() if isinstance(v, (int, float, str, bool))})
@@ -273,6 +305,8 @@ def _warm_up(recording: Recording, plan: EvalPlan, context: EvalContext, method:
             if streams.kind[i] == 0:
                 loc.add_vio(streams.node[i], float(streams.t[i]), streams.a[i].tolist(), streams.q[i].tolist())
                 known.add(streams.node[i])
+            elif streams.kind[i] == 2:
+                loc.add_range_between(streams.node[i], streams.other[i], float(streams.t[i]), float(streams.a[i][0]))
             elif streams.node[i] in known:
                 loc.add_range(streams.node[i], float(streams.t[i]), float(streams.a[i][0]))
         except LocarInputError:

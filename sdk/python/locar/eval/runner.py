@@ -88,6 +88,24 @@ class EvalResult:
         }
 
 
+def building_prior(recording: Recording) -> dict[str, Any]:
+    """Filter settings that follow from the building a recording was made in (``meta["building"]``:
+    ``floors``, ``floor_height_m``): with F floors two devices are at most F - 1 floors apart, so
+    ``floor_levels = F - 1``. Empty when the recording does not say (the filter's defaults then assume
+    the reference building's 3 floors)."""
+    building = recording.meta.get("building") if isinstance(recording.meta, dict) else None
+    if not isinstance(building, dict):
+        return {}
+    out: dict[str, Any] = {}
+    floors = building.get("floors")
+    if isinstance(floors, int) and not isinstance(floors, bool) and floors >= 1:
+        out["floor_levels"] = floors - 1
+    height = building.get("floor_height_m")
+    if isinstance(height, (int, float)) and not isinstance(height, bool) and height > 0:
+        out["floor_height_m"] = float(height)
+    return out
+
+
 def _num(x: float | None) -> float | None:
     """JSON has no NaN: undefined statistics (no samples) are written as null."""
     if x is None:
@@ -178,10 +196,12 @@ def evaluate(
     loaded = load_source(source, seed, duration_s, network)
     rec = loaded.recording
     plan = build_plan(rec, interval_s)
-    if filter_config is not None and isinstance(filter_config, dict):
+    if filter_config is None or isinstance(filter_config, dict):
         from locar.core.config import FilterConfig
 
-        filter_config = FilterConfig.from_dict(filter_config)
+        # The building's floor count is the one fact about the site a team gives its devices; overrides
+        # given explicitly win. A FilterConfig object is taken as it is.
+        filter_config = FilterConfig.from_dict({**building_prior(rec), **(filter_config or {})})
     context = EvalContext(
         seed=loaded.seed, filter_config=filter_config, network=loaded.network, workers=workers, progress=progress,
         oracle_particles=oracle_particles,

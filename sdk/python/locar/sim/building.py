@@ -291,6 +291,7 @@ class Building:
     def summary(self) -> dict:
         return {
             "floors": self.floors,
+            "floor_height_m": float(self.floor_height),
             "regions": len(self.regions),
             "walls_per_floor": int(self.wall_floor.size // self.floors),
             "concrete_walls_per_floor": int((self.wall_material == CONCRETE).sum() // self.floors),

@@ -56,7 +56,7 @@ class PeerExchange:
         self._peers: dict[str, bool] = {}
         self._counts = {
             "own_vio": 0, "own_ranges": 0, "vio_published": 0, "ranges_published": 0,
-            "peer_vio": 0, "peer_ranges": 0, "invalid": 0, "refused": 0,
+            "peer_vio": 0, "peer_ranges": 0, "teammate_ranges": 0, "invalid": 0, "refused": 0,
         }
         transport.set_message_handler(self._on_message)
 
@@ -167,12 +167,13 @@ class PeerExchange:
                 check_range(r)
                 if message.node not in (r.initiator_id, r.responder_id):
                     raise LocarInputError("range", f"{r.initiator_id}-{r.responder_id} published on {message.node!r}'s topic")
-                if self.node not in (r.initiator_id, r.responder_id):
-                    return  # ranges between two other nodes do not inform this display's filter
                 quality = {k: getattr(r, k) for k in ("rssi_dbm", "quality") if r.HasField(k)}
                 with self._lock:
-                    self.localizer.add_range_between(r.initiator_id, r.responder_id, r.time_s, r.distance_m, **quality)
-                    self._counts["peer_ranges"] += 1
+                    # Ranges between two teammates are used too (FilterConfig.peer_ranges); the localizer
+                    # counts the ones it cannot use.
+                    if self.localizer.add_range_between(r.initiator_id, r.responder_id, r.time_s, r.distance_m, **quality):
+                        key = "peer_ranges" if self.node in (r.initiator_id, r.responder_id) else "teammate_ranges"
+                        self._counts[key] += 1
             elif message.kind == "status":
                 from locar.transport.codec import is_online
 
