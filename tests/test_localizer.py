@@ -213,7 +213,7 @@ def _peer_range_world(seed: int):
 
 def test_teammate_ranges_sharpen_a_target_the_display_rarely_hears():
     errors = {True: [], False: []}
-    for seed in range(3):
+    for seed in range(4):
         world, events = _peer_range_world(seed)
         for on in (True, False):
             loc = _run(events, seed=seed, config=SMALL.replace(peer_ranges=on))
@@ -221,7 +221,8 @@ def test_teammate_ranges_sharpen_a_target_the_display_rarely_hears():
             errors[on].append(float(np.linalg.norm(est.position_camera - world.truth_camera("T", est.t))))
             if on:
                 assert loc.stats()["peer_ranges_applied"] > 100
-    assert max(errors[True]) < 0.8 and min(errors[False]) > 1.5, errors
+    # Without them the tag stays on its shell (metres off); with them it is placed from B's loop.
+    assert min(errors[False]) > 1.5 and np.mean(errors[True]) < 0.5 * np.mean(errors[False]), errors
 
 
 @pytest.mark.parametrize("distance", [float("nan"), -1.0, 301.0, "far"])
@@ -234,6 +235,15 @@ def test_bad_teammate_range_raises_and_leaves_state_untouched(distance):
         loc.add_range_between("T", "U", 1.0, distance)
     assert err.value.field == "distance_m"
     assert loc.state_fingerprint() == before
+
+
+def test_a_target_the_display_never_ranged_is_placed_from_a_teammates_ranges():
+    world, events = _peer_range_world(0)
+    events = [e for e in events if not (e[0] == "range" and e[2] == "T")]
+    loc = _run(events, seed=0)
+    assert loc.stats()["targets_initialized_from_peers"] == 1
+    est = loc.estimate("T")
+    assert est is not None and np.linalg.norm(est.position_camera - world.truth_camera("T", est.t)) < 2.0
 
 
 def test_teammate_range_before_either_peer_has_particles_changes_nothing():

@@ -60,6 +60,7 @@ log = logging.getLogger(__name__)
 
 SERVICE_NAME = "locar.v1.GroundTruthService"
 MAX_ROUND_DURATION_S = 24 * 3600.0
+AUTO_ROUND_GRACE_S = 1.0  # a team's first scheduled round waits this long after its first phone is heard
 _KIND_NAMES = {types_pb2.NODE_KIND_MOBILE: "mobile", types_pb2.NODE_KIND_STATIC: "static", types_pb2.NODE_KIND_BEACON: "beacon"}
 
 
@@ -198,6 +199,7 @@ class GroundTruthCore:
         self.stats = defaultdict(int)
         self._tasks: list[asyncio.Task] = []
         self._last_auto_round: dict[str, float] = {}
+        self._team_first_active: dict[str, float] = {}
         for round_id, _team, blob in self.store.load_rounds():
             msg = types_pb2.CheckInRound()
             msg.ParseFromString(blob)
@@ -493,6 +495,11 @@ class GroundTruthCore:
             if now - self._last_auto_round.get(team, -math.inf) < self.config.round_interval_s:
                 continue
             if any(r.team == team and r.is_open for r in self.rounds.values()) or not self.active_nodes(team):
+                continue
+            # A team's first scheduled round waits a moment after its first phone appears, so the phones
+            # that connect together are all in it (not just whichever was heard first).
+            first = self._team_first_active.setdefault(team, now)
+            if now - first < AUTO_ROUND_GRACE_S:
                 continue
             self._last_auto_round[team] = now
             try:

@@ -57,7 +57,9 @@ def _quat_yaw(yaw: np.ndarray) -> np.ndarray:
 
 
 def synthetic_stream(users: int, duration_s: float, seed: int = 0) -> list[tuple]:
-    """Events for display ``u0``: ("vio", t, node, position, quaternion) and ("range", t, peer, d), sorted.
+    """Events for display ``u0``, sorted by arrival: ("vio", t, node, position, quaternion), ("range", t,
+    peer, d) for the ranges it takes part in and ("between", arrival, initiator, d, responder, t) for its
+    teammates' ranges (shared 100 ms later).
 
     Walkers: smooth random headings at 1.2 m/s inside a 30 x 30 m floor (reflecting at the walls); each
     VIO frame has its own random yaw and origin. Ranges: N(0, 0.1) noise plus a positive NLOS excess on
@@ -96,11 +98,13 @@ def synthetic_stream(users: int, duration_s: float, seed: int = 0) -> list[tuple
         polls = np.arange(phase, duration_s - 0.2, POLL_PERIOD_S)
         for m, tp in enumerate(polls):
             j = neighbours[m % len(neighbours)]
-            if k != 0 and j != 0:
-                continue  # the display only hears ranges it takes part in
             i = min(int(tp * VIO_HZ), n - 1)
             d = float(np.linalg.norm(world[k, i] - world[j, i]))
             d += rng.normal(0.0, 0.1) + (rng.exponential(0.8) if rng.random() < 0.33 else 0.0)
+            if k != 0 and j != 0:
+                # a teammate's range, shared with the display (arrives 100 ms later)
+                events.append(("between", float(tp) + 0.1, nodes[k], max(d, 0.0), nodes[j], float(tp)))
+                continue
             peer = nodes[j] if k == 0 else nodes[k]
             events.append(("range", float(tp), peer, max(d, 0.0)))
     events.sort(key=lambda e: (e[1], 0 if e[0] == "vio" else 1, e[2]))
@@ -109,9 +113,10 @@ def synthetic_stream(users: int, duration_s: float, seed: int = 0) -> list[tuple
 
 def scenario_stream(scenario_path, users: int, duration_s: float, seed: int = 0) -> tuple[str, list[tuple], list[str]]:
     """Events of display ``u1`` in a simulated scenario with ``users`` mobile users (the file's count
-    replaced; its static tags and beacons kept): every user's VIO at 60 Hz and the ranges u1 takes part in,
-    on the simulator's MAC (BLE discovery, round robin, backoff, collisions, NLOS drops). Returns
-    (display, events in the ``synthetic_stream`` format, static peers)."""
+    replaced; its static tags and beacons kept): every user's VIO at 60 Hz, the ranges u1 takes part in and
+    its teammates' ranges, on the simulator's MAC (BLE discovery, round robin, backoff, collisions, NLOS drops). Returns
+    (display, events in the ``synthetic_stream`` format, static peers). Beacons' ranges are dropped by the
+    localizer like a device drops them (it never heard of them)."""
     from dataclasses import replace
 
     from locar.sim import load_scenario, simulate
@@ -128,8 +133,13 @@ def scenario_stream(scenario_path, users: int, duration_s: float, seed: int = 0)
     r = rec.ranges
     for i in range(len(r)):
         a, b = str(r.initiator[i]), str(r.responder[i])
-        if display in (a, b) and r.range_m[i] >= 0.0:
+        if r.range_m[i] < 0.0:
+            continue
+        if display in (a, b):
             events.append(("range", float(r.t[i] - t0), b if a == display else a, float(r.range_m[i])))
+        else:  # a teammate's range, shared with the display (arrives 100 ms later)
+            t = float(r.t[i] - t0)
+            events.append(("between", t + 0.1, a, float(r.range_m[i]), b, t))
     events.sort(key=lambda e: (e[1], 0 if e[0] == "vio" else 1, e[2]))
     return display, events, rec.ids_of_kind("static")
 
@@ -153,6 +163,8 @@ def _replay(events: list[tuple], config: FilterConfig, method: str, seed: int, u
         if kind == "vio":
             loc.add_vio(node, t, a, rest[0])
             heard.add(node)
+        elif kind == "between":
+            loc.add_range_between(node, rest[0], rest[1], a)
         elif node in heard:
             loc.add_range(node, t, a)
         if t >= next_estimate:
@@ -190,7 +202,7 @@ def bench_users(
         _, peak = tracemalloc.get_traced_memory()
         tracemalloc.stop()
         peak_mb = peak / 2**20
-    ranges = stats["ranges_received"]
+    ranges = stats["ranges_received"] + stats["peer_ranges_received"]
     vio = stats["vio_received"]
     cpu = max(cpu, 1e-9)
     return BenchRow(

@@ -38,6 +38,7 @@ METHODS: tuple[str, ...] = ("locar", "independent")
 MAX_RANGE_M = 300.0
 QUATERNION_NORM_TOLERANCE = 1e-3
 MIN_UPDATES_FOR_CONVERGED = 10
+PEER_BURST_S = 2.0  # the teammates' range budget absorbs bursts of this many seconds' worth
 
 _VIO, _RANGE, _PEER_RANGE = 0, 1, 2  # processing order for equal timestamps: VIO first, then ranges
 
@@ -142,7 +143,10 @@ class RelativeLocalizer:
         self._counts = {
             "vio_received": 0, "ranges_received": 0, "events_processed": 0, "late_dropped": 0,
             "ranges_before_vio": 0, "ranges_ignored": 0, "peer_ranges_received": 0, "peer_ranges_unused": 0,
+            "peer_ranges_over_budget": 0,
         }
+        self._peer_tokens = config.peer_range_budget_hz
+        self._peer_budget_t = -math.inf
 
     # -- input ----------------------------------------------------------------------------------------
 
@@ -296,24 +300,33 @@ class RelativeLocalizer:
         self.filter.update(peer, t, distance, target_disp, display_path)
 
     def _process_peer_range(self, a: str, b: str, t: float, distance: float) -> None:
-        # Both peers need particles (from the display's own ranges to them) and, when mobile, VIO up to
-        # now; otherwise the range cannot be placed and is counted as unused. A peer's displacement is only
-        # taken once it has particles, so none of its motion is lost.
-        displacements = []
+        # Cost cap: a token bucket over event time (deterministic), refilled at peer_range_budget_hz.
+        rate = self.config.peer_range_budget_hz
+        if math.isfinite(self._peer_budget_t):
+            self._peer_tokens = min(PEER_BURST_S * rate, self._peer_tokens + (t - self._peer_budget_t) * rate)
+        self._peer_budget_t = t
+        if self._peer_tokens < 1.0:
+            self._counts["peer_ranges_over_budget"] += 1
+            return
+        # At least one peer needs particles, and a mobile peer VIO up to now; otherwise the range cannot be
+        # placed and is counted as unused. (A peer without particles yet is initialized from the other's.)
+        tracks = []
         for node in (a, b):
-            if node not in self.filter.targets:
-                self._counts["peer_ranges_unused"] += 1
-                return
             if node in self._static:
-                displacements.append(None)
+                tracks.append(None)
                 continue
             track = self._tracks.get(node)
             if track is None or not track.started:
                 self._counts["peer_ranges_unused"] += 1
                 return
-            displacements.append(track)
-        disp_a, disp_b = (None if d is None else d.take(t) for d in displacements)
-        self.filter.update_between(a, b, t, distance, disp_a, disp_b)
+            tracks.append(track)
+        if a not in self.filter.targets and b not in self.filter.targets:
+            self._counts["peer_ranges_unused"] += 1
+            return
+        self._peer_tokens -= 1.0
+        disp_a, disp_b = (None if tr is None else tr.take(t) for tr in tracks)
+        if not self.filter.update_between(a, b, t, distance, disp_a, disp_b):
+            self._counts["peer_ranges_unused"] += 1
 
     # -- output ---------------------------------------------------------------------------------------
 
@@ -348,7 +361,7 @@ class RelativeLocalizer:
             camera = display_track.rotation_last.T @ relative_vio
         spread = math.sqrt(max(float(np.trace(moments.covariance)), 0.0))
         converged = (
-            ts.updates >= MIN_UPDATES_FOR_CONVERGED
+            ts.updates + ts.peer_updates >= MIN_UPDATES_FOR_CONVERGED
             and self._display_baseline >= c.min_display_baseline_m
             and spread < c.converged_position_m
             and (ts.static or moments.yaw_spread < c.converged_yaw_rad)
@@ -390,6 +403,7 @@ class RelativeLocalizer:
             processed_until=self._processed_until,
             ranges_applied=f.ranges_applied,
             peer_ranges_applied=f.peer_ranges_applied,
+            targets_initialized_from_peers=f.targets_initialized_from_peers,
             targets=len(self.filter.targets),
             display_resamples=f.display_resamples,
             target_resamples=f.target_resamples,
@@ -418,5 +432,6 @@ class RelativeLocalizer:
         h.update(repr(sorted(self._static)).encode())
         h.update(repr([(e[0], e[1], e[2], e[3]) for e in sorted(self._queue, key=lambda e: e[:4])]).encode())
         h.update(repr((self._seq, self._newest, self._processed_until, sorted(self._counts.items()))).encode())
+        h.update(repr((self._peer_tokens, self._peer_budget_t)).encode())
         h.update(repr(self.filter.rng.bit_generator.state).encode())
         return h.hexdigest()

@@ -74,7 +74,9 @@ class FilterConfig:
     Teammates' ranges (ranges between two peers, shared over the network): peer_ranges enables them;
         each updates both peers' sets with the likelihood averaged over peer_range_samples draws of the
         other's set, once the other's spread is below peer_range_gate_m, with exponent peer_range_weight
-        times the pair's tempering.
+        times the pair's tempering. peer_range_budget_hz caps how many are applied per second (a token
+        bucket with two seconds of burst), so the cost stays bounded however large the team; the rest are
+        counted and dropped.
     Events: reorder_window_s.
     """
 
@@ -150,7 +152,8 @@ class FilterConfig:
     peer_ranges: bool = True
     peer_range_weight: float = 0.5
     peer_range_gate_m: float = 3.0
-    peer_range_samples: int = 8
+    peer_range_samples: int = 6
+    peer_range_budget_hz: float = 5.0
 
     reorder_window_s: float = 0.25
 
@@ -235,6 +238,8 @@ class FilterConfig:
             raise ConfigError("reseed_fraction", "must be in (0, 0.9]")
         if not 0.0 < self.peer_range_weight <= 1.0:
             raise ConfigError("peer_range_weight", "must be in (0, 1]")
+        if self.peer_range_budget_hz <= 0.0:
+            raise ConfigError("peer_range_budget_hz", f"must be > 0, got {self.peer_range_budget_hz}")
         if self.peer_range_gate_m <= 0.0:
             raise ConfigError("peer_range_gate_m", f"must be > 0, got {self.peer_range_gate_m}")
         if self.floor_levels < 0:

@@ -188,20 +188,16 @@ def peer_range_kernel(parts, logw, others, z, model_id, params, table, alpha, ma
             py = parts[m, k, 1]
             pz = parts[m, k, 2]
             zk = z - parts[m, k, 4]
-            best = -np.inf
+            # Mean of the densities in the linear domain (the mixture's outlier floor keeps them far above
+            # underflow; the floor on acc covers models without one).
             acc = 0.0
-            # log-mean-exp over the draws, one pass with a running maximum
             for s in range(s_count):
                 dx = px - others[m, s, 0]
                 dy = py - others[m, s, 1]
                 dz = pz - others[m, s, 2]
-                ll = range_loglik(model_id, params, table, zk - others[m, s, 3] - math.sqrt(dx * dx + dy * dy + dz * dz))
-                if ll > best:
-                    acc = acc * math.exp(best - ll) + 1.0
-                    best = ll
-                else:
-                    acc += math.exp(ll - best)
-            v = logw[m, k] + alpha * (best + math.log(acc) - log_s)
+                acc += math.exp(range_loglik(model_id, params, table,
+                                             zk - others[m, s, 3] - math.sqrt(dx * dx + dy * dy + dz * dz)))
+            v = logw[m, k] + alpha * (math.log(max(acc, 1e-300)) - log_s)
             logw[m, k] = v
             if v > mx:
                 mx = v
@@ -367,6 +363,7 @@ class TargetSet:
     last_reseed_t: float = -math.inf
     pending_reset: bool = False
     moment_cache: np.ndarray | None = None  # (M, 12) per-set moments; None when stale
+    peer_updates: int = 0  # teammates' ranges applied to this target
 
     @property
     def particles_per_set(self) -> int:
@@ -412,6 +409,7 @@ class FilterCounters:
     grows: int = 0
     reseeds: int = 0
     peer_ranges_applied: int = 0
+    targets_initialized_from_peers: int = 0
     extra: dict = field(default_factory=dict)
 
 
@@ -629,12 +627,22 @@ class CollaborativeRBPF:
         spread is below ``peer_range_gate_m`` (a shell of unknown bearing would only add noise), and both
         exponents carry the pair's tempering times ``peer_range_weight``, which bounds double counting.
         disp_a / disp_b: each target's displacement since it was last moved (None when static).
-        Returns False (nothing changed) when either target has no particles yet."""
+        A target the display has not ranged yet is initialized on the shell of radius z around draws of the
+        other's set, once that set is tight enough to inform it; returns False when nothing could be done
+        (neither target has particles, or the one that has is too uncertain)."""
         c = self.config
         ta, tb = self.targets.get(a), self.targets.get(b)
-        if ta is None or tb is None or a == b:
+        if a == b or (ta is None and tb is None):
             return False
         z_eff = z - self.likelihood.offset_m
+        if ta is None or tb is None:
+            known, known_disp, new, new_disp = (tb, disp_b, a, disp_a) if ta is None else (ta, disp_a, b, disp_b)
+            self._move_target(known, known_disp, t)
+            known.last_t = max(known.last_t, t)
+            if self._spread(known) >= c.peer_range_gate_m:
+                return False
+            self._initialize_from_peer(new, t, z_eff, new_disp is None, known)
+            return True
         moved = self._move_target(ta, disp_a, t) + self._move_target(tb, disp_b, t)
         ta.last_t = max(ta.last_t, t)
         tb.last_t = max(tb.last_t, t)
@@ -667,6 +675,7 @@ class CollaborativeRBPF:
             peer_range_kernel(ts.parts, ts.logw, draws, z_eff, self.likelihood.model_id, self.likelihood.params,
                               self.likelihood.table, alpha, marginal, ess)
             ts.moment_cache = None
+            ts.peer_updates += 1
             self.counters.particle_updates += self.m_count * ts.particles_per_set * s_count
             k_count = ts.particles_per_set
             rows = np.flatnonzero(ess < c.resample_threshold * k_count).astype(np.int64)
@@ -676,6 +685,23 @@ class CollaborativeRBPF:
                 ts.resamples += int(rows.size)
         self.counters.peer_ranges_applied += 1
         return True
+
+    def _initialize_from_peer(self, target_id: str, t: float, z_eff: float, static: bool, anchor: TargetSet) -> None:
+        """A new target's sets from a range to another target: inside each display particle, particles on
+        the shell of radius z_eff around draws of the anchor's set there."""
+        c = self.config
+        s_count = c.peer_range_samples
+        draws = np.empty((self.m_count, s_count, 4), dtype=np.float32)
+        sample_set_positions(anchor.parts, anchor.logw, self.rng.random(self.m_count), draws)
+        bias = _bias_prior(self.rng, c, (self.m_count, self.k_max)) if c.estimate_range_bias else None
+        parts = sample_shell(self.rng, np.zeros((self.m_count, 3)), self.k_max, z_eff, c, bias=bias, static=static)
+        which = np.arange(self.k_max) % s_count
+        parts[..., :3] += draws[:, which, :3]
+        logw = np.full((self.m_count, self.k_max), -math.log(self.k_max))
+        tempering = PairTempering(c.range_correlation_s, c.range_decorrelation_m, c.tempering_min_exponent, c.range_tempering)
+        self.targets[target_id] = TargetSet(parts=parts, logw=logw, static=static, tempering=tempering, last_t=t)
+        self.counters.targets_initialized += 1
+        self.counters.targets_initialized_from_peers += 1
 
     def _spread(self, ts: TargetSet) -> float:
         """sqrt of the trace of a target's position covariance (m), over all display particles."""
