@@ -7,7 +7,7 @@ import pytest
 
 from locar.core.config import FilterConfig
 from locar.core.frames import wrap_angle
-from locar.core.motion import Displacement
+from locar.core.motion import STATE_DIM, Displacement
 from locar.core.rbpf import HISTORY, CollaborativeRBPF
 from locar.localizer import RelativeLocalizer
 from synthetic_world import World, feed, mobile_loop, random_walk_drift, static_node
@@ -119,7 +119,7 @@ def test_memory_is_linear_in_targets_and_adaptive_counts_shrink():
         sizes.append(sum(ts.nbytes for ts in filt.targets.values()))
         assert filt.nbytes >= base
     per_target = [s / n for s, n in zip(sizes, (1, 2, 4))]
-    assert max(per_target) <= 128 * 8 * (5 * 4 + 8) + HISTORY * 8 * 8  # particles + range window
+    assert max(per_target) <= 128 * 8 * (STATE_DIM * 4 + 8) + HISTORY * 8 * 8  # particles + range window
     assert np.ptp(per_target) <= 0.5 * max(per_target)
 
 

@@ -115,6 +115,7 @@ class FilterConfig:
     resample_threshold: float = 0.5
     display_resample_threshold: float = 0.2
     display_noise_scale: float = 1.0
+    drift_sigma_per_sqrt_s: float = 0.0003
     roughening: float = 0.5
     roughening_min_m: float = 0.005
     roughening_min_rad: float = 0.002
@@ -195,7 +196,7 @@ class FilterConfig:
             if getattr(self, name) <= 0.0:
                 raise ConfigError(name, f"must be > 0, got {getattr(self, name)}")
         non_negative = (
-            "range_band_m", "vio_sigma_per_sqrt_m", "vio_sigma_per_sqrt_s", "vio_vertical_noise_ratio", "display_yaw_sigma_per_sqrt_s", "relative_sigma_per_sqrt_s", "vio_yaw_sigma_per_sqrt_s",
+            "range_band_m", "vio_sigma_per_sqrt_m", "vio_sigma_per_sqrt_s", "vio_vertical_noise_ratio", "display_yaw_sigma_per_sqrt_s", "relative_sigma_per_sqrt_s", "drift_sigma_per_sqrt_s", "vio_yaw_sigma_per_sqrt_s",
             "vio_yaw_sigma_per_sqrt_m", "vio_reset_min_jump_m", "tracking_loss_speed_mps",
             "extrapolation_max_s", "roughening", "roughening_min_m", "roughening_min_rad",
             "height_prior_weight", "min_display_baseline_m", "range_bias_sigma_per_sqrt_s",

@@ -113,4 +113,5 @@ def sample_shell(
     out[..., 2] = centers[:, None, 2] + horizontal * np.sin(azimuth)
     out[..., 3] = 0.0 if static else rng.uniform(-math.pi, math.pi, size=shape)
     out[..., 4] = 0.0 if bias is None else bias
+    out[..., 5:] = 0.0  # drift rate: none known yet
     return out

@@ -19,9 +19,10 @@ from locar.core.noise import xorshift_step
 
 from locar.core.frames import quaternion_to_matrix, rot_y, wrap_angle
 
-# Particle layout of a target set, shape (M, K, STATE_DIM) float32.
-X, Y, Z, THETA, BIAS = 0, 1, 2, 3, 4
-STATE_DIM = 5
+# Particle layout of a target set, shape (M, K, STATE_DIM) float32: position, yaw offset, range bias and
+# the horizontal drift rate of the display-to-target vector (m/s, internal frame; see ``drift_particles``).
+X, Y, Z, THETA, BIAS, DRIFT_X, DRIFT_Z = 0, 1, 2, 3, 4, 5, 6
+STATE_DIM = 7
 
 
 @njit(cache=True, nogil=True)
@@ -61,6 +62,26 @@ def move_target_particles(parts, d, sigma_pos, sigma_vertical, sigma_theta, sigm
                 state, r = xorshift_step(state)
                 b = parts[m, k, 4] + sigma_bias * table[r & mask]
                 parts[m, k, 4] = b if b > 0.0 else -b  # reflect: a range bias is never negative
+
+
+@njit(cache=True, nogil=True)
+def drift_particles(parts, dt, sigma_drift, table, seed):
+    """Move every particle by its own drift rate for dt seconds, then random-walk the rate (in place).
+
+    VIO's error is not white: a slowly varying velocity bias makes each node's dead reckoning drift in one
+    direction for minutes. The display's and the target's biases together move the display-to-target vector
+    at a rate (u_x, u_z) (parts[..., 5:7], m/s) that the particles carry and the ranges select.
+    sigma_drift: std of the rate's random walk over dt (m/s)."""
+    m_count, k_count = parts.shape[0], parts.shape[1]
+    state = np.uint64(seed) | np.uint64(1)
+    mask = np.uint64(table.shape[0] - 1)
+    for m in range(m_count):
+        for k in range(k_count):
+            parts[m, k, 0] += parts[m, k, 5] * dt
+            parts[m, k, 2] += parts[m, k, 6] * dt
+            state, r = xorshift_step(state)
+            parts[m, k, 5] += sigma_drift * table[(r >> np.uint64(48)) & mask]
+            parts[m, k, 6] += sigma_drift * table[(r >> np.uint64(16)) & mask]
 
 
 def motion_noise(

@@ -29,7 +29,7 @@ from locar.core.noise import kernel_seed, normal_table, xorshift_step
 
 from locar.core.config import FilterConfig
 from locar.core.initialization import build_height_prior, sample_shell
-from locar.core.motion import STATE_DIM, Displacement, motion_noise, move_target_particles
+from locar.core.motion import STATE_DIM, Displacement, drift_particles, motion_noise, move_target_particles
 from locar.core.range_models import MODEL_TABLE, PairTempering, build_range_likelihood, range_loglik
 from locar.core.reseed import _window_cost, best_hypotheses
 from locar.core.resampling import (
@@ -599,9 +599,16 @@ class CollaborativeRBPF:
             ts.cumulative = ts.cumulative + target_disp.d
             ts.cumulative_y_min = min(ts.cumulative_y_min, float(ts.cumulative[1]))
             ts.cumulative_y_max = max(ts.cumulative_y_max, float(ts.cumulative[1]))
+        since = t - ts.last_t
+        # Drift rate: for mobile targets only. A static target's vector drifts only with the display's own
+        # VIO, which the display particles carry for every target at once (the collaborative part); a
+        # per-target rate would let each target explain it away on its own (measured: the four-tag
+        # drifting-display test's locar/independent ratio went from 0.66 to 0.85).
+        if since > 0.0 and c.drift_sigma_per_sqrt_s > 0.0 and not ts.static:
+            drift_particles(ts.parts, since, c.drift_sigma_per_sqrt_s * math.sqrt(since), self.noise_table,
+                            kernel_seed(self.rng))
         # The display's own heading drift rotates the world about the display, and slow position drift
         # moves it: applied lazily, for the time since this target was last brought forward.
-        since = t - ts.last_t
         if since > 0.0 and (c.display_yaw_sigma_per_sqrt_s > 0.0 or c.relative_sigma_per_sqrt_s > 0.0):
             root = math.sqrt(since)
             sigma_rel = c.relative_sigma_per_sqrt_s * root
@@ -817,6 +824,7 @@ class CollaborativeRBPF:
             fresh[..., 4] = _bias_prior(self.rng, c, (self.m_count, n_inject))
         else:
             fresh[..., 4] = 0.0
+        fresh[..., 5:] = 0.0
         ts.parts[:, idx, :] = fresh
         ts.logw[:, idx] = -math.log(k_count)
         lse = np.logaddexp.reduce(ts.logw, axis=1)
