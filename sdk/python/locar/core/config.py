@@ -54,7 +54,8 @@ class FilterConfig:
         (ESS/M of the display particles), roughening coefficient and floors.
     display_noise_scale multiplies the motion noise of the display particles (``locar`` only).
     Height prior (design.md 3.3): height_prior, floor_height_m, floor_levels (levels above and below),
-        height_sigma_m (device height spread), height_prior_weight (exponent applied per range update).
+        height_sigma_m (device height spread), height_prior_weight (exponent applied per range update);
+        single_level_prior_weight replaces it when the prior has one level (single_floor, or floor_levels 0).
         floor_constraint: with multi_floor, the building has floor_levels + 1 floors, so a vertical offset
         that would put the display or the target outside the building (given how many floors each has
         climbed since it started) costs floor_constraint_penalty nats per range.
@@ -125,6 +126,7 @@ class FilterConfig:
     floor_levels: int = 2
     height_sigma_m: float = 0.3
     height_prior_weight: float = 0.05
+    single_level_prior_weight: float = 0.5
     floor_constraint: bool = True
     floor_constraint_penalty: float = 2.0
 
@@ -153,8 +155,8 @@ class FilterConfig:
     peer_ranges: bool = True
     peer_range_weight: float = 0.5
     peer_range_gate_m: float = 3.0
-    peer_range_samples: int = 6
-    peer_range_budget_hz: float = 5.0
+    peer_range_samples: int = 4
+    peer_range_budget_hz: float = 3.0
 
     reorder_window_s: float = 0.25
 
@@ -199,7 +201,7 @@ class FilterConfig:
             "range_band_m", "vio_sigma_per_sqrt_m", "vio_sigma_per_sqrt_s", "vio_vertical_noise_ratio", "display_yaw_sigma_per_sqrt_s", "relative_sigma_per_sqrt_s", "drift_sigma_per_sqrt_s", "vio_yaw_sigma_per_sqrt_s",
             "vio_yaw_sigma_per_sqrt_m", "vio_reset_min_jump_m", "tracking_loss_speed_mps",
             "extrapolation_max_s", "roughening", "roughening_min_m", "roughening_min_rad",
-            "height_prior_weight", "min_display_baseline_m", "range_bias_sigma_per_sqrt_s",
+            "height_prior_weight", "single_level_prior_weight", "min_display_baseline_m", "range_bias_sigma_per_sqrt_s",
             "reorder_window_s", "reseed_period_s", "reseed_margin_nats", "reseed_ambiguity_nats", "floor_constraint_penalty",
         )
         for name in non_negative:

@@ -54,7 +54,10 @@ def build_height_prior(config: FilterConfig) -> HeightPrior:
         density += np.exp(-0.5 * ((grid - level * h) / s) ** 2) / (math.sqrt(2 * math.pi) * s * n_levels)
     # A floor for people on stairs or tags at odd heights: 2 % of the mass spread over the extent.
     density += 0.02 / (2.0 * extent)
-    return HeightPrior(name, np.array([-extent, 1.0 / step]), np.log(density), config.height_prior_weight)
+    # With one level the prior has no competing modes (no "a floor up or down" to get wrong), so it can be
+    # trusted more per range: it keeps NLOS-long ranges from being explained by a vertical offset.
+    weight = config.height_prior_weight if levels > 0 else config.single_level_prior_weight
+    return HeightPrior(name, np.array([-extent, 1.0 / step]), np.log(density), weight)
 
 
 def sample_shell(

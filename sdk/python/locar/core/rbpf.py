@@ -587,7 +587,9 @@ class CollaborativeRBPF:
         Returns the target's path length (m)."""
         c = self.config
         path = 0.0
+        changed = False
         if target_disp is not None:
+            changed = True
             sigma_pos, sigma_theta = self._noise(target_disp)
             sigma_bias = c.range_bias_sigma_per_sqrt_s * math.sqrt(target_disp.dt_s) if c.estimate_range_bias else 0.0
             move_target_particles(
@@ -607,6 +609,7 @@ class CollaborativeRBPF:
         if since > 0.0 and c.drift_sigma_per_sqrt_s > 0.0 and not ts.static:
             drift_particles(ts.parts, since, c.drift_sigma_per_sqrt_s * math.sqrt(since), self.noise_table,
                             kernel_seed(self.rng))
+            changed = True
         # The display's own heading drift rotates the world about the display, and slow position drift
         # moves it: applied lazily, for the time since this target was last brought forward.
         if since > 0.0 and (c.display_yaw_sigma_per_sqrt_s > 0.0 or c.relative_sigma_per_sqrt_s > 0.0):
@@ -614,7 +617,9 @@ class CollaborativeRBPF:
             sigma_rel = c.relative_sigma_per_sqrt_s * root
             perturb_sets(ts.parts, self.display_pos, sigma_rel, sigma_rel * c.vio_vertical_noise_ratio,
                          c.display_yaw_sigma_per_sqrt_s * root, self.noise_table, kernel_seed(self.rng))
-        ts.moment_cache = None
+            changed = True
+        if changed:
+            ts.moment_cache = None
         return path
 
     def update_between(
@@ -642,14 +647,21 @@ class CollaborativeRBPF:
         if a == b or (ta is None and tb is None):
             return False
         z_eff = z - self.likelihood.offset_m
+        # The gates use each set's spread before this range's motion (the cached moments, usually fresh
+        # from the last estimate): a fraction of a second of motion does not change it, and recomputing the
+        # moments of every moved set would cost as much as the update.
         if ta is None or tb is None:
             known, known_disp, new, new_disp = (tb, disp_b, a, disp_a) if ta is None else (ta, disp_a, b, disp_b)
+            tight = self._spread(known) < c.peer_range_gate_m
             self._move_target(known, known_disp, t)
             known.last_t = max(known.last_t, t)
-            if self._spread(known) >= c.peer_range_gate_m:
+            if not tight:
                 return False
             self._initialize_from_peer(new, t, z_eff, new_disp is None, known)
             return True
+        gate = c.peer_range_gate_m
+        informs_a = self._spread(tb) < gate
+        informs_b = self._spread(ta) < gate
         moved = self._move_target(ta, disp_a, t) + self._move_target(tb, disp_b, t)
         ta.last_t = max(ta.last_t, t)
         tb.last_t = max(tb.last_t, t)
@@ -660,9 +672,6 @@ class CollaborativeRBPF:
                                       c.range_tempering)
             self._peer_tempering[key] = tempering
         alpha = c.peer_range_weight * tempering.exponent(t, moved)
-        gate = c.peer_range_gate_m
-        informs_a = self._spread(tb) < gate
-        informs_b = self._spread(ta) < gate
         if not (informs_a or informs_b):
             return True
         s_count = c.peer_range_samples
