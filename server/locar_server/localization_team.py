@@ -9,7 +9,7 @@ result reproducible, so the team merges its sources by a watermark:
   sent nothing yet counts as -inf, so streaming may start in any order);
 - events with ``t < W`` are released sorted by ``(t, source, sequence)``; later ones wait;
 - each phone filter takes its released events (its own VIO; teammates' VIO thinned to
-  ``peer_vio_rate_hz``; ranges it is an end of) and, on its
+  ``peer_vio_rate_hz``; ranges it is an end of, and its teammates' ranges) and, on its
   estimate grid ``t_k = k / rate_hz``, adds the events with ``t <= t_k``, calls ``flush(until_t=t_k)``
   and reads ``estimates()``: one estimate batch per tick.
 
@@ -118,6 +118,8 @@ class PhoneFilter:
         # nothing measurable and costs a sixth of 60 Hz. The phone's own VIO always goes in at full rate.
         self.peer_vio_period_s = 1.0 / peer_vio_rate_hz if peer_vio_rate_hz > 0 else 0.0
         self._last_peer_vio_t: dict[str, float] = {}
+        config = getattr(localizer, "config", None)
+        self.uses_teammate_ranges = bool(getattr(config, "peer_ranges", False))
         self.events_thinned = 0
         self.max_catchup_ticks = max_catchup_ticks
         self.next_tick: int | None = None
@@ -129,11 +131,12 @@ class PhoneFilter:
     def wants(self, event: Event) -> bool:
         """Whether this filter takes ``event`` (updates the thinning state; call once per event, in order).
 
-        Ranges: only those this phone is an end of. VIO: the phone's own always; a teammate's when at
-        least one thinning period after that teammate's previous kept sample.
+        Ranges: those this phone is an end of, and its teammates' ranges when its filter uses them
+        (``FilterConfig.peer_ranges``). VIO: the phone's own always; a teammate's when at least one thinning
+        period after that teammate's previous kept sample.
         """
         if isinstance(event, RangeEvent):
-            return self.node in (event.initiator, event.responder)
+            return self.node in (event.initiator, event.responder) or self.uses_teammate_ranges
         if event.node == self.node or self.peer_vio_period_s == 0.0 or event.relocalized or not event.tracking:
             # Own VIO, no thinning, or a sample that marks a reset / tracking loss: always kept.
             if event.node != self.node and self.peer_vio_period_s:

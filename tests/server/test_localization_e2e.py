@@ -40,7 +40,9 @@ def offline_ticks(display: str, stream, *, seed_base: int, rate_hz: float) -> di
     k = None
     last_peer_vio: dict[str, float] = {}
     for t, node, _seq, request in keyed:
-        if request.HasField("range") and display not in (request.range.initiator_id, request.range.responder_id):
+        # Teammates' ranges reach the filter too when it uses them (FilterConfig.peer_ranges, on by default).
+        if (request.HasField("range") and not loc.config.peer_ranges
+                and display not in (request.range.initiator_id, request.range.responder_id)):
             continue
         if request.HasField("vio") and node != display:
             # Teammates' VIO reaches the filter at peer_vio_rate_hz (10 Hz by default).

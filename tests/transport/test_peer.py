@@ -126,3 +126,38 @@ def test_exchange_survives_a_broker_restart(mosquitto_broker):
     finally:
         for exchange in exchanges.values():
             exchange.close()
+
+
+@pytest.mark.slow
+def test_a_teammates_ranges_reach_a_third_device(make_mosquitto_broker):
+    """carol never ranges bob, but alice's ranges to bob reach carol's filter over MQTT."""
+    broker = make_mosquitto_broker(users={"team-a": "token-a"})
+    nodes = ("alice", "bob", "carol")
+    exchanges = {
+        n: PeerExchange.connect(broker.url, "team-a", n, RelativeLocalizer(n, seed=i), token="token-a")
+        for i, n in enumerate(nodes)
+    }
+    try:
+        deadline = time.monotonic() + 15
+        while not all(exchanges[a].peers().get(b) is True for a in nodes for b in nodes if a != b):
+            assert time.monotonic() < deadline, "the devices never saw each other online"
+            time.sleep(0.02)
+        hz = 60.0
+        for k in range(int(3.0 * hz)):
+            t = 100.0 + k / hz
+            for i, n in enumerate(nodes):
+                exchanges[n].add_own_vio(t, walk(i, t), (0.0, 0.0, 0.0, 1.0))
+            if k % 6 == 3:
+                exchanges["alice"].add_own_range("bob", t, float(np.linalg.norm(walk(0, t) - walk(1, t))))
+                exchanges["carol"].add_own_range("alice", t, float(np.linalg.norm(walk(2, t) - walk(0, t))))
+            time.sleep(0.002)
+        deadline = time.monotonic() + 10
+        while exchanges["carol"].stats()["teammate_ranges"] < 20:
+            assert time.monotonic() < deadline, exchanges["carol"].stats()
+            time.sleep(0.05)
+        carol = exchanges["carol"].localizer.stats()
+        assert carol["peer_ranges_received"] == exchanges["carol"].stats()["teammate_ranges"]
+        assert exchanges["bob"].stats()["teammate_ranges"] > 0  # carol's ranges to alice reach bob
+    finally:
+        for exchange in exchanges.values():
+            exchange.close()

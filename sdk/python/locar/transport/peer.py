@@ -6,8 +6,9 @@
   ``locar/v1/{team}/{node}/vio`` at ``vio_rate_hz`` (10 Hz: the filter's lazy motion model only needs the
   displacement between ranges, and 10 Hz keeps a neighbour link far under 16 kbit/s);
 - the ranges its board measures go into the localizer and are published on ``.../{node}/range``;
-- neighbours' VIO, and neighbours' ranges that involve this device, come back from the same topics and
-  are fed into the localizer; a retained ``status`` tells who is online.
+- neighbours' VIO and ranges (those between two neighbours too: the filter uses teammates' ranges, see
+  ``FilterConfig.peer_ranges``) come back from the same topics and are fed into the localizer; a retained
+  ``status`` tells who is online.
 
 Malformed or invalid messages (bad payloads, NaN, a node publishing samples of another node) are dropped
 and counted in ``stats()``. Callbacks arrive on paho's thread; a lock serialises every localizer call, so
