@@ -75,8 +75,8 @@ def sample_shell(
 
     centers: (M, 3) display particle positions (internal frame, m); z: the measured range (m) after the
     configured constant bias was subtracted; bias: optional (M, n) per-particle range biases (m) taken off
-    the radius; radius_offset: optional (M,) bias of each display particle, also taken off. Returns (M, n, 5) float32 (x, y, z, theta, bias); theta uniform on [-pi, pi) (0 for static
-    targets, which have no frame).
+    the radius; radius_offset: optional (M,) bias of each display particle, also taken off. Returns (M, n, STATE_DIM) float32 (x, y, z, theta, bias, drift rate = 0); theta uniform on
+    [-pi, pi) (0 for static targets, which have no frame).
     """
     m_count = centers.shape[0]
     shape = (m_count, n)

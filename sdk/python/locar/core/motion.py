@@ -29,7 +29,7 @@ STATE_DIM = 7
 def move_target_particles(parts, d, sigma_pos, sigma_vertical, sigma_theta, sigma_bias, table, seed):
     """Apply one accumulated VIO displacement to every particle of a target (in place).
 
-    parts: (M, K, 5) float32 (x, y, z, theta, bias), internal frame, m, rad.
+    parts: (M, K, STATE_DIM) float32 (x, y, z, theta, bias, ...), internal frame, m, rad.
     d: (3,) float64, the target's displacement (dx, dy, dz) in its anchored VIO frame, m.
     sigma_pos / sigma_vertical / sigma_theta / sigma_bias: noise stds of this step (horizontal, vertical,
         yaw, bias), already scaled to path and time. table/seed: the noise source (``locar.core.noise``).

@@ -3,8 +3,8 @@
 State, internal frame (the display's VIO frame re-anchored at its first heading, see ``motion``):
 
 - display particles: ``display_pos`` (M, 3) float64, log-weights ``display_logw`` (M,), normalised;
-- per target i: ``parts`` (M, K_i, 5) float32 (x, y, z, theta, bias), log-weights ``logw`` (M, K_i)
-  float64, normalised per display particle (row).
+- per target i: ``parts`` (M, K_i, 7) float32 (x, y, z, theta, bias, drift rate u_x, u_z; see
+  ``motion.STATE_DIM``), log-weights ``logw`` (M, K_i) float64, normalised per display particle (row).
 
 A range z to target i at time t: move the display particles by the display's VIO since the previous range
 (any target), move target i's particles by its VIO since *its* previous range (lazy motion: other targets
@@ -60,7 +60,7 @@ def range_update_kernel(
 ):
     """Weight update of one target's sets for one range (in place).
 
-    parts (M, K, 5) float32; logw (M, K) float64 normalised per row; display_pos (M, 3) float64;
+    parts (M, K, STATE_DIM) float32; logw (M, K) float64 normalised per row; display_pos (M, 3) float64;
     display_bias (M,) the display particles' own range-bias share (m, zeros unless self-calibrating);
     z: range (m) minus the configured constant bias; alpha: tempering exponent; h_*: height prior table
     and its exponent; a particle whose vertical offset to the display lies outside [y_lo, y_hi] (the floor
@@ -152,7 +152,7 @@ def estimate_kernel(parts, logw, display_logw, display_pos, d_target, d_display,
 def sample_set_positions(parts, logw, uniforms, out):
     """Per display particle m, draw S particles of a target set by systematic resampling.
 
-    parts (M, K, 5) float32, logw (M, K) normalised per row, uniforms (M,) in [0, 1); out (M, S, 4):
+    parts (M, K, STATE_DIM) float32, logw (M, K) normalised per row, uniforms (M,) in [0, 1); out (M, S, 4):
     (x, y, z, bias) of the drawn particles."""
     m_count, k_count = parts.shape[0], parts.shape[1]
     s_count = out.shape[1]
@@ -221,7 +221,7 @@ HISTORY = 256  # ranges kept per target for window re-seeding
 def perturb_sets(parts, display_pos, sigma_pos, sigma_vertical, sigma_yaw, table, seed):
     """Widen every set around its display particle (in place): rotate each relative position by a
     heading error d ~ N(0, sigma_yaw) about +y (adding d to theta) and jitter it by N(0, sigma_pos^2)
-    (sigma_vertical for y). parts (M, K, 5) float32, display_pos (M, 3); table/seed: noise source."""
+    (sigma_vertical for y). parts (M, K, STATE_DIM) float32, display_pos (M, 3); table/seed: noise source."""
     m_count, k_count = parts.shape[0], parts.shape[1]
     state = np.uint64(seed) | np.uint64(1)
     mask = np.uint64(table.shape[0] - 1)

@@ -156,7 +156,7 @@ def roughen_rows(parts, rows, coefficient, min_pos, min_theta, min_bias, rough_b
     """Roughening after resampling (Gordon et al.): jitter each dimension of the listed rows by
     coefficient * spread * K^(-1/4), floored, where spread is the set's std (circular for theta).
 
-    parts: (M, K, 5) float32 with equal weights in the listed rows; table/seed: the noise source
+    parts: (M, K, STATE_DIM) float32 (dims 0-4 roughened, the drift rate not) with equal weights in the listed rows; table/seed: the noise source
     (``locar.core.noise``).
     """
     k_count = parts.shape[1]
