@@ -315,3 +315,19 @@ def test_property_any_rejected_input_leaves_the_state_untouched(primed, node, t,
         except LocarInputError:
             assert primed.state_fingerprint() == before
         # Accepted input may change the state; either way nothing else may escape.
+
+
+def test_teammate_ranges_beyond_the_budget_are_counted_and_dropped():
+    """A burst of 100 teammate ranges within 1 s: the token bucket (3/s; it starts with one second's worth
+    and holds at most two) lets 3 + 0.99 s x 3/s of them through."""
+    world, events = _peer_range_world(0)
+    events = [e for e in events if e[0] != "between" and e[1] < 10.0]
+    loc = _run(events, seed=0)
+    before = loc.stats()
+    burst = [("between", 10.0 + 0.01 * k, "B", "T", 6.0) for k in range(100)]
+    feed(loc, burst)
+    loc.flush()
+    s = loc.stats()
+    used = s["peer_ranges_received"] - before["peer_ranges_received"] - (s["peer_ranges_over_budget"] - before["peer_ranges_over_budget"])
+    assert s["peer_ranges_received"] - before["peer_ranges_received"] == 100
+    assert used == 5, s

@@ -76,8 +76,8 @@ class FilterConfig:
         each updates both peers' sets with the likelihood averaged over peer_range_samples draws of the
         other's set, once the other's spread is below peer_range_gate_m, with exponent peer_range_weight
         times the pair's tempering. peer_range_budget_hz caps how many are applied per second (a token
-        bucket with two seconds of burst), so the cost stays bounded however large the team; the rest are
-        counted and dropped.
+        bucket that starts with one second's worth and holds at most two), so the cost stays bounded
+        however large the team; the rest are counted and dropped.
     Events: reorder_window_s.
     """
 
