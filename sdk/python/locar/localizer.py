@@ -1,12 +1,13 @@
 """RelativeLocalizer: the embeddable estimator API (what integrators and the server use).
 
-One instance runs on (or for) one display. Feed it every node's VIO and the display's ranges; ask it
-where each peer is relative to the display::
+One instance runs on (or for) one display. Feed it every node's VIO, the display's ranges and its
+teammates' shared ranges; ask it where each peer is relative to the display::
 
     loc = RelativeLocalizer("alice", config=FilterConfig(), seed=0)
     loc.add_vio("alice", t, position, orientation)      # the display's own VIO (60 Hz)
     loc.add_vio("bob", t, position, orientation)        # shared by bob (10 Hz, ~100 ms late)
     loc.add_range("bob", t, 4.2)                        # a range between alice and bob
+    loc.add_range_between("bob", "carol", t, 6.1)       # bob's range to carol, shared by bob
     est = loc.estimate("bob")                           # PeerEstimate | None
 
 Events may arrive out of order: they wait in a reorder buffer and are processed in timestamp order once

@@ -12,6 +12,8 @@ wait, which is exact because, given the display, they are independent of it), th
 particle m update the target weights w_mk *= p(z | V_mk, D_m)^alpha and multiply the display weight
 W_m *= sum_k w_mk p(z | V_mk, D_m)^alpha (the set's marginal likelihood). Sets and display particles are
 resampled when their ESS/N drops below the threshold; display resampling copies the target sets.
+A range between two targets (a teammate's, :meth:`CollaborativeRBPF.update_between`) reweights each of the
+two sets against draws of the other's set inside the same display particle.
 
 The ``independent`` baseline is this class with M = 1 and no display noise: the display is its VIO, and
 each target set is then an ordinary, independent particle filter with K particles.
