@@ -210,8 +210,8 @@ class RelativeLocalizer:
         elif responder == self.self_id:
             peer = initiator
         else:
-            known = self._mobile | self._static
-            if not self.config.peer_ranges or initiator not in known or responder not in known or initiator == responder:
+            if (not self.config.peer_ranges or initiator == responder
+                    or not self._is_known(initiator) or not self._is_known(responder)):
                 self._counts["ranges_ignored"] += 1
                 return False
             t = _check_time(t)
@@ -222,6 +222,9 @@ class RelativeLocalizer:
             return True
         self.add_range(peer, t, distance_m, **quality)
         return True
+
+    def _is_known(self, node: str) -> bool:
+        return node in self._mobile or node in self._static
 
     def add_static_peer(self, node: str) -> None:
         """Declare ``node`` a static peer (a UWB tag at an unknown, fixed position: zero motion)."""

@@ -56,6 +56,24 @@ def _rot(theta: float) -> np.ndarray:
 
 
 @njit(cache=True, nogil=True)
+def _normalize_row(logw, m, mx, marginal, ess):
+    """Normalise row m of logw (its maximum is mx) in place; marginal[m] = the row's log-sum-exp before
+    normalising, ess[m] = its effective sample size."""
+    k_count = logw.shape[1]
+    s = 0.0
+    s2 = 0.0
+    for k in range(k_count):
+        w = math.exp(logw[m, k] - mx)
+        s += w
+        s2 += w * w
+    lse = mx + math.log(s)
+    marginal[m] = lse
+    for k in range(k_count):
+        logw[m, k] -= lse
+    ess[m] = s * s / s2
+
+
+@njit(cache=True, nogil=True)
 def range_update_kernel(
     parts, logw, display_pos, display_bias, z, model_id, params, table, alpha, h_params, h_table, h_weight, y_lo,
     y_hi, y_penalty, marginal, ess
@@ -89,17 +107,7 @@ def range_update_kernel(
             logw[m, k] = v
             if v > mx:
                 mx = v
-        s = 0.0
-        s2 = 0.0
-        for k in range(k_count):
-            w = math.exp(logw[m, k] - mx)
-            s += w
-            s2 += w * w
-        lse = mx + math.log(s)
-        marginal[m] = lse
-        for k in range(k_count):
-            logw[m, k] -= lse
-        ess[m] = s * s / s2
+        _normalize_row(logw, m, mx, marginal, ess)
 
 
 @njit(cache=True, nogil=True)
@@ -203,17 +211,7 @@ def peer_range_kernel(parts, logw, others, z, model_id, params, table, alpha, ma
             logw[m, k] = v
             if v > mx:
                 mx = v
-        s = 0.0
-        s2 = 0.0
-        for k in range(k_count):
-            w = math.exp(logw[m, k] - mx)
-            s += w
-            s2 += w * w
-        lse = mx + math.log(s)
-        marginal[m] = lse
-        for k in range(k_count):
-            logw[m, k] -= lse
-        ess[m] = s * s / s2
+        _normalize_row(logw, m, mx, marginal, ess)
 
 
 HISTORY = 256  # ranges kept per target for window re-seeding
@@ -557,11 +555,7 @@ class CollaborativeRBPF:
             inject_fraction = max(inject_fraction, c.recovery_max_fraction)
 
         # Target-level resampling, per display particle.
-        rows = np.flatnonzero(ess < c.resample_threshold * k_count).astype(np.int64)
-        if rows.size:
-            self._resample_target_rows(ts, rows, k_count)
-            self.counters.target_resamples += int(rows.size)
-            ts.resamples += int(rows.size)
+        self._resample_degenerate_rows(ts, ess)
 
         if inject_fraction > 0.0:
             self._inject(ts, z_eff, inject_fraction, static)
@@ -670,9 +664,7 @@ class CollaborativeRBPF:
         key = (a, b) if a < b else (b, a)
         tempering = self._peer_tempering.get(key)
         if tempering is None:
-            tempering = PairTempering(c.range_correlation_s, c.range_decorrelation_m, c.tempering_min_exponent,
-                                      c.range_tempering)
-            self._peer_tempering[key] = tempering
+            tempering = self._peer_tempering[key] = self._new_tempering()
         alpha = c.peer_range_weight * tempering.exponent(t, moved)
         if not (informs_a or informs_b):
             return True
@@ -695,12 +687,7 @@ class CollaborativeRBPF:
             ts.moment_cache = None
             ts.peer_updates += 1
             self.counters.particle_updates += self.m_count * ts.particles_per_set * s_count
-            k_count = ts.particles_per_set
-            rows = np.flatnonzero(ess < c.resample_threshold * k_count).astype(np.int64)
-            if rows.size:
-                self._resample_target_rows(ts, rows, k_count)
-                self.counters.target_resamples += int(rows.size)
-                ts.resamples += int(rows.size)
+            self._resample_degenerate_rows(ts, ess)
         self.counters.peer_ranges_applied += 1
         return True
 
@@ -716,8 +703,8 @@ class CollaborativeRBPF:
         which = np.arange(self.k_max) % s_count
         parts[..., :3] += draws[:, which, :3]
         logw = np.full((self.m_count, self.k_max), -math.log(self.k_max))
-        tempering = PairTempering(c.range_correlation_s, c.range_decorrelation_m, c.tempering_min_exponent, c.range_tempering)
-        self.targets[target_id] = TargetSet(parts=parts, logw=logw, static=static, tempering=tempering, last_t=t)
+        self.targets[target_id] = TargetSet(parts=parts, logw=logw, static=static, tempering=self._new_tempering(),
+                                            last_t=t)
         self.counters.targets_initialized += 1
         self.counters.targets_initialized_from_peers += 1
 
@@ -852,10 +839,23 @@ class CollaborativeRBPF:
         parts = sample_shell(self.rng, self.display_pos, self.k_max, z_eff, c, bias=bias, static=static,
                              radius_offset=self.display_bias)
         logw = np.full((self.m_count, self.k_max), -math.log(self.k_max))
-        tempering = PairTempering(c.range_correlation_s, c.range_decorrelation_m, c.tempering_min_exponent, c.range_tempering)
+        tempering = self._new_tempering()
         tempering.exponent(t, 0.0)
         self.targets[target_id] = TargetSet(parts=parts, logw=logw, static=static, tempering=tempering, last_t=t)
         self.counters.targets_initialized += 1
+
+    def _new_tempering(self) -> PairTempering:
+        c = self.config
+        return PairTempering(c.range_correlation_s, c.range_decorrelation_m, c.tempering_min_exponent, c.range_tempering)
+
+    def _resample_degenerate_rows(self, ts: TargetSet, ess: np.ndarray) -> None:
+        """Resample (at its current size) every set of ``ts`` whose ESS/K fell below resample_threshold."""
+        k_count = ts.particles_per_set
+        rows = np.flatnonzero(ess < self.config.resample_threshold * k_count).astype(np.int64)
+        if rows.size:
+            self._resample_target_rows(ts, rows, k_count)
+            self.counters.target_resamples += int(rows.size)
+            ts.resamples += int(rows.size)
 
     def _resample_target_rows(self, ts: TargetSet, rows: np.ndarray, k_out: int) -> None:
         c = self.config
