@@ -34,6 +34,7 @@ def test_from_dict_accepts_a_fitted_range_model_fragment():
         ("target_particles", 2.5), ("adaptive_particles", 1), ("nlos_prob", 1.2), ("outlier_prob", -0.1),
         ("target_particles_min", 10_000), ("resample_threshold", 0.0), ("recovery_alpha_slow", 0.5),
         ("reorder_window_s", -1.0), ("floor_levels", -1), ("tempering_min_exponent", 0.0),
+        ("slab_nlos_prob", 1.0), ("slab_nlos_prob", -0.1), ("slab_nlos_mean_m", 0.0),
     ],
 )
 def test_invalid_values_raise_config_error_naming_the_key(key, value):

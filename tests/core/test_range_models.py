@@ -44,6 +44,40 @@ def test_gaussian_model_and_offset():
     assert lp[0] - lp[2] == pytest.approx(2.0, abs=1e-3)
 
 
+def test_ranges_across_floors_have_their_own_model_per_slab_count():
+    cfg = FilterConfig(floor_height_m=4.0, floor_levels=2, slab_nlos_prob=0.9, slab_nlos_mean_m=2.0)
+    model = build_range_likelihood(cfg)
+    e = np.array([-0.3, 0.0, 1.0, 2.5, 5.0])
+    # Same floor (|dy| under half a floor): exactly the same-floor mixture.
+    np.testing.assert_array_equal(model.logpdf_vertical(e, 1.9), model.logpdf(e))
+    np.testing.assert_array_equal(model.logpdf_vertical(e, -1.9), model.logpdf(e))
+    one_up, one_down = model.logpdf_vertical(e, 4.2), model.logpdf_vertical(e, -3.8)
+    np.testing.assert_array_equal(one_up, one_down)
+    # A slab makes a long range the expected case and an exact one less likely than on the same floor.
+    assert one_up[3] > model.logpdf(e)[3] and one_up[1] < model.logpdf(e)[1]
+    # Two slabs: longer still; beyond the building's levels the deepest model holds.
+    two = model.logpdf_vertical(e, 8.0)
+    assert two[4] > one_up[4] and two[1] < one_up[1]
+    np.testing.assert_array_equal(model.logpdf_vertical(e, 20.0), two)
+    # Each slab model is a density (the outlier floor aside), like the same-floor one.
+    grid = np.linspace(-3.0, 60.0, 300_001)
+    floor = cfg.outlier_prob / cfg.outlier_range_m
+    for dy in (4.0, 8.0):
+        mass = np.trapezoid(np.exp(model.logpdf_vertical(grid, dy)) - floor, grid)
+        assert mass == pytest.approx(1.0 - cfg.outlier_prob, abs=5e-3)
+
+
+@pytest.mark.parametrize("overrides", [
+    {"slab_nlos_prob": 0.0}, {"floor_levels": 0}, {"height_prior": "single_floor"},
+    {"range_model": "gaussian"}, {"range_model": "paper", "nlos_prob": 0.2},
+])
+def test_the_slab_model_is_off_where_it_does_not_apply(overrides):
+    model = build_range_likelihood(FilterConfig(**overrides))
+    e = np.array([-0.3, 0.0, 1.0, 2.5])
+    assert model.inv_slab_height == 0.0 and model.tables.shape[0] == 1
+    np.testing.assert_array_equal(model.logpdf_vertical(e, 4.0), model.logpdf(e))
+
+
 def test_unknown_model_is_a_config_error():
     cfg = FilterConfig()
     object.__setattr__(cfg, "range_model", "laplace")

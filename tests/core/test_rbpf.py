@@ -85,6 +85,35 @@ def test_collaborative_beats_independent_with_drifting_display_vio_and_four_tags
     assert np.mean(mean_error["locar"]) < 0.8 * np.mean(mean_error["independent"]), mean_error
 
 
+def test_a_tag_one_floor_up_is_placed_better_with_the_slab_model():
+    # Ranges through a slab read long (exponential excess, mean 1.2 m). Up and down are equally likely
+    # here (the display never takes the stairs), so the horizontal error is what is compared.
+    duration = 120.0
+    t = np.arange(0.0, duration, 1 / 60)
+    errors = {True: [], False: []}
+    for seed in range(4):
+        rng = np.random.default_rng(300 + seed)
+        display = mobile_loop("D", t, (0.0, 0.0), 3.0, 30.0, wobble=0.1, frame_yaw=0.4 * seed)
+        tag = static_node("T", t, (5.0 - seed, 1.3 + 4.0, 3.0 + seed))
+        world = World("D", {"D": display, "T": tag}, duration=duration, range_rate_hz=2.0)
+        events = [(e[0], e[1], e[2], e[3] + rng.exponential(1.2)) if e[0] == "range" else e for e in world.events(rng)]
+        for slab_model in errors:
+            cfg = FilterConfig(display_particles=8, target_particles=128, target_particles_min=64, floor_height_m=4.0,
+                               floor_levels=2, slab_nlos_prob=0.9 if slab_model else 0.0)
+            loc = RelativeLocalizer("D", cfg, seed=seed)
+            loc.add_static_peer("T")
+            horizontal = []
+            for k, event in enumerate(events):
+                feed(loc, [event])
+                if event[0] == "range" and event[1] > 60.0 and k % 17 == 0:
+                    est = loc.estimate("T")
+                    e = est.position_camera - world.truth_camera("T", est.t)
+                    horizontal.append(math.hypot(e[0], e[2]))
+            errors[slab_model].append(float(np.mean(horizontal)))
+    assert all(a < b for a, b in zip(errors[True], errors[False])), errors
+    assert np.mean(errors[True]) < 0.6 * np.mean(errors[False]), errors
+
+
 def test_a_display_that_never_moves_reports_not_converged():
     t = np.arange(0.0, 40.0, 1 / 60)
     display = static_node("D", t, (0.0, 1.3, 0.0))

@@ -35,6 +35,9 @@ class FilterConfig:
         range_bias_m: constant bias subtracted from every range (calibration offset).
         nlos_prob: weight of the positive-bias NLOS component (mixture); P_nlos floor of the paper model.
         nlos_bias_mean_m: mean of the exponential NLOS excess distance.
+        slab_nlos_prob / slab_nlos_mean_m: a range between devices n floors apart (mixture model, multi-floor
+            height prior, floor_levels > 0) crosses n concrete slabs: its NLOS weight is slab_nlos_prob and
+            its mean excess n * slab_nlos_mean_m. slab_nlos_prob = 0 uses the same-floor model everywhere.
         outlier_prob / outlier_range_m: uniform floor over [0, outlier_range_m].
         range_correlation_s / range_decorrelation_m: tempering of repeated same-pair ranges: each range's
             log-likelihood is scaled by 1/n, n = decayed count of recent ranges of that pair (decay over
@@ -93,6 +96,8 @@ class FilterConfig:
     range_bias_m: float = 0.0
     nlos_prob: float = 0.7
     nlos_bias_mean_m: float = 3.0
+    slab_nlos_prob: float = 0.9
+    slab_nlos_mean_m: float = 2.0
     outlier_prob: float = 0.02
     outlier_range_m: float = 300.0
     range_tempering: bool = True
@@ -190,7 +195,7 @@ class FilterConfig:
         if self.independent_particles < 0:
             raise ConfigError("independent_particles", "must be >= 0 (0 = display_particles * target_particles)")
         positive = (
-            "range_sigma_m", "nlos_bias_mean_m", "outlier_range_m", "range_correlation_s",
+            "range_sigma_m", "nlos_bias_mean_m", "slab_nlos_mean_m", "outlier_range_m", "range_correlation_s",
             "range_decorrelation_m", "vio_max_speed_mps", "floor_height_m", "height_sigma_m",
             "converged_position_m", "converged_yaw_rad", "range_bias_prior_max_m", "reseed_window_s",
         )
@@ -207,11 +212,13 @@ class FilterConfig:
         for name in non_negative:
             if getattr(self, name) < 0.0:
                 raise ConfigError(name, f"must be >= 0, got {getattr(self, name)}")
-        for name in ("nlos_prob", "outlier_prob"):
+        for name in ("nlos_prob", "outlier_prob", "slab_nlos_prob"):
             if not 0.0 <= getattr(self, name) < 1.0:
                 raise ConfigError(name, "must be in [0, 1)")
         if self.nlos_prob + self.outlier_prob >= 1.0:
             raise ConfigError("nlos_prob", "nlos_prob + outlier_prob must be < 1")
+        if self.slab_nlos_prob + self.outlier_prob >= 1.0:
+            raise ConfigError("slab_nlos_prob", "slab_nlos_prob + outlier_prob must be < 1")
         if self.range_model == "paper" and not 0.0 < self.nlos_prob < 0.5:
             raise ConfigError("nlos_prob", "the paper model needs 0 < nlos_prob < 0.5 (P_nlos floor)")
         if not 0.0 < self.tempering_min_exponent <= 1.0:

@@ -12,6 +12,13 @@ with bias self-calibration, the particle's own bias). Models:
              floor absorbs gross outliers (DW1000 jumps to 45-254 m).
 ``gaussian`` N(e; 0, sigma) with the same outlier floor, for ablations.
 
+**Floor slabs** (``slab_nlos_prob`` > 0, with the mixture and the multi-floor height prior): a range
+between devices on different floors always crosses concrete slabs, and each slab adds excess delay.
+Such a range is explained by its own mixture, NLOS weight ``slab_nlos_prob`` and mean excess
+``n * slab_nlos_mean_m`` for ``n`` slabs, where ``n = round(|dy| / floor_height_m)`` is read from the
+hypothesis's own vertical offset dy. The same-floor mixture above keeps its parameters. Every kernel
+that scores a range (weights, teammates' ranges, window re-seeding) calls :func:`range_loglik_vertical`.
+
 Continuous models are tabulated once on a fine grid in e (step <= sigma/20) and read with linear
 interpolation inside the kernels, which keeps the per-particle cost to a few nanoseconds.
 Tempering of repeated same-pair ranges is an exponent alpha in (0, 1] applied by the filter (see
@@ -51,6 +58,30 @@ def range_loglik(model_id, params, table, e):
     return table[i] * (1.0 - f) + table[i + 1] * f
 
 
+@njit(cache=True, inline="always")
+def range_loglik_vertical(model_id, params, tables, inv_slab_height, e, dy):
+    """log p(e) for a residual e (m) of a range whose ends are dy (m) apart vertically.
+
+    ``tables`` (L + 1, n): row 0 the same-floor model, row n the model of n slabs crossed (n =
+    round(|dy| * inv_slab_height), capped at L); inv_slab_height = 0 always reads row 0.
+    """
+    if model_id == MODEL_PAPER:  # no table (and no slab model)
+        if abs(e) <= params[0]:
+            return params[1]
+        return params[2]
+    # No branch on the slab count and no row views: this runs once per particle per range.
+    row = min(int(abs(dy) * inv_slab_height + 0.5), tables.shape[0] - 1)
+    x = (e - params[0]) * params[1]
+    if x <= 0.0:
+        return tables[row, 0]
+    n = tables.shape[1]
+    if x >= n - 1:
+        return tables[row, n - 1]
+    i = int(x)
+    f = x - i
+    return tables[row, i] * (1.0 - f) + tables[row, i + 1] * f
+
+
 @njit(cache=True, nogil=True)
 def range_loglik_many(model_id, params, table, residuals):
     """Vectorised :func:`range_loglik` over a (N,) float64 array of residuals (for tests and fitting)."""
@@ -65,6 +96,9 @@ class RangeLikelihood:
     """A built range model: ``model_id``/``params``/``table`` feed the numba kernels.
 
     ``offset_m`` is the configured constant bias subtracted from every range before the model.
+    ``tables`` (L + 1, n): ``table`` in row 0, then the models of ranges crossing 1..L floor slabs on the
+    same grid; ``inv_slab_height`` (1/m) turns a vertical offset into a row, 0 when the slab model is off
+    (see the module docstring; then ``tables`` is ``table`` alone).
     """
 
     name: str
@@ -72,15 +106,32 @@ class RangeLikelihood:
     params: np.ndarray
     table: np.ndarray
     offset_m: float
+    tables: np.ndarray
+    inv_slab_height: float
 
     def logpdf(self, residual_m: np.ndarray) -> np.ndarray:
         """log density of residuals e = z - d - offset (m), shape preserved."""
         r = np.asarray(residual_m, dtype=np.float64)
         return range_loglik_many(self.model_id, self.params, self.table, r.ravel()).reshape(r.shape)
 
+    def logpdf_vertical(self, residual_m: np.ndarray, dy_m: np.ndarray) -> np.ndarray:
+        """log density of residuals whose ranges span vertical offsets ``dy_m`` (m), broadcast together."""
+        r, dy = np.broadcast_arrays(np.asarray(residual_m, dtype=np.float64), np.asarray(dy_m, dtype=np.float64))
+        out = _loglik_vertical_many(self.model_id, self.params, self.tables, self.inv_slab_height,
+                                    np.ascontiguousarray(r).ravel(), np.ascontiguousarray(dy).ravel())
+        return out.reshape(r.shape)
+
     @property
     def nbytes(self) -> int:
-        return int(self.params.nbytes + self.table.nbytes)
+        return int(self.params.nbytes + self.tables.nbytes)
+
+
+@njit(cache=True, nogil=True)
+def _loglik_vertical_many(model_id, params, tables, inv_slab_height, residuals, dys):
+    out = np.empty(residuals.shape[0])
+    for i in range(residuals.shape[0]):
+        out[i] = range_loglik_vertical(model_id, params, tables, inv_slab_height, residuals[i], dys[i])
+    return out
 
 
 def _log_flat_gaussian(e: np.ndarray, sigma: float, band: float) -> np.ndarray:
@@ -135,6 +186,29 @@ def _mixture(config: FilterConfig) -> tuple[int, np.ndarray, np.ndarray]:
     return MODEL_TABLE, params, table
 
 
+def _slab_tables(config: FilterConfig, params: np.ndarray, size: int) -> np.ndarray:
+    """(floor_levels, size): the mixture for ranges crossing 1..floor_levels slabs, on the grid of params."""
+    grid = params[0] + np.arange(size) / params[1]
+    w_out = config.outlier_prob
+    w_nlos = config.slab_nlos_prob
+    w_los = 1.0 - w_out - w_nlos
+    floor = w_out / config.outlier_range_m
+    tables = np.empty((config.floor_levels, size))
+    for level in range(config.floor_levels):
+        parts = [np.log(floor) + np.zeros_like(grid) if floor > 0 else np.full_like(grid, -np.inf),
+                 math.log(w_nlos) + _log_exgauss(grid, config.range_sigma_m, config.slab_nlos_mean_m * (level + 1))]
+        if w_los > 0:
+            parts.append(math.log(w_los) + _log_flat_gaussian(grid, config.range_sigma_m, config.range_band_m))
+        tables[level] = np.logaddexp.reduce(np.stack(parts), axis=0)
+    return tables
+
+
+def slab_model_enabled(config: FilterConfig) -> bool:
+    """Whether ranges across floors get their own model: the mixture, a multi-floor prior, several floors."""
+    return (config.slab_nlos_prob > 0.0 and config.range_model == "mixture" and config.height_prior == "multi_floor"
+            and config.floor_levels > 0)
+
+
 def _gaussian(config: FilterConfig) -> tuple[int, np.ndarray, np.ndarray]:
     floor = config.outlier_prob / config.outlier_range_m
 
@@ -164,7 +238,13 @@ def build_range_likelihood(config: FilterConfig) -> RangeLikelihood:
             "range_model", f"unknown range model {config.range_model!r}; choose one of {sorted(RANGE_MODEL_REGISTRY)}"
         ) from None
     model_id, params, table = builder(config)
-    return RangeLikelihood(config.range_model, model_id, params, table, config.range_bias_m)
+    if slab_model_enabled(config):
+        tables = np.vstack([table[None, :], _slab_tables(config, params, table.shape[0])])
+        inv_slab_height = 1.0 / config.floor_height_m
+    else:
+        tables = np.ascontiguousarray(table[None, :])
+        inv_slab_height = 0.0
+    return RangeLikelihood(config.range_model, model_id, params, table, config.range_bias_m, tables, inv_slab_height)
 
 
 class PairTempering:

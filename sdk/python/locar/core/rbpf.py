@@ -32,7 +32,7 @@ from locar.core.noise import kernel_seed, normal_table, xorshift_step
 from locar.core.config import FilterConfig
 from locar.core.initialization import build_height_prior, sample_shell
 from locar.core.motion import STATE_DIM, Displacement, drift_particles, motion_noise, move_target_particles
-from locar.core.range_models import MODEL_TABLE, PairTempering, build_range_likelihood, range_loglik
+from locar.core.range_models import MODEL_TABLE, PairTempering, build_range_likelihood, range_loglik, range_loglik_vertical
 from locar.core.reseed import _window_cost, best_hypotheses
 from locar.core.resampling import (
     normalize_logweights,
@@ -75,14 +75,15 @@ def _normalize_row(logw, m, mx, marginal, ess):
 
 @njit(cache=True, nogil=True)
 def range_update_kernel(
-    parts, logw, display_pos, display_bias, z, model_id, params, table, alpha, h_params, h_table, h_weight, y_lo,
-    y_hi, y_penalty, marginal, ess
+    parts, logw, display_pos, display_bias, z, model_id, params, tables, inv_slab_height, alpha, h_params,
+    h_table, h_weight, y_lo, y_hi, y_penalty, marginal, ess
 ):
     """Weight update of one target's sets for one range (in place).
 
     parts (M, K, STATE_DIM) float32; logw (M, K) float64 normalised per row; display_pos (M, 3) float64;
     display_bias (M,) the display particles' own range-bias share (m, zeros unless self-calibrating);
-    z: range (m) minus the configured constant bias; alpha: tempering exponent; h_*: height prior table
+    z: range (m) minus the configured constant bias; model_id, params, tables, inv_slab_height: the range likelihood
+    (:class:`~locar.core.range_models.RangeLikelihood`); alpha: tempering exponent; h_*: height prior table
     and its exponent; a particle whose vertical offset to the display lies outside [y_lo, y_hi] (the floor
     levels the building allows, see ``floor_constraint``) loses y_penalty nats. Writes marginal (M,) = log sum_k w_mk p(z|mk)^alpha (+ height term) and ess (M,).
     """
@@ -98,7 +99,8 @@ def range_update_kernel(
             dy = parts[m, k, 1] - d1
             dz = parts[m, k, 2] - d2
             predicted = math.sqrt(dx * dx + dy * dy + dz * dz)
-            ll = alpha * range_loglik(model_id, params, table, zm - predicted - parts[m, k, 4])
+            ll = alpha * range_loglik_vertical(model_id, params, tables, inv_slab_height,
+                                               zm - predicted - parts[m, k, 4], dy)
             if h_weight > 0.0:
                 ll += h_weight * range_loglik(MODEL_TABLE, h_params, h_table, dy)
             if dy < y_lo or dy > y_hi:
@@ -181,7 +183,7 @@ def sample_set_positions(parts, logw, uniforms, out):
 
 
 @njit(cache=True, nogil=True)
-def peer_range_kernel(parts, logw, others, z, model_id, params, table, alpha, marginal, ess):
+def peer_range_kernel(parts, logw, others, z, model_id, params, tables, inv_slab_height, alpha, marginal, ess):
     """Weight update of one target's sets for a range z between it and another target (in place).
 
     Inside display particle m the other target's position is unknown but described by its own set there:
@@ -205,8 +207,9 @@ def peer_range_kernel(parts, logw, others, z, model_id, params, table, alpha, ma
                 dx = px - others[m, s, 0]
                 dy = py - others[m, s, 1]
                 dz = pz - others[m, s, 2]
-                acc += math.exp(range_loglik(model_id, params, table,
-                                             zk - others[m, s, 3] - math.sqrt(dx * dx + dy * dy + dz * dz)))
+                acc += math.exp(range_loglik_vertical(
+                    model_id, params, tables, inv_slab_height,
+                    zk - others[m, s, 3] - math.sqrt(dx * dx + dy * dy + dz * dz), dy))
             v = logw[m, k] + alpha * (math.log(max(acc, 1e-300)) - log_s)
             logw[m, k] = v
             if v > mx:
@@ -528,9 +531,10 @@ class CollaborativeRBPF:
         ts.pending_reset = False
         alpha = ts.tempering.exponent(t, moved)
         marginal, ess = self._marginal, self._ess
+        lk = self.likelihood
         range_update_kernel(
-            ts.parts, ts.logw, self.display_pos, self.display_bias, z_eff, self.likelihood.model_id, self.likelihood.params,
-            self.likelihood.table, alpha, self.height.params, self.height.table, self.height.weight, y_lo, y_hi,
+            ts.parts, ts.logw, self.display_pos, self.display_bias, z_eff, lk.model_id, lk.params, lk.tables,
+            lk.inv_slab_height, alpha, self.height.params, self.height.table, self.height.weight, y_lo, y_hi,
             c.floor_constraint_penalty, marginal, ess,
         )
         ts.moment_cache = None
@@ -682,8 +686,9 @@ class CollaborativeRBPF:
             if draws is None:
                 continue
             ess, marginal = self._ess, self._marginal
-            peer_range_kernel(ts.parts, ts.logw, draws, z_eff, self.likelihood.model_id, self.likelihood.params,
-                              self.likelihood.table, alpha, marginal, ess)
+            lk = self.likelihood
+            peer_range_kernel(ts.parts, ts.logw, draws, z_eff, lk.model_id, lk.params, lk.tables,
+                              lk.inv_slab_height, alpha, marginal, ess)
             ts.moment_cache = None
             ts.peer_updates += 1
             self.counters.particle_updates += self.m_count * ts.particles_per_set * s_count
@@ -792,7 +797,7 @@ class CollaborativeRBPF:
         anchors = display - cumulative @ r.T
         cost_pf = _window_cost(anchors[:, 0].copy(), anchors[:, 1].copy(), anchors[:, 2].copy(), z, p0_pf[0],
                                p0_pf[1], p0_pf[2], self.likelihood.model_id, self.likelihood.params,
-                               self.likelihood.table)
+                               self.likelihood.tables, self.likelihood.inv_slab_height)
         gain = cost_pf - hyps[0, 0]
         if gain < c.reseed_margin_nats:
             return

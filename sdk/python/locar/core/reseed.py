@@ -22,7 +22,7 @@ import math
 import numpy as np
 from numba import njit
 
-from locar.core.range_models import range_loglik
+from locar.core.range_models import range_loglik_vertical
 
 
 @njit(cache=True, nogil=True)
@@ -76,18 +76,19 @@ def _solve_horizontal(ax, ay, az, z, p0y, start_x, start_z, sigma, iterations):
 
 
 @njit(cache=True, nogil=True)
-def _window_cost(ax, ay, az, z, px, py, pz, model_id, params, table):
+def _window_cost(ax, ay, az, z, px, py, pz, model_id, params, tables, inv_slab_height):
     cost = 0.0
     for j in range(ax.shape[0]):
         dx = px - ax[j]
         dy = py - ay[j]
         dz = pz - az[j]
-        cost -= range_loglik(model_id, params, table, z[j] - math.sqrt(dx * dx + dy * dy + dz * dz))
+        cost -= range_loglik_vertical(model_id, params, tables, inv_slab_height,
+                                      z[j] - math.sqrt(dx * dx + dy * dy + dz * dz), dy)
     return cost
 
 
 @njit(cache=True, nogil=True)
-def search_window(z, display, cumulative, thetas, levels, sigma, model_id, params, table, out):
+def search_window(z, display, cumulative, thetas, levels, sigma, model_id, params, tables, inv_slab_height, out):
     """Score (theta, level, start) candidates on a window of ranges.
 
     z (n,) ranges minus the constant bias; display (n, 3) display positions; cumulative (n, 3) target's
@@ -182,7 +183,7 @@ def search_window(z, display, cumulative, thetas, levels, sigma, model_id, param
                 sx = px if start == 0 else mx
                 sz = pz if start == 0 else mz
                 fx, fz = _solve_horizontal(ax, ay, az, z, p0y, sx + mean_x, sz + mean_z, sigma, 12)
-                cost = _window_cost(ax, ay, az, z, fx, p0y, fz, model_id, params, table)
+                cost = _window_cost(ax, ay, az, z, fx, p0y, fz, model_id, params, tables, inv_slab_height)
                 out[row, 0] = cost
                 out[row, 1] = th
                 out[row, 2] = fx
@@ -213,7 +214,7 @@ def best_hypotheses(
         thetas = np.arange(-math.pi, math.pi, coarse_step_rad)
     out = np.empty((thetas.size * levels.size * 2, 5))
     search_window(z, display, cumulative, thetas, levels, sigma, likelihood.model_id, likelihood.params,
-                  likelihood.table, out)
+                  likelihood.tables, likelihood.inv_slab_height, out)
     order = np.argsort(out[:, 0])
     if not static:
         refine = []
@@ -222,7 +223,7 @@ def best_hypotheses(
         fine = np.unique(np.concatenate(refine))
         out_fine = np.empty((fine.size * levels.size * 2, 5))
         search_window(z, display, cumulative, fine, levels, sigma, likelihood.model_id, likelihood.params,
-                      likelihood.table, out_fine)
+                      likelihood.tables, likelihood.inv_slab_height, out_fine)
         out = np.concatenate([out, out_fine])
         order = np.argsort(out[:, 0])
     chosen: list[np.ndarray] = []

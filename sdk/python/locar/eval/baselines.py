@@ -313,7 +313,6 @@ class _WorldPoseFilter:
     def add_range(self, t: float, anchor: np.ndarray, z: float) -> None:
         from locar.core.motion import motion_noise, move_target_particles
         from locar.core.noise import kernel_seed
-        from locar.core.range_models import range_loglik_many
         from locar.core.resampling import ess_of_logweights, normalize_logweights, resample_rows, roughen_rows
 
         if self.parts is None:
@@ -345,9 +344,10 @@ class _WorldPoseFilter:
             )
             for key in self.path_since_anchor:
                 self.path_since_anchor[key] += disp.path_m
-        predicted = np.linalg.norm(self.parts[0, :, :3].astype(np.float64) - anchor[None, :], axis=1)
-        residual = z - self.likelihood.offset_m - predicted
-        loglik = range_loglik_many(self.likelihood.model_id, self.likelihood.params, self.likelihood.table, residual)
+        offset = self.parts[0, :, :3].astype(np.float64) - anchor[None, :]
+        residual = z - self.likelihood.offset_m - np.linalg.norm(offset, axis=1)
+        # The estimator's range model, slabs included: the vertical offset picks the floors crossed.
+        loglik = self.likelihood.logpdf_vertical(residual, offset[:, 1])
         if float(loglik.max()) < ORACLE_LOST_LOGLIK:
             self.lost += 1
             if self.lost >= ORACLE_LOST_UPDATES:
