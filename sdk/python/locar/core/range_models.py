@@ -244,7 +244,8 @@ def build_range_likelihood(config: FilterConfig) -> RangeLikelihood:
     else:
         tables = np.ascontiguousarray(table[None, :])
         inv_slab_height = 0.0
-    return RangeLikelihood(config.range_model, model_id, params, table, config.range_bias_m, tables, inv_slab_height)
+    # ``table`` is row 0 of ``tables`` (a view), so the same-floor model is stored once.
+    return RangeLikelihood(config.range_model, model_id, params, tables[0], config.range_bias_m, tables, inv_slab_height)
 
 
 class PairTempering:
