@@ -38,6 +38,9 @@ from locar.errors import ConfigError
 
 MODEL_PAPER = 0
 MODEL_TABLE = 1
+#: Slab counts that get their own range model; ranges through more slabs use the deepest one (UWB
+#: hardly reaches through four slabs, and a table per floor of a tower would cost megabytes).
+MAX_SLAB_MODELS = 4
 
 
 @njit(cache=True, inline="always")
@@ -63,7 +66,7 @@ def range_loglik_vertical(model_id, params, tables, inv_slab_height, e, dy):
     """log p(e) for a residual e (m) of a range whose ends are dy (m) apart vertically.
 
     ``tables`` (L + 1, n): row 0 the same-floor model, row n the model of n slabs crossed (n =
-    round(|dy| * inv_slab_height), capped at L); inv_slab_height = 0 always reads row 0.
+    round(|dy| * inv_slab_height), capped at L <= MAX_SLAB_MODELS); inv_slab_height = 0 always reads row 0.
     """
     if model_id == MODEL_PAPER:  # no table (and no slab model)
         if abs(e) <= params[0]:
@@ -187,14 +190,16 @@ def _mixture(config: FilterConfig) -> tuple[int, np.ndarray, np.ndarray]:
 
 
 def _slab_tables(config: FilterConfig, params: np.ndarray, size: int) -> np.ndarray:
-    """(floor_levels, size): the mixture for ranges crossing 1..floor_levels slabs, on the grid of params."""
+    """(L, size), L = min(floor_levels, MAX_SLAB_MODELS): the mixture for ranges crossing 1..L slabs, on
+    the grid of params."""
     grid = params[0] + np.arange(size) / params[1]
     w_out = config.outlier_prob
     w_nlos = config.slab_nlos_prob
     w_los = 1.0 - w_out - w_nlos
     floor = w_out / config.outlier_range_m
-    tables = np.empty((config.floor_levels, size))
-    for level in range(config.floor_levels):
+    count = min(config.floor_levels, MAX_SLAB_MODELS)
+    tables = np.empty((count, size))
+    for level in range(count):
         parts = [np.log(floor) + np.zeros_like(grid) if floor > 0 else np.full_like(grid, -np.inf),
                  math.log(w_nlos) + _log_exgauss(grid, config.range_sigma_m, config.slab_nlos_mean_m * (level + 1))]
         if w_los > 0:
