@@ -107,6 +107,8 @@ class PhoneSession:
         self.speaks_for: set[str] = {node}
         self.last_notice_wall = 0.0
         self.last_drop_reason = ""
+        # FilterConfig overrides from what the join said about the site (localization_convert.site_overrides).
+        self.site: dict[str, Any] = {}
 
     def offer_estimates(self, response: svc_pb2.SessionResponse) -> None:
         """Queue an estimate batch; when the outbox is full the oldest batch is dropped (coalesced)."""
@@ -163,12 +165,12 @@ class TeamRuntime:
         self.proc = server.filter_pool.assign(team) if server.filter_pool is not None else None
         self.worker = asyncio.get_running_loop().create_task(self._work(), name=f"locar-team-{team}")
 
-    def _make_localizer(self, node: str) -> Any:
+    def _make_localizer(self, node: str, **site: Any) -> Any:
         from locar.localizer import RelativeLocalizer
 
         return RelativeLocalizer(
             node,
-            config=self.server.filter_config,
+            config=self.server.filter_config.replace(**site) if site else self.server.filter_config,
             seed=phone_seed(self.server.config.seed, self.team, node),
             method=self.server.config.method,
         )
@@ -215,10 +217,11 @@ class TeamRuntime:
                 elif kind == "join":
                     (session,) = args
                     if self.proc is None:
-                        await loop.run_in_executor(executor, state.add_phone, session.node, session.rate_hz)
+                        await loop.run_in_executor(executor, state.add_phone, session.node, session.rate_hz, session.site)
                     else:
                         state.add_local_source(session.node)
-                        await loop.run_in_executor(executor, self.proc.call, "add_phone", self.team, session.node, session.rate_hz)
+                        await loop.run_in_executor(executor, self.proc.call, "add_phone", self.team, session.node,
+                                                   session.rate_hz, session.site)
                 elif kind == "leave":
                     (session,) = args
                     state.remove_phone(session.node)
@@ -416,6 +419,7 @@ class LocalizationServicer(svc_grpc.LocalizationServiceServicer):
         try:
             check_node_id(join.node_id, "join.node_id")
             rate = self.server.clamp_rate(join.estimate_rate_hz)
+            site = convert.site_overrides(join.site)
         except LocarInputError as err:
             await context.abort(grpc.StatusCode.INVALID_ARGUMENT, str(err))
         if self.server.closing:
@@ -430,6 +434,7 @@ class LocalizationServicer(svc_grpc.LocalizationServiceServicer):
             await context.abort(grpc.StatusCode.ALREADY_EXISTS, f"join.node_id: {join.node_id!r} already has an open session in team {team!r}")
         counters = runtime.node_counters(join.node_id)
         session = PhoneSession(team, join.node_id, rate, self.server.config.outbox_batches, counters)
+        session.site = site
         runtime.sessions[session.node] = session
         counters.connected = True
         peers = [types_pb2.NodeAnnouncement(node_id=n, kind=types_pb2.NODE_KIND_MOBILE) for n in sorted(runtime.sessions) if n != session.node]
@@ -451,6 +456,7 @@ class LocalizationServicer(svc_grpc.LocalizationServiceServicer):
                         max_message_bytes=self.server.config.max_message_bytes,
                         peers=peers,
                         server_time_s=time.time(),
+                        site=convert.site_message(self.server.filter_config.replace(**site)),
                     )
                 )
             )

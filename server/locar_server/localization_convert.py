@@ -5,7 +5,11 @@ Incoming samples are validated first (``locar.transport.validate``), so conversi
 
 from __future__ import annotations
 
+import math
+from typing import Any
+
 from locar.convert import estimate_to_proto
+from locar.errors import LocarInputError
 from locar.v1 import localization_service_pb2 as svc_pb2
 from locar.v1 import types_pb2
 from locar_server.localization_team import RangeEvent, TickOutput, VioEvent
@@ -81,3 +85,31 @@ def estimate_batch(tick: TickOutput) -> types_pb2.EstimateBatch:
 
 def estimates_response(batch: types_pb2.EstimateBatch) -> svc_pb2.SessionResponse:
     return svc_pb2.SessionResponse(estimates=batch)
+
+
+#: Bounds of what a join may say about its site (a tall tower has ~160 floors; storeys are 2-10 m).
+MAX_SITE_FLOORS = 200
+SITE_FLOOR_HEIGHT_M = (2.0, 10.0)
+
+
+def site_overrides(site: svc_pb2.Site) -> dict[str, Any]:
+    """FilterConfig overrides for what a join says about its site ({} when it says nothing).
+
+    Raises LocarInputError naming the field for a floor count or a floor height out of bounds."""
+    overrides: dict[str, Any] = {}
+    if site.floors:
+        if site.floors > MAX_SITE_FLOORS:
+            raise LocarInputError("join.site.floors", f"must be 0 (unknown) or 1..{MAX_SITE_FLOORS}, got {site.floors}")
+        overrides["floor_levels"] = int(site.floors) - 1
+    if site.floor_height_m:
+        lo, hi = SITE_FLOOR_HEIGHT_M
+        if not (math.isfinite(site.floor_height_m) and lo <= site.floor_height_m <= hi):
+            raise LocarInputError("join.site.floor_height_m",
+                                  f"must be 0 (the default) or {lo:g}..{hi:g} m, got {site.floor_height_m!r}")
+        overrides["floor_height_m"] = float(site.floor_height_m)
+    return overrides
+
+
+def site_message(config: Any) -> svc_pb2.Site:
+    """The site a filter configuration assumes (``SessionJoined.site``)."""
+    return svc_pb2.Site(floors=config.floor_levels + 1, floor_height_m=config.floor_height_m)

@@ -34,8 +34,9 @@ def _worker_main(conn: Any, filter_config: Any, method: str, seed: int, max_catc
     def team_state(team: str) -> TeamState:
         state = teams.get(team)
         if state is None:
-            def make(node: str, _team: str = team) -> Any:
-                return RelativeLocalizer(node, config=filter_config, seed=phone_seed(seed, _team, node), method=method)
+            def make(node: str, _team: str = team, **site: Any) -> Any:
+                config = filter_config.replace(**site) if site else filter_config
+                return RelativeLocalizer(node, config=config, seed=phone_seed(seed, _team, node), method=method)
 
             state = teams[team] = TeamState(team, make_localizer=make, max_catchup_ticks=max_catchup_ticks,
                                             peer_vio_rate_hz=peer_vio_rate_hz)
@@ -62,8 +63,8 @@ def _worker_main(conn: Any, filter_config: Any, method: str, seed: int, max_catc
                 conn.send(("ok", None))
                 return
             if op == "add_phone":
-                team, node, rate_hz = args
-                team_state(team).add_phone(node, rate_hz)
+                team, node, rate_hz, site = args
+                team_state(team).add_phone(node, rate_hz, site)
                 value: Any = None
             elif op == "remove_phone":
                 team, node = args

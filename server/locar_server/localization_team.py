@@ -234,7 +234,7 @@ class TeamState:
         self,
         team: str,
         *,
-        make_localizer: Callable[[str], Any],
+        make_localizer: Callable[..., Any],
         stall_timeout_s: float = 1.0,
         remote_hold_s: float = 0.15,
         max_pending_events: int = 100_000,
@@ -265,8 +265,10 @@ class TeamState:
 
     # -- membership ------------------------------------------------------------------------------
 
-    def add_phone(self, node: str, rate_hz: float) -> PhoneFilter:
-        phone = PhoneFilter(node, self.make_localizer(node), rate_hz, max_catchup_ticks=self.max_catchup_ticks,
+    def add_phone(self, node: str, rate_hz: float, site: dict[str, Any] | None = None) -> PhoneFilter:
+        """Start ``node``'s filter; ``site``: FilterConfig overrides from its join (``make_localizer(node,
+        **site)``)."""
+        phone = PhoneFilter(node, self.make_localizer(node, **(site or {})), rate_hz, max_catchup_ticks=self.max_catchup_ticks,
                             peer_vio_rate_hz=self.peer_vio_rate_hz)
         self.phones[node] = phone
         for static in sorted(self.static_nodes):

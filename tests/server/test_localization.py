@@ -136,6 +136,11 @@ def test_auth_and_protocol_errors_end_only_the_offending_session():
                 ("token-a", [join(node="alice")], grpc.StatusCode.ALREADY_EXISTS, "join.node_id"),
                 ("token-a", [join(node="a/b")], grpc.StatusCode.INVALID_ARGUMENT, "join.node_id"),
                 ("token-a", [join(estimate_rate_hz=math.nan)], grpc.StatusCode.INVALID_ARGUMENT, "join.estimate_rate_hz"),
+                ("token-a", [join(site=svc_pb2.Site(floors=1000))], grpc.StatusCode.INVALID_ARGUMENT, "join.site.floors"),
+                ("token-a", [join(site=svc_pb2.Site(floors=2, floor_height_m=math.nan))], grpc.StatusCode.INVALID_ARGUMENT,
+                 "join.site.floor_height_m"),
+                ("token-a", [join(site=svc_pb2.Site(floor_height_m=40.0))], grpc.StatusCode.INVALID_ARGUMENT,
+                 "join.site.floor_height_m"),
                 # Injecting a teammate's VIO, or a range the session's board did not take part in.
                 ("token-a", [join(), vio("alice", 100.0)], grpc.StatusCode.PERMISSION_DENIED, "vio.node_id"),
                 ("token-a", [join(), svc_pb2.SessionRequest(range=types_pb2.RangeSample(

@@ -25,7 +25,8 @@ RATE_HZ = 10.0
 PEER_VIO_HZ = 10.0
 
 
-def offline_ticks(display: str, stream, *, seed_base: int, rate_hz: float) -> dict[float, dict]:
+def offline_ticks(display: str, stream, *, seed_base: int, rate_hz: float,
+                  config: FilterConfig | None = None) -> dict[float, dict]:
     """The reference: one RelativeLocalizer fed the team's events sorted by (time, source, send order),
     flushed on the grid k / rate_hz; returns tick time -> {target: PeerEstimate}."""
     sequence: dict[str, int] = {}
@@ -35,7 +36,7 @@ def offline_ticks(display: str, stream, *, seed_base: int, rate_hz: float) -> di
         sample = request.vio if request.HasField("vio") else request.range
         keyed.append((sample.time_s, node, sequence[node], request))
     keyed.sort(key=lambda item: item[:3])
-    loc = RelativeLocalizer(display, config=FilterConfig(), seed=phone_seed(seed_base, TEAM, display))
+    loc = RelativeLocalizer(display, config=config or FilterConfig(), seed=phone_seed(seed_base, TEAM, display))
     ticks: dict[float, dict] = {}
     k = None
     last_peer_vio: dict[str, float] = {}
@@ -68,10 +69,13 @@ def offline_ticks(display: str, stream, *, seed_base: int, rate_hz: float) -> di
     return ticks
 
 
-async def stream_team(port: int, stream, *, until_tick: float, nodes=NODES) -> dict[str, list]:
+async def stream_team(port: int, stream, *, until_tick: float, nodes=NODES, join_extra=None,
+                      joined=None) -> dict[str, list]:
     clients = {n: PhoneClient(f"127.0.0.1:{port}", TEAM, n, TOKEN, rate_hz=RATE_HZ) for n in nodes}
     for client in clients.values():
-        await client.join()
+        await client.join(**(join_extra or {}))
+        if joined is not None:
+            joined[client.node] = client.joined
     # Interleave the phones' sends in real concurrency: each phone is its own task.
     async def send_all(node):
         for i, (who, request) in enumerate(r for r in stream if r[0] == node):
@@ -89,10 +93,13 @@ async def stream_team(port: int, stream, *, until_tick: float, nodes=NODES) -> d
 
 
 def run_and_compare(stream, nodes, *, last_tick: float, seed: int = 7, broker_url: str | None = None,
+                    join_extra=None, reference_config: FilterConfig | None = None, joined=None,
                     **server_options) -> int:
     """Stream to a real server, compare every received batch with the offline reference; returns the
     number of estimates compared. With ``broker_url`` the server also bridges to MQTT (its own echoes
-    must not disturb anything)."""
+    must not disturb anything). ``join_extra``: more SessionJoin fields; ``reference_config``: the
+    offline filters' configuration (default FilterConfig()); ``joined``: filled with each phone's
+    SessionJoined."""
 
     async def main():
         # The phones stream far faster than real time here, so the filters lag on purpose: no shedding.
@@ -100,14 +107,15 @@ def run_and_compare(stream, nodes, *, last_tick: float, seed: int = 7, broker_ur
                                      max_lag_s=0.0, broker_url=broker_url, **server_options)
         await server.start()
         try:
-            return await stream_team(port, stream, until_tick=last_tick, nodes=nodes)
+            return await stream_team(port, stream, until_tick=last_tick, nodes=nodes, join_extra=join_extra,
+                                     joined=joined)
         finally:
             await server.stop(0.5)
 
     received = asyncio.run(main())
     compared = 0
     for display in nodes:
-        reference = offline_ticks(display, stream, seed_base=seed, rate_hz=RATE_HZ)
+        reference = offline_ticks(display, stream, seed_base=seed, rate_hz=RATE_HZ, config=reference_config)
         batches = received[display]
         assert batches, display
         times = [b.time_s for b in batches]
@@ -188,3 +196,52 @@ def test_filters_in_worker_processes_give_the_same_estimates():
     stream = team_streams(NODES, duration, seed=9)
     last_tick = math.floor((100.0 + duration - 0.1) * RATE_HZ) / RATE_HZ - 0.2
     assert run_and_compare(stream, NODES, last_tick=last_tick, filter_processes=1) > 3 * 2 * 20
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("filter_processes", [0, 1])
+def test_a_join_that_says_its_site_has_one_floor_gets_a_one_floor_filter(filter_processes):
+    # The simulated office has one floor; phones that say so get filters told the same (in this process
+    # and in a filter process alike). The 3-floor default gives other estimates, so a server that ignored
+    # the site would fail the bit-for-bit comparison.
+    from locar.v1 import localization_service_pb2 as svc_pb2
+
+    phones, stream, _recording = simulated_stream(3, 12.0, seed=4)
+    end = max(req.vio.time_s for _, req in stream if req.HasField("vio"))
+    last_tick = math.floor((end - 0.1) * RATE_HZ) / RATE_HZ - 0.2
+    one_floor = FilterConfig(floor_levels=0)
+    joined = {}
+    compared = run_and_compare(stream, phones, last_tick=last_tick, join_extra={"site": svc_pb2.Site(floors=1)},
+                               reference_config=one_floor, joined=joined, filter_processes=filter_processes)
+    assert compared > 3 * 2 * 50
+    assert all(j.site.floors == 1 and j.site.floor_height_m == 4.0 for j in joined.values()), joined
+    display = phones[0]
+    three_floors = offline_ticks(display, stream, seed_base=7, rate_hz=RATE_HZ)
+    one = offline_ticks(display, stream, seed_base=7, rate_hz=RATE_HZ, config=one_floor)
+    differs = [t for t in one if any(not np.array_equal(one[t][k].position, three_floors[t][k].position)
+                                     for k in one[t] if k in three_floors.get(t, {}))]
+    assert differs, "the site must change the filter"
+
+
+def test_a_join_without_a_site_is_told_the_servers_default():
+    from locar.v1 import localization_service_pb2 as svc_pb2
+
+    async def main():
+        server, port = create_server("127.0.0.1:0", tokens={TEAM: (TOKEN,)}, seed=1)
+        await server.start()
+        try:
+            plain = PhoneClient(f"127.0.0.1:{port}", TEAM, "alice", TOKEN)
+            await plain.join()
+            tall = PhoneClient(f"127.0.0.1:{port}", TEAM, "bob", TOKEN)
+            await tall.join(site=svc_pb2.Site(floors=12, floor_height_m=3.2))
+            sites = plain.joined.site, tall.joined.site
+            await plain.close()
+            await tall.close()
+            return sites
+        finally:
+            await server.stop(0.5)
+
+    plain, tall = asyncio.run(main())
+    default = FilterConfig()
+    assert (plain.floors, plain.floor_height_m) == (default.floor_levels + 1, default.floor_height_m)
+    assert (tall.floors, tall.floor_height_m) == (12, 3.2)

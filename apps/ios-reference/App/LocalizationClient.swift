@@ -36,6 +36,11 @@ final class LocalizationClient {
                 join.nodeID = settings.nodeId
                 join.kind = .mobile
                 join.estimateRateHz = settings.estimateRateHz
+                if settings.buildingFloors > 0 {
+                    var site = Locar_V1_Site()
+                    site.floors = UInt32(settings.buildingFloors)
+                    join.site = site
+                }
                 if let k = intrinsics { join.intrinsics = k }
                 var first = Locar_V1_SessionRequest()
                 first.join = join

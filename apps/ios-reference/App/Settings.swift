@@ -11,6 +11,9 @@ struct AppSettings {
     var nodeId: String
     var useTLS: Bool
     var estimateRateHz: Double
+    /// Floors of the building the team is in; 0 = unknown (the server's default). Sent in the join so
+    /// the filter knows, e.g., that everyone is on one floor (docs/protocol.md, `Site`).
+    var buildingFloors: Int
 
     static func fromDefaults(_ d: UserDefaults = .standard) -> AppSettings {
         AppSettings(
@@ -21,7 +24,8 @@ struct AppSettings {
             teamToken: d.string(forKey: "teamToken") ?? "",
             nodeId: d.string(forKey: "nodeId") ?? UIDeviceName.current,
             useTLS: d.bool(forKey: "useTLS"),
-            estimateRateHz: d.object(forKey: "estimateRateHz") as? Double ?? 10
+            estimateRateHz: d.object(forKey: "estimateRateHz") as? Double ?? 10,
+            buildingFloors: max(0, d.object(forKey: "buildingFloors") as? Int ?? 0)
         )
     }
 }

@@ -25,7 +25,7 @@ _sym_db = _symbol_database.Default()
 from locar.v1 import types_pb2 as locar_dot_v1_dot_types__pb2
 
 
-DESCRIPTOR = _descriptor_pool.Default().AddSerializedFile(b'\n#locar/v1/localization_service.proto\x12\x08locar.v1\x1a\x14locar/v1/types.proto\"\xc8\x01\n\x0bSessionJoin\x12\x0f\n\x07team_id\x18\x01 \x01(\t\x12\x0f\n\x07node_id\x18\x02 \x01(\t\x12 \n\x04kind\x18\x03 \x01(\x0e\x32\x12.locar.v1.NodeKind\x12.\n\nintrinsics\x18\x04 \x01(\x0b\x32\x1a.locar.v1.CameraIntrinsics\x12\x18\n\x10\x65stimate_rate_hz\x18\x05 \x01(\x01\x12\x13\n\x0buwb_address\x18\x06 \x01(\r\x12\x16\n\x0e\x63lient_version\x18\x07 \x01(\t\"\x1e\n\x0cSessionLeave\x12\x0e\n\x06reason\x18\x01 \x01(\t\"\xeb\x01\n\x0eSessionRequest\x12%\n\x04join\x18\x01 \x01(\x0b\x32\x15.locar.v1.SessionJoinH\x00\x12\"\n\x03vio\x18\x02 \x01(\x0b\x32\x13.locar.v1.VioSampleH\x00\x12&\n\x05range\x18\x03 \x01(\x0b\x32\x15.locar.v1.RangeSampleH\x00\x12\x32\n\x0c\x61nnouncement\x18\x04 \x01(\x0b\x32\x1a.locar.v1.NodeAnnouncementH\x00\x12\'\n\x05leave\x18\x05 \x01(\x0b\x32\x16.locar.v1.SessionLeaveH\x00\x42\t\n\x07message\"\xd6\x01\n\rSessionJoined\x12\x12\n\nsession_id\x18\x01 \x01(\t\x12\x0f\n\x07team_id\x18\x02 \x01(\t\x12\x0f\n\x07node_id\x18\x03 \x01(\t\x12\x18\n\x10\x65stimate_rate_hz\x18\x04 \x01(\x01\x12\x18\n\x10reorder_window_s\x18\x05 \x01(\x01\x12\x19\n\x11max_message_bytes\x18\x06 \x01(\r\x12)\n\x05peers\x18\x07 \x03(\x0b\x32\x1a.locar.v1.NodeAnnouncement\x12\x15\n\rserver_time_s\x18\x08 \x01(\x01\"\xa0\x01\n\x0fSessionResponse\x12)\n\x06joined\x18\x01 \x01(\x0b\x32\x17.locar.v1.SessionJoinedH\x00\x12,\n\testimates\x18\x02 \x01(\x0b\x32\x17.locar.v1.EstimateBatchH\x00\x12)\n\x06notice\x18\x03 \x01(\x0b\x32\x17.locar.v1.SessionNoticeH\x00\x42\t\n\x07message\"N\n\x13GetEstimatesRequest\x12\x0f\n\x07team_id\x18\x01 \x01(\t\x12\x12\n\ndisplay_id\x18\x02 \x01(\t\x12\x12\n\ntarget_ids\x18\x03 \x03(\t\">\n\x14GetEstimatesResponse\x12&\n\x05\x62\x61tch\x18\x01 \x01(\x0b\x32\x17.locar.v1.EstimateBatch\")\n\x16GetSessionStatsRequest\x12\x0f\n\x07team_id\x18\x01 \x01(\t\"\xa3\x01\n\x10NodeSessionStats\x12\x0f\n\x07node_id\x18\x01 \x01(\t\x12\x11\n\tconnected\x18\x02 \x01(\x08\x12\x14\n\x0cvio_received\x18\x03 \x01(\x04\x12\x17\n\x0franges_received\x18\x04 \x01(\x04\x12\x0f\n\x07\x64ropped\x18\x05 \x01(\x04\x12\x16\n\x0e\x65stimates_sent\x18\x06 \x01(\x04\x12\x13\n\x0blast_time_s\x18\x07 \x01(\x01\"\x87\x01\n\x17GetSessionStatsResponse\x12\x0f\n\x07team_id\x18\x01 \x01(\t\x12)\n\x05nodes\x18\x02 \x03(\x0b\x32\x1a.locar.v1.NodeSessionStats\x12\x14\n\x0c\x66ilter_cpu_s\x18\x03 \x01(\x01\x12\x1a\n\x12session_duration_s\x18\x04 \x01(\x01\x32\x80\x02\n\x13LocalizationService\x12\x42\n\x07Session\x12\x18.locar.v1.SessionRequest\x1a\x19.locar.v1.SessionResponse(\x01\x30\x01\x12M\n\x0cGetEstimates\x12\x1d.locar.v1.GetEstimatesRequest\x1a\x1e.locar.v1.GetEstimatesResponse\x12V\n\x0fGetSessionStats\x12 .locar.v1.GetSessionStatsRequest\x1a!.locar.v1.GetSessionStatsResponseb\x06proto3')
+DESCRIPTOR = _descriptor_pool.Default().AddSerializedFile(b'\n#locar/v1/localization_service.proto\x12\x08locar.v1\x1a\x14locar/v1/types.proto\"\xe6\x01\n\x0bSessionJoin\x12\x0f\n\x07team_id\x18\x01 \x01(\t\x12\x0f\n\x07node_id\x18\x02 \x01(\t\x12 \n\x04kind\x18\x03 \x01(\x0e\x32\x12.locar.v1.NodeKind\x12.\n\nintrinsics\x18\x04 \x01(\x0b\x32\x1a.locar.v1.CameraIntrinsics\x12\x18\n\x10\x65stimate_rate_hz\x18\x05 \x01(\x01\x12\x13\n\x0buwb_address\x18\x06 \x01(\r\x12\x16\n\x0e\x63lient_version\x18\x07 \x01(\t\x12\x1c\n\x04site\x18\x08 \x01(\x0b\x32\x0e.locar.v1.Site\".\n\x04Site\x12\x0e\n\x06\x66loors\x18\x01 \x01(\r\x12\x16\n\x0e\x66loor_height_m\x18\x02 \x01(\x01\"\x1e\n\x0cSessionLeave\x12\x0e\n\x06reason\x18\x01 \x01(\t\"\xeb\x01\n\x0eSessionRequest\x12%\n\x04join\x18\x01 \x01(\x0b\x32\x15.locar.v1.SessionJoinH\x00\x12\"\n\x03vio\x18\x02 \x01(\x0b\x32\x13.locar.v1.VioSampleH\x00\x12&\n\x05range\x18\x03 \x01(\x0b\x32\x15.locar.v1.RangeSampleH\x00\x12\x32\n\x0c\x61nnouncement\x18\x04 \x01(\x0b\x32\x1a.locar.v1.NodeAnnouncementH\x00\x12\'\n\x05leave\x18\x05 \x01(\x0b\x32\x16.locar.v1.SessionLeaveH\x00\x42\t\n\x07message\"\xf4\x01\n\rSessionJoined\x12\x12\n\nsession_id\x18\x01 \x01(\t\x12\x0f\n\x07team_id\x18\x02 \x01(\t\x12\x0f\n\x07node_id\x18\x03 \x01(\t\x12\x18\n\x10\x65stimate_rate_hz\x18\x04 \x01(\x01\x12\x18\n\x10reorder_window_s\x18\x05 \x01(\x01\x12\x19\n\x11max_message_bytes\x18\x06 \x01(\r\x12)\n\x05peers\x18\x07 \x03(\x0b\x32\x1a.locar.v1.NodeAnnouncement\x12\x15\n\rserver_time_s\x18\x08 \x01(\x01\x12\x1c\n\x04site\x18\t \x01(\x0b\x32\x0e.locar.v1.Site\"\xa0\x01\n\x0fSessionResponse\x12)\n\x06joined\x18\x01 \x01(\x0b\x32\x17.locar.v1.SessionJoinedH\x00\x12,\n\testimates\x18\x02 \x01(\x0b\x32\x17.locar.v1.EstimateBatchH\x00\x12)\n\x06notice\x18\x03 \x01(\x0b\x32\x17.locar.v1.SessionNoticeH\x00\x42\t\n\x07message\"N\n\x13GetEstimatesRequest\x12\x0f\n\x07team_id\x18\x01 \x01(\t\x12\x12\n\ndisplay_id\x18\x02 \x01(\t\x12\x12\n\ntarget_ids\x18\x03 \x03(\t\">\n\x14GetEstimatesResponse\x12&\n\x05\x62\x61tch\x18\x01 \x01(\x0b\x32\x17.locar.v1.EstimateBatch\")\n\x16GetSessionStatsRequest\x12\x0f\n\x07team_id\x18\x01 \x01(\t\"\xa3\x01\n\x10NodeSessionStats\x12\x0f\n\x07node_id\x18\x01 \x01(\t\x12\x11\n\tconnected\x18\x02 \x01(\x08\x12\x14\n\x0cvio_received\x18\x03 \x01(\x04\x12\x17\n\x0franges_received\x18\x04 \x01(\x04\x12\x0f\n\x07\x64ropped\x18\x05 \x01(\x04\x12\x16\n\x0e\x65stimates_sent\x18\x06 \x01(\x04\x12\x13\n\x0blast_time_s\x18\x07 \x01(\x01\"\x87\x01\n\x17GetSessionStatsResponse\x12\x0f\n\x07team_id\x18\x01 \x01(\t\x12)\n\x05nodes\x18\x02 \x03(\x0b\x32\x1a.locar.v1.NodeSessionStats\x12\x14\n\x0c\x66ilter_cpu_s\x18\x03 \x01(\x01\x12\x1a\n\x12session_duration_s\x18\x04 \x01(\x01\x32\x80\x02\n\x13LocalizationService\x12\x42\n\x07Session\x12\x18.locar.v1.SessionRequest\x1a\x19.locar.v1.SessionResponse(\x01\x30\x01\x12M\n\x0cGetEstimates\x12\x1d.locar.v1.GetEstimatesRequest\x1a\x1e.locar.v1.GetEstimatesResponse\x12V\n\x0fGetSessionStats\x12 .locar.v1.GetSessionStatsRequest\x1a!.locar.v1.GetSessionStatsResponseb\x06proto3')
 
 _globals = globals()
 _builder.BuildMessageAndEnumDescriptors(DESCRIPTOR, _globals)
@@ -33,25 +33,27 @@ _builder.BuildTopDescriptorsAndMessages(DESCRIPTOR, 'locar.v1.localization_servi
 if not _descriptor._USE_C_DESCRIPTORS:
   DESCRIPTOR._loaded_options = None
   _globals['_SESSIONJOIN']._serialized_start=72
-  _globals['_SESSIONJOIN']._serialized_end=272
-  _globals['_SESSIONLEAVE']._serialized_start=274
-  _globals['_SESSIONLEAVE']._serialized_end=304
-  _globals['_SESSIONREQUEST']._serialized_start=307
-  _globals['_SESSIONREQUEST']._serialized_end=542
-  _globals['_SESSIONJOINED']._serialized_start=545
-  _globals['_SESSIONJOINED']._serialized_end=759
-  _globals['_SESSIONRESPONSE']._serialized_start=762
-  _globals['_SESSIONRESPONSE']._serialized_end=922
-  _globals['_GETESTIMATESREQUEST']._serialized_start=924
-  _globals['_GETESTIMATESREQUEST']._serialized_end=1002
-  _globals['_GETESTIMATESRESPONSE']._serialized_start=1004
-  _globals['_GETESTIMATESRESPONSE']._serialized_end=1066
-  _globals['_GETSESSIONSTATSREQUEST']._serialized_start=1068
-  _globals['_GETSESSIONSTATSREQUEST']._serialized_end=1109
-  _globals['_NODESESSIONSTATS']._serialized_start=1112
-  _globals['_NODESESSIONSTATS']._serialized_end=1275
-  _globals['_GETSESSIONSTATSRESPONSE']._serialized_start=1278
-  _globals['_GETSESSIONSTATSRESPONSE']._serialized_end=1413
-  _globals['_LOCALIZATIONSERVICE']._serialized_start=1416
-  _globals['_LOCALIZATIONSERVICE']._serialized_end=1672
+  _globals['_SESSIONJOIN']._serialized_end=302
+  _globals['_SITE']._serialized_start=304
+  _globals['_SITE']._serialized_end=350
+  _globals['_SESSIONLEAVE']._serialized_start=352
+  _globals['_SESSIONLEAVE']._serialized_end=382
+  _globals['_SESSIONREQUEST']._serialized_start=385
+  _globals['_SESSIONREQUEST']._serialized_end=620
+  _globals['_SESSIONJOINED']._serialized_start=623
+  _globals['_SESSIONJOINED']._serialized_end=867
+  _globals['_SESSIONRESPONSE']._serialized_start=870
+  _globals['_SESSIONRESPONSE']._serialized_end=1030
+  _globals['_GETESTIMATESREQUEST']._serialized_start=1032
+  _globals['_GETESTIMATESREQUEST']._serialized_end=1110
+  _globals['_GETESTIMATESRESPONSE']._serialized_start=1112
+  _globals['_GETESTIMATESRESPONSE']._serialized_end=1174
+  _globals['_GETSESSIONSTATSREQUEST']._serialized_start=1176
+  _globals['_GETSESSIONSTATSREQUEST']._serialized_end=1217
+  _globals['_NODESESSIONSTATS']._serialized_start=1220
+  _globals['_NODESESSIONSTATS']._serialized_end=1383
+  _globals['_GETSESSIONSTATSRESPONSE']._serialized_start=1386
+  _globals['_GETSESSIONSTATSRESPONSE']._serialized_end=1521
+  _globals['_LOCALIZATIONSERVICE']._serialized_start=1524
+  _globals['_LOCALIZATIONSERVICE']._serialized_end=1780
 # @@protoc_insertion_point(module_scope)

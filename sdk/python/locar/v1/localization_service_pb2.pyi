@@ -8,7 +8,7 @@ from typing import ClassVar as _ClassVar, Optional as _Optional, Union as _Union
 DESCRIPTOR: _descriptor.FileDescriptor
 
 class SessionJoin(_message.Message):
-    __slots__ = ("team_id", "node_id", "kind", "intrinsics", "estimate_rate_hz", "uwb_address", "client_version")
+    __slots__ = ("team_id", "node_id", "kind", "intrinsics", "estimate_rate_hz", "uwb_address", "client_version", "site")
     TEAM_ID_FIELD_NUMBER: _ClassVar[int]
     NODE_ID_FIELD_NUMBER: _ClassVar[int]
     KIND_FIELD_NUMBER: _ClassVar[int]
@@ -16,6 +16,7 @@ class SessionJoin(_message.Message):
     ESTIMATE_RATE_HZ_FIELD_NUMBER: _ClassVar[int]
     UWB_ADDRESS_FIELD_NUMBER: _ClassVar[int]
     CLIENT_VERSION_FIELD_NUMBER: _ClassVar[int]
+    SITE_FIELD_NUMBER: _ClassVar[int]
     team_id: str
     node_id: str
     kind: _types_pb2.NodeKind
@@ -23,7 +24,16 @@ class SessionJoin(_message.Message):
     estimate_rate_hz: float
     uwb_address: int
     client_version: str
-    def __init__(self, team_id: _Optional[str] = ..., node_id: _Optional[str] = ..., kind: _Optional[_Union[_types_pb2.NodeKind, str]] = ..., intrinsics: _Optional[_Union[_types_pb2.CameraIntrinsics, _Mapping]] = ..., estimate_rate_hz: _Optional[float] = ..., uwb_address: _Optional[int] = ..., client_version: _Optional[str] = ...) -> None: ...
+    site: Site
+    def __init__(self, team_id: _Optional[str] = ..., node_id: _Optional[str] = ..., kind: _Optional[_Union[_types_pb2.NodeKind, str]] = ..., intrinsics: _Optional[_Union[_types_pb2.CameraIntrinsics, _Mapping]] = ..., estimate_rate_hz: _Optional[float] = ..., uwb_address: _Optional[int] = ..., client_version: _Optional[str] = ..., site: _Optional[_Union[Site, _Mapping]] = ...) -> None: ...
+
+class Site(_message.Message):
+    __slots__ = ("floors", "floor_height_m")
+    FLOORS_FIELD_NUMBER: _ClassVar[int]
+    FLOOR_HEIGHT_M_FIELD_NUMBER: _ClassVar[int]
+    floors: int
+    floor_height_m: float
+    def __init__(self, floors: _Optional[int] = ..., floor_height_m: _Optional[float] = ...) -> None: ...
 
 class SessionLeave(_message.Message):
     __slots__ = ("reason",)
@@ -46,7 +56,7 @@ class SessionRequest(_message.Message):
     def __init__(self, join: _Optional[_Union[SessionJoin, _Mapping]] = ..., vio: _Optional[_Union[_types_pb2.VioSample, _Mapping]] = ..., range: _Optional[_Union[_types_pb2.RangeSample, _Mapping]] = ..., announcement: _Optional[_Union[_types_pb2.NodeAnnouncement, _Mapping]] = ..., leave: _Optional[_Union[SessionLeave, _Mapping]] = ...) -> None: ...
 
 class SessionJoined(_message.Message):
-    __slots__ = ("session_id", "team_id", "node_id", "estimate_rate_hz", "reorder_window_s", "max_message_bytes", "peers", "server_time_s")
+    __slots__ = ("session_id", "team_id", "node_id", "estimate_rate_hz", "reorder_window_s", "max_message_bytes", "peers", "server_time_s", "site")
     SESSION_ID_FIELD_NUMBER: _ClassVar[int]
     TEAM_ID_FIELD_NUMBER: _ClassVar[int]
     NODE_ID_FIELD_NUMBER: _ClassVar[int]
@@ -55,6 +65,7 @@ class SessionJoined(_message.Message):
     MAX_MESSAGE_BYTES_FIELD_NUMBER: _ClassVar[int]
     PEERS_FIELD_NUMBER: _ClassVar[int]
     SERVER_TIME_S_FIELD_NUMBER: _ClassVar[int]
+    SITE_FIELD_NUMBER: _ClassVar[int]
     session_id: str
     team_id: str
     node_id: str
@@ -63,7 +74,8 @@ class SessionJoined(_message.Message):
     max_message_bytes: int
     peers: _containers.RepeatedCompositeFieldContainer[_types_pb2.NodeAnnouncement]
     server_time_s: float
-    def __init__(self, session_id: _Optional[str] = ..., team_id: _Optional[str] = ..., node_id: _Optional[str] = ..., estimate_rate_hz: _Optional[float] = ..., reorder_window_s: _Optional[float] = ..., max_message_bytes: _Optional[int] = ..., peers: _Optional[_Iterable[_Union[_types_pb2.NodeAnnouncement, _Mapping]]] = ..., server_time_s: _Optional[float] = ...) -> None: ...
+    site: Site
+    def __init__(self, session_id: _Optional[str] = ..., team_id: _Optional[str] = ..., node_id: _Optional[str] = ..., estimate_rate_hz: _Optional[float] = ..., reorder_window_s: _Optional[float] = ..., max_message_bytes: _Optional[int] = ..., peers: _Optional[_Iterable[_Union[_types_pb2.NodeAnnouncement, _Mapping]]] = ..., server_time_s: _Optional[float] = ..., site: _Optional[_Union[Site, _Mapping]] = ...) -> None: ...
 
 class SessionResponse(_message.Message):
     __slots__ = ("joined", "estimates", "notice")
