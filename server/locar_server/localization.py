@@ -91,7 +91,8 @@ class NodeCounters:
 class PhoneSession:
     """One open Session stream: identity, bounded outbox, counters."""
 
-    def __init__(self, team: str, node: str, rate_hz: float, outbox_batches: int, counters: NodeCounters) -> None:
+    def __init__(self, team: str, node: str, rate_hz: float, outbox_batches: int, counters: NodeCounters,
+                 site: dict[str, Any] | None = None) -> None:
         self.session_id = uuid.uuid4().hex
         self.team = team
         self.node = node
@@ -108,7 +109,7 @@ class PhoneSession:
         self.last_notice_wall = 0.0
         self.last_drop_reason = ""
         # FilterConfig overrides from what the join said about the site (localization_convert.site_overrides).
-        self.site: dict[str, Any] = {}
+        self.site: dict[str, Any] = dict(site or {})
 
     def offer_estimates(self, response: svc_pb2.SessionResponse) -> None:
         """Queue an estimate batch; when the outbox is full the oldest batch is dropped (coalesced)."""
@@ -433,8 +434,7 @@ class LocalizationServicer(svc_grpc.LocalizationServiceServicer):
         if join.node_id in runtime.sessions:
             await context.abort(grpc.StatusCode.ALREADY_EXISTS, f"join.node_id: {join.node_id!r} already has an open session in team {team!r}")
         counters = runtime.node_counters(join.node_id)
-        session = PhoneSession(team, join.node_id, rate, self.server.config.outbox_batches, counters)
-        session.site = site
+        session = PhoneSession(team, join.node_id, rate, self.server.config.outbox_batches, counters, site)
         runtime.sessions[session.node] = session
         counters.connected = True
         peers = [types_pb2.NodeAnnouncement(node_id=n, kind=types_pb2.NODE_KIND_MOBILE) for n in sorted(runtime.sessions) if n != session.node]

@@ -50,13 +50,18 @@ def _check_node(field: str, node: Any) -> str:
     return node
 
 
-def _check_time(t: Any) -> float:
-    if isinstance(t, bool):
-        raise LocarInputError("t", f"time must be a number of seconds, got {t!r}")
+def _number(field: str, value: Any, what: str) -> float:
+    """``float(value)``; bools and non-numbers raise LocarInputError(field, "<what>, got ...")."""
+    if isinstance(value, bool):
+        raise LocarInputError(field, f"{what}, got {value!r}")
     try:
-        value = float(t)
+        return float(value)
     except (TypeError, ValueError):
-        raise LocarInputError("t", f"time must be a number of seconds, got {t!r}") from None
+        raise LocarInputError(field, f"{what}, got {value!r}") from None
+
+
+def _check_time(t: Any) -> float:
+    value = _number("t", t, "time must be a number of seconds")
     if not math.isfinite(value):
         raise LocarInputError("t", f"time must be finite, got {value}")
     return value
@@ -76,12 +81,7 @@ def _check_vector(field: str, value: Any, length: int) -> np.ndarray:
 
 
 def _check_distance(distance_m: Any) -> float:
-    if isinstance(distance_m, bool):
-        raise LocarInputError("distance_m", f"must be a number of metres, got {distance_m!r}")
-    try:
-        d = float(distance_m)
-    except (TypeError, ValueError):
-        raise LocarInputError("distance_m", f"must be a number of metres, got {distance_m!r}") from None
+    d = _number("distance_m", distance_m, "must be a number of metres")
     if not math.isfinite(d) or d < 0.0 or d > MAX_RANGE_M:
         raise LocarInputError("distance_m", f"must be within [0, {MAX_RANGE_M:g}] m, got {d}")
     return d
