@@ -32,3 +32,42 @@ def test_sweep_needs_report_dir_and_existing_scenarios(tmp_path, capsys):
     assert "--report" in capsys.readouterr().err
     assert main(["eval", "--sweep", "nlos", "--scenarios", str(tmp_path), "--report", str(tmp_path / "o")]) == 1
     assert "no nlos-*.toml" in capsys.readouterr().err
+
+
+def test_tag_subsets_are_distinct_sized_and_seeded():
+    import numpy as np
+
+    from locar.errors import ConfigError
+    from locar.eval.sweeps import tag_subsets
+
+    tags = [f"t{i}" for i in range(1, 10)]
+    a = tag_subsets(tags, [1, 3, 9], 4, np.random.default_rng(7))
+    b = tag_subsets(tags, [1, 3, 9], 4, np.random.default_rng(7))
+    assert a == b
+    assert a[9] == [tuple(sorted(tags))]
+    for n in (1, 3):
+        assert len(a[n]) == 4 and len(set(a[n])) == 4
+        assert all(len(s) == n and len(set(s)) == n and set(s) <= set(tags) for s in a[n])
+    # fewer combinations than asked for: all of them
+    assert tag_subsets(["t1", "t2", "t3"], [2], 4, np.random.default_rng(0))[2] == [("t1", "t2"), ("t1", "t3"), ("t2", "t3")]
+    with pytest.raises(ConfigError, match="1 to 3 tags"):
+        tag_subsets(["t1", "t2", "t3"], [5], 4, np.random.default_rng(0))
+
+
+def test_collab_sweep_evaluates_subsets_of_one_run(tmp_path):
+    """The paper's protocol: every row comes from the run with the most tags, on subsets of its tags."""
+    scen = tmp_path / "scen"
+    scen.mkdir()
+    for name in ("collab-1user-3tags.toml", "collab-1user-1tags.toml"):
+        shutil.copy(SCENARIOS / name, scen / name)
+    assert main(["eval", "--sweep", "collab", "--scenarios", str(scen), "--report", str(tmp_path / "out"),
+                 "--duration", "15", "--methods", "independent", "--set", "independent_particles=64"]) == 0
+    rows = json.loads((tmp_path / "out" / "collab.json").read_text())["rows"]
+    assert [r["static_tags"] for r in rows] == [1, 3]
+    assert all(r["source"].endswith("collab-1user-3tags.toml") for r in rows)
+    assert rows[0]["subsets"] == [["t1"], ["t2"], ["t3"]]
+    assert rows[1]["subsets"] == [["t1", "t2", "t3"]]
+    one, three = rows[0]["methods"]["independent"], rows[1]["methods"]["independent"]
+    assert len(one["subset_medians"]) == 3 and len(three["subset_medians"]) == 1
+    # the three one-tag subsets together score as many (display, tag) samples as the three-tag run
+    assert one["expected_samples"] == three["expected_samples"] > 0

@@ -16,7 +16,7 @@ import numpy as np
 
 from locar.errors import ConfigError
 from locar.eval.methods import EvalContext, MethodRun, get_method, parse_methods
-from locar.eval.metrics import CameraModel, MethodMetrics, score
+from locar.eval.metrics import CameraModel, ErrorStats, MethodMetrics, score
 from locar.eval.plan import DEFAULT_INTERVAL_S, EvalPlan, build_plan
 from locar.io.model import PoseTable, RangeTable, Recording
 
@@ -58,19 +58,13 @@ class EvalResult:
         for name, res in self.methods.items():
             m = res.metrics
             methods[name] = {
-                "error_3d_m": {
-                    "median": _num(m.error_stats.median),
-                    "mean": _num(m.error_stats.mean),
-                    "p90": _num(m.error_stats.p90),
-                    "p99": _num(m.error_stats.p99),
-                },
-                "dpe": {"median": _num(m.dpe_stats.median), "p99": _num(m.dpe_stats.p99)},
+                **stats_json(m.error_stats, m.dpe_stats),
                 "samples": m.samples,
-                "cpu_s_per_s": _num(res.run.cpu_s_per_s),
+                "cpu_s_per_s": json_number(res.run.cpu_s_per_s),
                 # extras
                 "expected_samples": m.expected,
                 "convergence_s_median": m.median_convergence_s,
-                "converged_pairs": _num(m.converged_fraction),
+                "converged_pairs": json_number(m.converged_fraction),
                 "notes": list(res.run.notes),
             }
         return {
@@ -106,12 +100,21 @@ def building_prior(recording: Recording) -> dict[str, Any]:
     return out
 
 
-def _num(x: float | None) -> float | None:
+def json_number(x: float | None) -> float | None:
     """JSON has no NaN: undefined statistics (no samples) are written as null."""
     if x is None:
         return None
     x = float(x)
     return None if not np.isfinite(x) else round(x, 6)
+
+
+def stats_json(error: ErrorStats, dpe: ErrorStats) -> dict[str, Any]:
+    """The stable ``error_3d_m`` and ``dpe`` entries of a method in the JSON of design.md 7."""
+    return {
+        "error_3d_m": {"median": json_number(error.median), "mean": json_number(error.mean),
+                       "p90": json_number(error.p90), "p99": json_number(error.p99)},
+        "dpe": {"median": json_number(dpe.median), "p99": json_number(dpe.p99)},
+    }
 
 
 def truncate(recording: Recording, duration_s: float) -> Recording:

@@ -1,7 +1,11 @@
 """Scenario sweeps of the paper's "Impact of Collaborative Localization" and "Sensitivity Analysis".
 
-- ``collab``: 1 mobile user + N static tags (the ``collab-*`` scenarios), ``locar`` vs ``independent``:
-  median 3D error vs N (paper: independent stays near 0.9 m, the RBPF falls to 0.22 m at 9 tags).
+- ``collab``: 1 mobile user + N static tags, ``locar`` vs ``independent``: median 3D error vs N (paper:
+  independent stays near 0.9 m, the RBPF falls to 0.22 m at 9 tags). As in the paper, one run is
+  recorded with every tag (the ``collab-*`` scenario with the most tags, simulated once) and each N is
+  evaluated on random subsets of N of its tags (the other tags' data removed), so the walk, the VIO and
+  the MAC's ranging rates are the same for every N and only the number of tags changes. The N are the tag
+  counts of the ``collab-*`` files.
 - ``mobility``: walking in pairs / random / fast (``mobility-*`` scenarios).
 - ``nlos``: mostly-LOS single floor / mixed / 3 floors heavy NLOS (``nlos-*`` scenarios).
 
@@ -11,8 +15,10 @@ plot, a JSON table and a Markdown table into DIR.
 
 from __future__ import annotations
 
+import itertools
 import json
 import logging
+import math
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -44,6 +50,32 @@ FAMILIES: dict[str, Family] = {
     "nlos": Family("nlos", "nlos-*.toml", ("locar", "independent", "vio-only", "oracle"),
                    "Sensitivity to NLOS conditions"),
 }
+
+
+# Random tag subsets per tag count in the collab sweep (one when N is every tag): enough that the curve
+# is not one lucky or unlucky placement, few enough that the sweep stays a few minutes per method.
+SUBSETS_PER_COUNT = 4
+
+
+def tag_subsets(tags: list[str], counts: list[int], per_count: int, rng: np.random.Generator) -> dict[int, list[tuple[str, ...]]]:
+    """For each N in ``counts``, up to ``per_count`` distinct random subsets of N of ``tags`` (sorted ids);
+    all of them when fewer exist, the single full set when N is every tag. Counts above len(tags) are
+    refused."""
+    out: dict[int, list[tuple[str, ...]]] = {}
+    for n in counts:
+        if not 1 <= n <= len(tags):
+            raise ConfigError("static_tags.count", f"a subset of {n} tags needs 1 to {len(tags)} tags in the recorded run")
+        possible = math.comb(len(tags), n)
+        chosen: list[tuple[str, ...]] = []
+        if possible <= per_count:
+            chosen = [tuple(c) for c in itertools.combinations(sorted(tags), n)]
+        else:
+            while len(chosen) < per_count:
+                pick = tuple(sorted(rng.choice(tags, size=n, replace=False).tolist()))
+                if pick not in chosen:
+                    chosen.append(pick)
+        out[n] = chosen
+    return out
 
 
 def family_scenarios(family: Family, scenarios_dir: Path) -> list[Path]:
@@ -83,13 +115,15 @@ def run_family(family: Family, scenarios_dir: Path, out_dir: Path, *, seed=None,
         family = dc_replace(family, methods=chosen, plotted=tuple(m for m in family.plotted if m in chosen) or chosen)
     files = family_scenarios(family, scenarios_dir)
     if family.name == "collab":
-        files = sorted(files, key=_static_tag_count)
-    rows = []
-    for path in files:
-        log.info("sweep %s: %s", family.name, path)
-        result = evaluate(path, family.methods, seed, duration_s, filter_config=filter_config, workers=workers,
-                          progress=(lambda m, f, p=path.stem: progress(f"{p}:{m}", f)) if progress else None)
-        rows.append(_row(path, result))
+        rows = _collab_rows(family, files, seed=seed, duration_s=duration_s, filter_config=filter_config,
+                            workers=workers, progress=progress)
+    else:
+        rows = []
+        for path in files:
+            log.info("sweep %s: %s", family.name, path)
+            result = evaluate(path, family.methods, seed, duration_s, filter_config=filter_config, workers=workers,
+                              progress=(lambda m, f, p=path.stem: progress(f"{p}:{m}", f)) if progress else None)
+            rows.append(_row(path, result))
     out_dir.mkdir(parents=True, exist_ok=True)
     js = out_dir / f"{family.name}.json"
     js.write_text(json.dumps({"family": family.name, "rows": rows}, indent=2) + "\n")
@@ -98,6 +132,49 @@ def run_family(family: Family, scenarios_dir: Path, out_dir: Path, *, seed=None,
     png = out_dir / f"{family.name}.png"
     _plot(family, rows, png)
     return [js, md, png]
+
+
+def _collab_rows(family: Family, files: list[Path], *, seed, duration_s, filter_config, workers, progress) -> list[dict[str, Any]]:
+    """The paper's protocol (module docstring): one run with every tag, each tag count on subsets of it.
+    A row pools the scored samples of all its subsets (so each subset weighs by its samples)."""
+    from locar.eval.metrics import ErrorStats
+    from locar.eval.runner import evaluate, json_number, load_source, stats_json
+
+    counts = sorted({_static_tag_count(f) for f in files})
+    base = max(files, key=_static_tag_count)
+    loaded = load_source(base, seed, duration_s)
+    tags = loaded.recording.ids_of_kind("static")
+    subsets = tag_subsets(tags, counts, SUBSETS_PER_COUNT, np.random.default_rng(loaded.seed))
+    rows = []
+    for n in counts:
+        pooled: dict[str, dict[str, list]] = {}
+        skipped: dict[str, str] = {}
+        for k, subset in enumerate(subsets[n]):
+            log.info("sweep collab: %d tags, subset %s", n, ",".join(subset))
+            recording = loaded.recording.without_nodes([t for t in tags if t not in subset])
+            label = f"{n} tags ({k + 1}/{len(subsets[n])})"
+            result = evaluate(recording, family.methods, loaded.seed, filter_config=filter_config, workers=workers,
+                              network=loaded.network,
+                              progress=(lambda m, f, p=label: progress(f"{p}:{m}", f)) if progress else None)
+            skipped.update(result.skipped)
+            for name, res in result.methods.items():
+                acc = pooled.setdefault(name, {"error": [], "dpe": [], "medians": [], "samples": 0, "expected": 0})
+                acc["error"].append(np.asarray(res.metrics.error_3d))
+                acc["dpe"].append(np.asarray(res.metrics.dpe))
+                acc["medians"].append(json_number(res.metrics.error_stats.median))
+                acc["samples"] += res.metrics.samples
+                acc["expected"] += res.metrics.expected
+        methods = {}
+        for name, acc in pooled.items():
+            methods[name] = {
+                **stats_json(ErrorStats.of(np.concatenate(acc["error"])), ErrorStats.of(np.concatenate(acc["dpe"]))),
+                "samples": acc["samples"], "expected_samples": acc["expected"],
+                "subset_medians": acc["medians"],
+            }
+        rows.append({"scenario": f"{base.stem}, {n} of {len(tags)} tags", "source": str(base),
+                     "duration_s": round(float(loaded.recording.duration_s), 3), "static_tags": n,
+                     "subsets": [list(s) for s in subsets[n]], "methods": methods, "skipped": skipped})
+    return rows
 
 
 def _median(row: dict, method: str) -> float:
@@ -134,6 +211,8 @@ def _markdown(family: Family, rows: list[dict], duration_s) -> str:
            + (f" --duration {duration_s:g}" if duration_s else ""))
     lines += ["", f"Command: `{cmd}`", ""]
     if family.name == "collab":
+        lines.append("Each row pools random subsets of the tags of one run (`subsets` in the JSON), as the paper did.")
+        lines.append("")
         lines.append("Paper (section \"Impact of Collaborative Localization\"): with 1 tag both near 0.9 m; with 9 tags `locar` 0.22 m, `independent` ~0.9 m.")
     return "\n".join(lines) + "\n"
 

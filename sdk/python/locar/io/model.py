@@ -8,10 +8,12 @@ been rotated by the reader; ``Recording.up_axis`` therefore always reads ``"y"``
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Literal
 
 import numpy as np
+
+from locar.errors import LocarInputError
 
 NodeKind = Literal["mobile", "static", "beacon"]
 NODE_KINDS: tuple[str, ...] = ("mobile", "static", "beacon")
@@ -107,6 +109,29 @@ class Recording:
 
     def ids_of_kind(self, kind: str) -> list[str]:
         return [n.id for n in self.nodes if n.kind == kind]
+
+    def without_nodes(self, node_ids) -> "Recording":
+        """The same recording as if ``node_ids`` had never been there: their declarations, VIO and ground
+        truth rows and every range they took part in are gone; the rest is untouched (rows keep their
+        order, so the other nodes' data is bit-identical). Raises LocarInputError naming an unknown id."""
+        drop = set(node_ids)
+        unknown = sorted(drop - set(self.node_ids))
+        if unknown:
+            raise LocarInputError("node_ids", f"unknown node(s) {', '.join(unknown)}; the recording has {', '.join(self.node_ids)}")
+        if not drop:
+            return self
+
+        def keep_poses(p: PoseTable) -> PoseTable:
+            m = ~np.isin(p.node, list(drop))
+            return PoseTable(p.t[m], p.node[m], p.position[m], p.orientation[m])
+
+        r = self.ranges
+        m = ~(np.isin(r.initiator, list(drop)) | np.isin(r.responder, list(drop)))
+        ranges = RangeTable(r.t[m], r.initiator[m], r.responder[m], r.range_m[m], {k: v[m] for k, v in r.extras.items()})
+        return replace(
+            self, nodes=tuple(n for n in self.nodes if n.id not in drop), vio=keep_poses(self.vio), ranges=ranges,
+            groundtruth=keep_poses(self.groundtruth),
+        )
 
     @property
     def duration_s(self) -> float:
