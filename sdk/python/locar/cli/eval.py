@@ -18,6 +18,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--tum", metavar="DIR", help="export estimated and true per-pair relative trajectories (TUM)")
     parser.add_argument("--seed", type=int, default=None,
                         help="seed of the simulation and every filter (default: the scenario's seed, 0 for recordings)")
+    parser.add_argument("--filter-seeds", metavar="S1,S2,...", default=None,
+                        help="run the filters once per seed on one simulation (seeded by --seed) and pool the "
+                             "statistics; prints each seed's median (a single run moves by a few cm with the seed)")
     parser.add_argument("--duration", type=float, default=None, metavar="S", help="evaluate only the first S seconds")
     parser.add_argument("--interval", type=float, default=5.0, metavar="S",
                         help="ground-truth sampling interval for dense ground truth (default: %(default)s s)")
@@ -64,6 +67,8 @@ def command_line(args: argparse.Namespace) -> str:
         parts.append(f"--methods {args.methods}")
     if args.seed is not None:
         parts.append(f"--seed {args.seed}")
+    if args.filter_seeds:
+        parts.append(f"--filter-seeds {args.filter_seeds}")
     if args.duration is not None:
         parts.append(f"--duration {args.duration:g}")
     if args.interval != 5.0:
@@ -79,6 +84,8 @@ def run(args: argparse.Namespace) -> int:
     from locar.eval.progress import ProgressBar
 
     config = filter_overrides(args.filter_config, args.overrides)
+    if args.sweep and args.filter_seeds is not None:
+        raise ConfigError("--filter-seeds", "a sweep runs each scenario once; drop --filter-seeds or --sweep")
     if args.sweep:
         from locar.eval.sweeps import run_sweeps
 
@@ -95,6 +102,9 @@ def run(args: argparse.Namespace) -> int:
         return 0
     if not args.source:
         raise ConfigError("source", "give a scenario file or a recording directory (or --sweep NAME)")
+
+    if args.filter_seeds is not None:
+        return _run_seeds(args, config)
 
     from locar.eval.report import format_table, write_report
     from locar.eval.runner import evaluate
@@ -121,4 +131,44 @@ def run(args: argparse.Namespace) -> int:
 
         files = export_tum(result, args.tum)
         print(f"{len(files)} TUM trajectories written to {args.tum}", file=sys.stderr if args.json == "-" else sys.stdout)
+    return 0
+
+
+def parse_seeds(text: str) -> list[int]:
+    """``"1,2,3"`` -> [1, 2, 3]; a clear ConfigError naming --filter-seeds otherwise."""
+    from locar.errors import ConfigError
+
+    try:
+        seeds = [int(part) for part in text.split(",") if part.strip()]
+    except ValueError:
+        raise ConfigError("--filter-seeds", f"expected comma-separated integers, got {text!r}") from None
+    if not seeds:
+        raise ConfigError("--filter-seeds", "give at least one seed, e.g. --filter-seeds 1,2,3")
+    return seeds
+
+
+def _run_seeds(args: argparse.Namespace, config: dict | None) -> int:
+    from locar.errors import ConfigError
+    from locar.eval.progress import ProgressBar
+    from locar.eval.report import format_seeds_table
+    from locar.eval.runner import evaluate_seeds
+
+    for flag, value in (("--report", args.report), ("--tum", args.tum)):
+        if value:
+            raise ConfigError(flag, f"{flag} writes one run; drop it, or run without --filter-seeds")
+    seeds = parse_seeds(args.filter_seeds)
+    bar = ProgressBar()
+    try:
+        result = evaluate_seeds(args.source, args.methods, seeds, args.seed, args.duration, filter_config=config,
+                                interval_s=args.interval, workers=args.workers, progress=bar)
+    finally:
+        bar.close()
+    if args.json == "-":
+        json.dump(result.to_json(), sys.stdout, indent=2)
+        sys.stdout.write("\n")
+        return 0
+    print(format_seeds_table(result))
+    if args.json:
+        Path(args.json).write_text(json.dumps(result.to_json(), indent=2) + "\n")
+        print(f"results written to {args.json}")
     return 0

@@ -15,7 +15,7 @@ from typing import Any
 import numpy as np
 
 from locar.eval.metrics import BinnedErrors
-from locar.eval.runner import EvalResult
+from locar.eval.runner import EvalResult, SeedsResult
 
 log = logging.getLogger(__name__)
 
@@ -222,12 +222,35 @@ def header(result: EvalResult) -> list[str]:
 
 def format_table(result: EvalResult) -> str:
     """Plain-text comparison table for a terminal."""
-    head = header(result)
-    rows = [head] + comparison_rows(result)
-    widths = [max(len(r[i]) for r in rows) for i in range(len(head))]
+    lines = _aligned([header(result)] + comparison_rows(result))
+    for name, reason in result.skipped.items():
+        lines.append(f"{name}: skipped ({reason})")
+    return "\n".join(lines)
+
+
+def _aligned(rows: list[list[str]]) -> list[str]:
+    widths = [max(len(r[i]) for r in rows) for i in range(len(rows[0]))]
     lines = ["  ".join(c.ljust(w) if i == 0 else c.rjust(w) for i, (c, w) in enumerate(zip(r, widths))) for r in rows]
     lines.insert(1, "  ".join("-" * w for w in widths))
-    for name, reason in result.skipped.items():
+    return lines
+
+
+def format_seeds_table(result: SeedsResult) -> str:
+    """Plain-text table of a multi-seed evaluation: statistics over every seed's samples, then each seed's
+    median with their mean and spread."""
+    js = result.to_json()
+    rows = [["method", "median m", "p90 m", "p99 m", "DPE med", "DPE p99", "samples", "median per seed m", "mean", "spread"]]
+    for name, m in js["methods"].items():
+        e, d = m["error_3d_m"], m["dpe"]
+        rows.append([
+            name, _fmt(e["median"]), _fmt(e["p90"]), _fmt(e["p99"]), _fmt(d["median"], 3), _fmt(d["p99"], 3),
+            f"{m['samples']}/{m['expected_samples']}", " ".join(_fmt(v) for v in m["per_seed"]["median"]),
+            _fmt(m["median_mean"], 3), _fmt(m["median_spread"], 3),
+        ])
+    lines = [f"{result.source}: filter seeds {','.join(map(str, result.filter_seeds))} on one simulation "
+             f"(seed {js['simulation_seed']}); statistics pool every seed's samples", ""]
+    lines += _aligned(rows)
+    for name, reason in js["skipped"].items():
         lines.append(f"{name}: skipped ({reason})")
     return "\n".join(lines)
 

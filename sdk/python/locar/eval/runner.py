@@ -227,3 +227,84 @@ def evaluate(
         if progress is not None:
             progress(name, 1.0)
     return EvalResult(loaded.name, rec, plan, results, skipped, loaded.seed)
+
+
+def pooled_json(metrics: list[MethodMetrics]) -> dict[str, Any]:
+    """Statistics of several evaluations of one method pooled sample by sample (the stable
+    ``error_3d_m`` / ``dpe`` entries), plus the scored and expected sample counts summed."""
+    error = ErrorStats.of(np.concatenate([np.asarray(m.error_3d) for m in metrics]))
+    dpe = ErrorStats.of(np.concatenate([np.asarray(m.dpe) for m in metrics]))
+    return {**stats_json(error, dpe), "samples": sum(m.samples for m in metrics),
+            "expected_samples": sum(m.expected for m in metrics)}
+
+
+@dataclass(frozen=True)
+class SeedsResult:
+    """The same source evaluated with several filter seeds: ``results`` (one :class:`EvalResult` per seed,
+    all on one simulation or recording), ``filter_seeds`` in that order."""
+
+    filter_seeds: tuple[int, ...]
+    results: tuple[EvalResult, ...]
+
+    @property
+    def source(self) -> str:
+        return self.results[0].source
+
+    def per_seed(self, method: str) -> dict[str, list[float | None]]:
+        """Per-seed ``median`` and ``p90`` (m) and ``dpe_p99`` of one method, in seed order."""
+        out: dict[str, list[float | None]] = {"median": [], "p90": [], "dpe_p99": []}
+        for res in self.results:
+            m = res.methods[method].metrics
+            out["median"].append(json_number(m.error_stats.median))
+            out["p90"].append(json_number(m.error_stats.p90))
+            out["dpe_p99"].append(json_number(m.dpe_stats.p99))
+        return out
+
+    def to_json(self) -> dict[str, Any]:
+        """Pooled statistics per method (the stable keys of design.md 7, over every seed's samples), each
+        seed's median / p90 / DPE p99 and the mean and spread (max - min) of the medians."""
+        first = self.results[0].to_json()
+        methods: dict[str, Any] = {}
+        for name in self.results[0].methods:
+            seeds = self.per_seed(name)
+            medians = np.array([np.nan if v is None else v for v in seeds["median"]])
+            methods[name] = {
+                **pooled_json([r.methods[name].metrics for r in self.results]),
+                "per_seed": seeds,
+                "median_mean": json_number(float(np.nanmean(medians)) if np.isfinite(medians).any() else None),
+                "median_spread": json_number(float(np.nanmax(medians) - np.nanmin(medians)) if np.isfinite(medians).any() else None),
+            }
+        return {"source": first["source"], "duration_s": first["duration_s"], "nodes": first["nodes"],
+                "methods": methods, "simulation_seed": first["seed"], "filter_seeds": list(self.filter_seeds),
+                "skipped": first["skipped"]}
+
+
+def evaluate_seeds(
+    source: str | Path | Recording,
+    methods: str | list[str] | tuple[str, ...] | None,
+    filter_seeds: list[int] | tuple[int, ...],
+    seed: int | None = None,
+    duration_s: float | None = None,
+    *,
+    progress=None,
+    **kwargs: Any,
+) -> SeedsResult:
+    """Evaluate ``methods`` on one simulation (or recording) once per filter seed.
+
+    A single run's median moves by a few centimetres with the filters' seed, so comparing two settings on
+    one run can mislead; this runs every method with each of ``filter_seeds`` on the same data (``seed``
+    seeds the simulation only) and keeps every run. Other keyword arguments go to :func:`evaluate`."""
+    seeds = tuple(int(s) for s in filter_seeds)
+    if not seeds:
+        raise ConfigError("--filter-seeds", "give at least one seed")
+    if len(set(seeds)) != len(seeds):
+        raise ConfigError("--filter-seeds", f"seeds repeat: {','.join(map(str, seeds))}")
+    loaded = load_source(source, seed, duration_s, kwargs.pop("network", None))
+    results = []
+    for k, s in enumerate(seeds):
+        step = None
+        if progress is not None:
+            step = (lambda m, f, k=k: progress(m, (k + f) / len(seeds)))
+        res = evaluate(loaded.recording, methods, s, network=loaded.network, progress=step, **kwargs)
+        results.append(replace(res, source=loaded.name))
+    return SeedsResult(seeds, tuple(results))

@@ -137,8 +137,7 @@ def run_family(family: Family, scenarios_dir: Path, out_dir: Path, *, seed=None,
 def _collab_rows(family: Family, files: list[Path], *, seed, duration_s, filter_config, workers, progress) -> list[dict[str, Any]]:
     """The paper's protocol (module docstring): one run with every tag, each tag count on subsets of it.
     A row pools the scored samples of all its subsets (so each subset weighs by its samples)."""
-    from locar.eval.metrics import ErrorStats
-    from locar.eval.runner import evaluate, json_number, load_source, stats_json
+    from locar.eval.runner import evaluate, json_number, load_source, pooled_json
 
     counts = sorted({_static_tag_count(f) for f in files})
     base = max(files, key=_static_tag_count)
@@ -147,7 +146,7 @@ def _collab_rows(family: Family, files: list[Path], *, seed, duration_s, filter_
     subsets = tag_subsets(tags, counts, SUBSETS_PER_COUNT, np.random.default_rng(loaded.seed))
     rows = []
     for n in counts:
-        pooled: dict[str, dict[str, list]] = {}
+        pooled: dict[str, list] = {}
         skipped: dict[str, str] = {}
         for k, subset in enumerate(subsets[n]):
             log.info("sweep collab: %d tags, subset %s", n, ",".join(subset))
@@ -158,19 +157,9 @@ def _collab_rows(family: Family, files: list[Path], *, seed, duration_s, filter_
                               progress=(lambda m, f, p=label: progress(f"{p}:{m}", f)) if progress else None)
             skipped.update(result.skipped)
             for name, res in result.methods.items():
-                acc = pooled.setdefault(name, {"error": [], "dpe": [], "medians": [], "samples": 0, "expected": 0})
-                acc["error"].append(np.asarray(res.metrics.error_3d))
-                acc["dpe"].append(np.asarray(res.metrics.dpe))
-                acc["medians"].append(json_number(res.metrics.error_stats.median))
-                acc["samples"] += res.metrics.samples
-                acc["expected"] += res.metrics.expected
-        methods = {}
-        for name, acc in pooled.items():
-            methods[name] = {
-                **stats_json(ErrorStats.of(np.concatenate(acc["error"])), ErrorStats.of(np.concatenate(acc["dpe"]))),
-                "samples": acc["samples"], "expected_samples": acc["expected"],
-                "subset_medians": acc["medians"],
-            }
+                pooled.setdefault(name, []).append(res.metrics)
+        methods = {name: {**pooled_json(metrics), "subset_medians": [json_number(m.error_stats.median) for m in metrics]}
+                   for name, metrics in pooled.items()}
         rows.append({"scenario": f"{base.stem}, {n} of {len(tags)} tags", "source": str(base),
                      "duration_s": round(float(loaded.recording.duration_s), 3), "static_tags": n,
                      "subsets": [list(s) for s in subsets[n]], "methods": methods, "skipped": skipped})
