@@ -73,3 +73,29 @@ def test_method_registry_names_are_stable_and_unknown_refused():
         parse_methods("locar,bogus")
     with pytest.raises(ConfigError):
         parse_methods(" , ")
+
+
+def test_plan_select_keeps_the_chosen_rows_in_order():
+    plan = build_plan(make_recording(mobile=2, static=1, beacons=0, duration_s=30.0))
+    keep = plan.t_rel >= 12.0
+    late = plan.select(keep)
+    assert 0 < len(late) < len(plan) and late.t_rel.min() >= 12.0
+    np.testing.assert_array_equal(late.true_cam, plan.true_cam[keep])
+    assert late.target.tolist() == plan.target[keep].tolist()
+
+
+def test_warmup_scores_the_same_estimates_as_a_full_run():
+    """The methods still run from the session start: a warm-up only leaves the early instants unscored."""
+    from locar.eval.runner import evaluate
+
+    rec = make_recording(mobile=2, static=1, beacons=0, duration_s=30.0, range_sigma_m=0.1)
+    config = {"independent_particles": 128}
+    full = evaluate(rec, "independent", seed=3, filter_config=config)
+    late = evaluate(rec, "independent", seed=3, filter_config=config, warmup_s=15.0)
+    keep = full.plan.t_rel >= 15.0
+    np.testing.assert_array_equal(late.methods["independent"].metrics.error_3d,
+                                  full.methods["independent"].metrics.error_3d[keep])
+    assert late.to_json()["warmup_s"] == 15.0 and full.to_json()["warmup_s"] == 0.0
+    for bad in (-1.0, float("nan"), float("inf"), "10", True):
+        with pytest.raises(ConfigError, match="warmup_s"):
+            evaluate(rec, "vio-only", warmup_s=bad)

@@ -22,6 +22,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="run the filters once per seed on one simulation (seeded by --seed) and pool the "
                              "statistics; prints each seed's median (a single run moves by a few cm with the seed)")
     parser.add_argument("--duration", type=float, default=None, metavar="S", help="evaluate only the first S seconds")
+    parser.add_argument("--warmup", type=float, default=0.0, metavar="S",
+                        help="score only instants at least S seconds after the session start (the methods still "
+                             "run from the start; default: %(default)s, every instant)")
     parser.add_argument("--interval", type=float, default=5.0, metavar="S",
                         help="ground-truth sampling interval for dense ground truth (default: %(default)s s)")
     parser.add_argument("--workers", type=int, default=1, help="processes for per-display replays (default: 1)")
@@ -71,6 +74,8 @@ def command_line(args: argparse.Namespace) -> str:
         parts.append(f"--filter-seeds {args.filter_seeds}")
     if args.duration is not None:
         parts.append(f"--duration {args.duration:g}")
+    if args.warmup:
+        parts.append(f"--warmup {args.warmup:g}")
     if args.interval != 5.0:
         parts.append(f"--interval {args.interval:g}")
     if args.filter_config:
@@ -112,7 +117,7 @@ def run(args: argparse.Namespace) -> int:
     bar = ProgressBar()
     try:
         result = evaluate(args.source, args.methods, args.seed, args.duration, filter_config=config,
-                          interval_s=args.interval, workers=args.workers, progress=bar)
+                          interval_s=args.interval, warmup_s=args.warmup, workers=args.workers, progress=bar)
     finally:
         bar.close()
     if args.json == "-":
@@ -160,7 +165,7 @@ def _run_seeds(args: argparse.Namespace, config: dict | None) -> int:
     bar = ProgressBar()
     try:
         result = evaluate_seeds(args.source, args.methods, seeds, args.seed, args.duration, filter_config=config,
-                                interval_s=args.interval, workers=args.workers, progress=bar)
+                                interval_s=args.interval, warmup_s=args.warmup, workers=args.workers, progress=bar)
     finally:
         bar.close()
     if args.json == "-":

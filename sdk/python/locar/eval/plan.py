@@ -47,6 +47,12 @@ class EvalPlan:
     def t_rel(self) -> np.ndarray:
         return self.t - self.start_time
 
+    def select(self, mask: np.ndarray) -> "EvalPlan":
+        """The rows where ``mask`` (N,) bool is true, in the same order."""
+        mask = np.asarray(mask, dtype=bool)
+        return EvalPlan(self.start_time, self.t[mask], self.display[mask], self.target[mask], self.true_cam[mask],
+                        self.display_position[mask], self.display_orientation[mask], self.target_position[mask])
+
     @property
     def distance(self) -> np.ndarray:
         return np.linalg.norm(self.true_cam, axis=1)

@@ -247,8 +247,9 @@ def format_seeds_table(result: SeedsResult) -> str:
             f"{m['samples']}/{m['expected_samples']}", " ".join(_fmt(v) for v in m["per_seed"]["median"]),
             _fmt(m["median_mean"], 3), _fmt(m["median_spread"], 3),
         ])
+    scored = f", scored from {js['warmup_s']:g} s on" if js["warmup_s"] else ""
     lines = [f"{result.source}: filter seeds {','.join(map(str, result.filter_seeds))} on one simulation "
-             f"(seed {js['simulation_seed']}); statistics pool every seed's samples", ""]
+             f"(seed {js['simulation_seed']}){scored}; statistics pool every seed's samples", ""]
     lines += _aligned(rows)
     for name, reason in js["skipped"].items():
         lines.append(f"{name}: skipped ({reason})")
@@ -263,7 +264,8 @@ def summary_markdown(result: EvalResult, command: str | None = None) -> str:
         "",
         f"Source `{result.source}`, {js['duration_s']:.0f} s, {js['mobile']} mobile, {js['static']} static, "
         f"{js['beacons']} beacons, seed {result.seed}; {js['pairs']} scored (display, target) pairs, "
-        f"ground truth every 5 s (dense) or at check-ins (sparse).",
+        f"ground truth every 5 s (dense) or at check-ins (sparse)"
+        + (f", scored from {result.warmup_s:g} s after the start on (a warm-up)." if result.warmup_s else "."),
         "",
     ]
     if command:

@@ -41,6 +41,7 @@ class EvalResult:
     methods: dict[str, MethodResult]
     skipped: dict[str, str] = field(default_factory=dict)
     seed: int = 0
+    warmup_s: float = 0.0
 
     @property
     def duration_s(self) -> float:
@@ -74,6 +75,7 @@ class EvalResult:
             "methods": methods,
             # extras
             "seed": self.seed,
+            "warmup_s": self.warmup_s,
             "mobile": kinds.count("mobile"),
             "static": kinds.count("static"),
             "beacons": kinds.count("beacon"),
@@ -179,6 +181,7 @@ def evaluate(
     *,
     filter_config: Any = None,
     interval_s: float = DEFAULT_INTERVAL_S,
+    warmup_s: float = 0.0,
     camera: CameraModel = CameraModel(),
     workers: int = 1,
     oracle_particles: int = 2000,
@@ -187,7 +190,9 @@ def evaluate(
 ) -> EvalResult:
     """Evaluate ``methods`` (default: all four) on ``source``; see the module docstring.
 
-    ``seed`` seeds the simulation (scenario sources; default: the scenario's own seed) and every filter
+    ``warmup_s`` scores only the instants at least that long after the session start (the methods still
+    run from the start: what the error is once the team has converged). ``seed`` seeds the simulation
+    (scenario sources; default: the scenario's own seed) and every filter
     and network stream; ``duration_s`` shortens the run; ``filter_config`` a ``FilterConfig`` or a dict
     of overrides for the ``locar``/``independent`` filters (the oracle uses its range and motion
     settings too); ``workers`` processes for per-display replays; ``oracle_particles`` per oracle node;
@@ -198,7 +203,13 @@ def evaluate(
     names = parse_methods(methods)
     loaded = load_source(source, seed, duration_s, network)
     rec = loaded.recording
+    if isinstance(warmup_s, bool) or not isinstance(warmup_s, (int, float)) or not (np.isfinite(warmup_s) and warmup_s >= 0.0):
+        raise ConfigError("warmup_s", f"warm-up must be a finite number of seconds >= 0, got {warmup_s}")
+    # Every instant is replayed even with a warm-up: a replay queries (and so flushes) the localizer at
+    # each, and fewer queries would change the estimates, not only which of them are scored.
     plan = build_plan(rec, interval_s)
+    scored_rows = plan.t_rel >= warmup_s
+    scored_plan = plan.select(scored_rows)
     if filter_config is None or isinstance(filter_config, dict):
         from locar.core.config import FilterConfig
 
@@ -222,11 +233,13 @@ def evaluate(
             continue
         log.info("running %s on %s (%d samples)", name, loaded.name, len(plan))
         run = spec.run(rec, plan, context)
-        metrics = score(plan.t_rel, plan.display, plan.target, plan.true_cam, run.est_cam, camera)
+        run = replace(run, est_cam=run.est_cam[scored_rows])
+        metrics = score(scored_plan.t_rel, scored_plan.display, scored_plan.target, scored_plan.true_cam,
+                        run.est_cam, camera)
         results[name] = MethodResult(name, metrics, run)
         if progress is not None:
             progress(name, 1.0)
-    return EvalResult(loaded.name, rec, plan, results, skipped, loaded.seed)
+    return EvalResult(loaded.name, rec, scored_plan, results, skipped, loaded.seed, float(warmup_s))
 
 
 def pooled_json(metrics: list[MethodMetrics]) -> dict[str, Any]:
@@ -276,7 +289,7 @@ class SeedsResult:
             }
         return {"source": first["source"], "duration_s": first["duration_s"], "nodes": first["nodes"],
                 "methods": methods, "simulation_seed": first["seed"], "filter_seeds": list(self.filter_seeds),
-                "skipped": first["skipped"]}
+                "warmup_s": first["warmup_s"], "skipped": first["skipped"]}
 
 
 def evaluate_seeds(
