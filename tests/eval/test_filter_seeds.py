@@ -67,6 +67,8 @@ def test_cli_prints_each_seed_and_writes_json(tmp_path, capsys):
     (["--filter-seeds", ","], "at least one seed"),
     (["--filter-seeds", "1,2", "--report", "r"], "--report writes one run"),
     (["--filter-seeds", "1,2", "--sweep", "collab", "--report", "r"], "a sweep runs each scenario once"),
+    (["--warmup", "60", "--sweep", "collab", "--report", "r"], "sweeps score full runs"),
+    (["--warmup", "-5"], "warmup_s"),
 ])
 def test_cli_refuses_bad_filter_seed_arguments(args, message, capsys, tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)

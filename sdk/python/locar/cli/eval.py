@@ -91,6 +91,8 @@ def run(args: argparse.Namespace) -> int:
     config = filter_overrides(args.filter_config, args.overrides)
     if args.sweep and args.filter_seeds is not None:
         raise ConfigError("--filter-seeds", "a sweep runs each scenario once; drop --filter-seeds or --sweep")
+    if args.sweep and args.warmup:
+        raise ConfigError("--warmup", "sweeps score full runs; drop --warmup or --sweep")
     if args.sweep:
         from locar.eval.sweeps import run_sweeps
 
