@@ -71,3 +71,26 @@ def test_collab_sweep_evaluates_subsets_of_one_run(tmp_path):
     assert len(one["subset_medians"]) == 3 and len(three["subset_medians"]) == 1
     # the three one-tag subsets together score as many (display, tag) samples as the three-tag run
     assert one["expected_samples"] == three["expected_samples"] > 0
+
+
+def test_a_sweep_over_simulation_seeds_pools_each_scenario(tmp_path):
+    scen = tmp_path / "scen"
+    scen.mkdir()
+    shutil.copy(SCENARIOS / "nlos-mixed.toml", scen / "nlos-mixed.toml")
+    assert main(["eval", "--sweep", "nlos", "--scenarios", str(scen), "--report", str(tmp_path / "out"),
+                 "--duration", "15", "--methods", "independent,vio-only", "--set", "independent_particles=64",
+                 "--sim-seeds", "4,5"]) == 0
+    rows = json.loads((tmp_path / "out" / "nlos.json").read_text())["rows"]
+    assert len(rows) == 1 and rows[0]["simulation_seeds"] == [4, 5]
+    vio = rows[0]["methods"]["vio-only"]
+    assert len(vio["seed_medians"]) == 2 and vio["seed_medians"][0] != vio["seed_medians"][1]  # two walks
+    assert rows[0]["methods"]["independent"]["expected_samples"] > 0
+    assert "--sim-seeds 4,5" in (tmp_path / "out" / "nlos.md").read_text()
+
+
+def test_sim_seeds_need_a_sweep_and_distinct_values(tmp_path, capsys):
+    assert main(["eval", str(SCENARIOS / "nlos-mixed.toml"), "--sim-seeds", "1,2"]) == 1
+    assert "only with --sweep" in capsys.readouterr().err
+    assert main(["eval", "--sweep", "nlos", "--scenarios", str(tmp_path), "--report", str(tmp_path / "o"),
+                 "--sim-seeds", "3,3"]) == 1
+    assert "distinct" in capsys.readouterr().err

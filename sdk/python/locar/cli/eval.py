@@ -33,6 +33,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="one FilterConfig override, TOML value syntax (repeatable), e.g. --set target_particles=64")
     parser.add_argument("--sweep", choices=("collab", "mobility", "nlos", "all"),
                         help="run a scenario family instead of one source and plot it into --report DIR")
+    parser.add_argument("--sim-seeds", metavar="S1,S2,...", default=None,
+                        help="with --sweep: simulate every scenario once per seed and pool each row over them "
+                             "(default: once, with --seed or the scenario's own)")
     parser.add_argument("--scenarios", default="scenarios", metavar="DIR",
                         help="where the scenario files of --sweep live (default: %(default)s)")
 
@@ -93,6 +96,8 @@ def run(args: argparse.Namespace) -> int:
         raise ConfigError("--filter-seeds", "a sweep runs each scenario once; drop --filter-seeds or --sweep")
     if args.sweep and args.warmup:
         raise ConfigError("--warmup", "sweeps score full runs; drop --warmup or --sweep")
+    if args.sim_seeds is not None and not args.sweep:
+        raise ConfigError("--sim-seeds", "only with --sweep; for one scenario use --seed, or --filter-seeds")
     if args.sweep:
         from locar.eval.sweeps import run_sweeps
 
@@ -102,7 +107,8 @@ def run(args: argparse.Namespace) -> int:
         try:
             paths = run_sweeps(args.sweep, Path(args.scenarios), Path(args.report), seed=args.seed,
                                duration_s=args.duration, filter_config=config, workers=args.workers,
-                               progress=bar, methods=args.methods)
+                               progress=bar, methods=args.methods,
+                               sim_seeds=None if args.sim_seeds is None else parse_seeds(args.sim_seeds, "--sim-seeds"))
         finally:
             bar.close()
         print(f"sweep written to {args.report} ({len(paths)} files)")
@@ -141,16 +147,16 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
-def parse_seeds(text: str) -> list[int]:
-    """``"1,2,3"`` -> [1, 2, 3]; a clear ConfigError naming --filter-seeds otherwise."""
+def parse_seeds(text: str, flag: str = "--filter-seeds") -> list[int]:
+    """``"1,2,3"`` -> [1, 2, 3]; a clear ConfigError naming ``flag`` otherwise."""
     from locar.errors import ConfigError
 
     try:
         seeds = [int(part) for part in text.split(",") if part.strip()]
     except ValueError:
-        raise ConfigError("--filter-seeds", f"expected comma-separated integers, got {text!r}") from None
+        raise ConfigError(flag, f"expected comma-separated integers, got {text!r}") from None
     if not seeds:
-        raise ConfigError("--filter-seeds", "give at least one seed, e.g. --filter-seeds 1,2,3")
+        raise ConfigError(flag, f"give at least one seed, e.g. {flag} 1,2,3")
     return seeds
 
 

@@ -102,67 +102,102 @@ def _row(path: Path, result) -> dict[str, Any]:
 
 
 def run_family(family: Family, scenarios_dir: Path, out_dir: Path, *, seed=None, duration_s=None,
-               filter_config=None, workers: int = 1, progress=None, methods=None) -> list[Path]:
+               filter_config=None, workers: int = 1, progress=None, methods=None, sim_seeds=None) -> list[Path]:
     """Evaluate every scenario of ``family`` (``methods`` default: the family's); write ``<family>.json``,
-    ``<family>.md`` and ``<family>.png``."""
+    ``<family>.md`` and ``<family>.png``.
+
+    ``sim_seeds``: simulate every scenario once per seed (instead of once, with ``seed`` or its own) and
+    pool each row's samples over them, so a row is not one particular walk."""
     from dataclasses import replace as dc_replace
 
     from locar.eval.methods import parse_methods
-    from locar.eval.runner import evaluate
+    from locar.eval.runner import evaluate, json_number, pooled_json
 
+    seeds = None if sim_seeds is None else [int(x) for x in sim_seeds]
+    if seeds is not None and (not seeds or len(set(seeds)) != len(seeds)):
+        raise ConfigError("--sim-seeds", f"give distinct seeds, got {sim_seeds!r}")
     if methods is not None:
         chosen = parse_methods(methods)
         family = dc_replace(family, methods=chosen, plotted=tuple(m for m in family.plotted if m in chosen) or chosen)
     files = family_scenarios(family, scenarios_dir)
     if family.name == "collab":
-        rows = _collab_rows(family, files, seed=seed, duration_s=duration_s, filter_config=filter_config,
-                            workers=workers, progress=progress)
-    else:
+        rows = _collab_rows(family, files, seeds=seeds or [seed], duration_s=duration_s,
+                            filter_config=filter_config, workers=workers, progress=progress)
+    elif seeds is None:
         rows = []
         for path in files:
             log.info("sweep %s: %s", family.name, path)
             result = evaluate(path, family.methods, seed, duration_s, filter_config=filter_config, workers=workers,
                               progress=(lambda m, f, p=path.stem: progress(f"{p}:{m}", f)) if progress else None)
             rows.append(_row(path, result))
+    else:
+        rows = []
+        for path in files:
+            pooled: dict[str, list] = {}
+            skipped: dict[str, str] = {}
+            duration = 0.0
+            for s in seeds:
+                log.info("sweep %s: %s, simulation seed %d", family.name, path, s)
+                result = evaluate(path, family.methods, s, duration_s, filter_config=filter_config, workers=workers,
+                                  progress=(lambda m, f, p=f"{path.stem}@{s}": progress(f"{p}:{m}", f)) if progress else None)
+                skipped.update(result.skipped)
+                duration = result.duration_s
+                for name, res in result.methods.items():
+                    pooled.setdefault(name, []).append(res.metrics)
+            methods_js = {name: {**pooled_json(metrics), "seed_medians": [json_number(m.error_stats.median) for m in metrics]}
+                          for name, metrics in pooled.items()}
+            rows.append({"scenario": path.stem, "source": str(path), "duration_s": round(float(duration), 3),
+                         "static_tags": _static_tag_count(path), "simulation_seeds": seeds, "methods": methods_js,
+                         "skipped": skipped})
     out_dir.mkdir(parents=True, exist_ok=True)
     js = out_dir / f"{family.name}.json"
     js.write_text(json.dumps({"family": family.name, "rows": rows}, indent=2) + "\n")
     md = out_dir / f"{family.name}.md"
-    md.write_text(_markdown(family, rows, duration_s))
+    md.write_text(_markdown(family, rows, duration_s, seeds))
     png = out_dir / f"{family.name}.png"
     _plot(family, rows, png)
     return [js, md, png]
 
 
-def _collab_rows(family: Family, files: list[Path], *, seed, duration_s, filter_config, workers, progress) -> list[dict[str, Any]]:
-    """The paper's protocol (module docstring): one run with every tag, each tag count on subsets of it.
-    A row pools the scored samples of all its subsets (so each subset weighs by its samples)."""
+def _collab_rows(family: Family, files: list[Path], *, seeds, duration_s, filter_config, workers, progress) -> list[dict[str, Any]]:
+    """The paper's protocol (module docstring): one run with every tag, each tag count on subsets of it;
+    with several simulation ``seeds`` (None = the scenario's own), one such run per seed. A row pools the
+    scored samples of all its subsets (so each subset weighs by its samples)."""
     from locar.eval.runner import evaluate, json_number, load_source, pooled_json
 
     counts = sorted({_static_tag_count(f) for f in files})
     base = max(files, key=_static_tag_count)
-    loaded = load_source(base, seed, duration_s)
-    tags = loaded.recording.ids_of_kind("static")
-    subsets = tag_subsets(tags, counts, SUBSETS_PER_COUNT, np.random.default_rng(loaded.seed))
+    pooled: dict[int, dict[str, list]] = {n: {} for n in counts}
+    chosen: dict[int, list[list[str]]] = {n: [] for n in counts}
+    skipped: dict[str, str] = {}
+    tag_total = duration = 0
+    for seed in seeds:
+        loaded = load_source(base, seed, duration_s)
+        tags = loaded.recording.ids_of_kind("static")
+        tag_total, duration = len(tags), loaded.recording.duration_s
+        subsets = tag_subsets(tags, counts, SUBSETS_PER_COUNT, np.random.default_rng(loaded.seed))
+        for n in counts:
+            for k, subset in enumerate(subsets[n]):
+                log.info("sweep collab: seed %d, %d tags, subset %s", loaded.seed, n, ",".join(subset))
+                recording = loaded.recording.without_nodes([t for t in tags if t not in subset])
+                label = f"{n} tags ({k + 1}/{len(subsets[n])})"
+                result = evaluate(recording, family.methods, loaded.seed, filter_config=filter_config, workers=workers,
+                                  network=loaded.network,
+                                  progress=(lambda m, f, p=label: progress(f"{p}:{m}", f)) if progress else None)
+                skipped.update(result.skipped)
+                chosen[n].append(list(subset))
+                for name, res in result.methods.items():
+                    pooled[n].setdefault(name, []).append(res.metrics)
     rows = []
     for n in counts:
-        pooled: dict[str, list] = {}
-        skipped: dict[str, str] = {}
-        for k, subset in enumerate(subsets[n]):
-            log.info("sweep collab: %d tags, subset %s", n, ",".join(subset))
-            recording = loaded.recording.without_nodes([t for t in tags if t not in subset])
-            label = f"{n} tags ({k + 1}/{len(subsets[n])})"
-            result = evaluate(recording, family.methods, loaded.seed, filter_config=filter_config, workers=workers,
-                              network=loaded.network,
-                              progress=(lambda m, f, p=label: progress(f"{p}:{m}", f)) if progress else None)
-            skipped.update(result.skipped)
-            for name, res in result.methods.items():
-                pooled.setdefault(name, []).append(res.metrics)
         methods = {name: {**pooled_json(metrics), "subset_medians": [json_number(m.error_stats.median) for m in metrics]}
-                   for name, metrics in pooled.items()}
-        rows.append({"scenario": f"{base.stem}, {n} of {len(tags)} tags", "source": str(base),
-                     "duration_s": round(float(loaded.recording.duration_s), 3), "static_tags": n,
-                     "subsets": [list(s) for s in subsets[n]], "methods": methods, "skipped": skipped})
+                   for name, metrics in pooled[n].items()}
+        row = {"scenario": f"{base.stem}, {n} of {tag_total} tags", "source": str(base),
+               "duration_s": round(float(duration), 3), "static_tags": n, "subsets": chosen[n], "methods": methods,
+               "skipped": skipped}
+        if seeds != [None]:
+            row["simulation_seeds"] = list(seeds)
+        rows.append(row)
     return rows
 
 
@@ -182,7 +217,7 @@ def _f(x, digits: int = 2) -> str:
     return "-" if x is None else f"{float(x):.{digits}f}"
 
 
-def _markdown(family: Family, rows: list[dict], duration_s) -> str:
+def _markdown(family: Family, rows: list[dict], duration_s, sim_seeds=None) -> str:
     head = ["scenario", "duration s"] + [f"{m} median m (p90)" for m in family.methods]
     head.append("locar DPE median (p99)")
     lines = [f"# {family.title}", "", "| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
@@ -197,8 +232,12 @@ def _markdown(family: Family, rows: list[dict], duration_s) -> str:
         cells.append(f"{_f(dpe.get('median'), 3)} ({_f(dpe.get('p99'), 3)})")
         lines.append("| " + " | ".join(cells) + " |")
     cmd = (f"locar eval --sweep {family.name} --methods {','.join(family.methods)} --report DIR"
-           + (f" --duration {duration_s:g}" if duration_s else ""))
+           + (f" --duration {duration_s:g}" if duration_s else "")
+           + (f" --sim-seeds {','.join(map(str, sim_seeds))}" if sim_seeds else ""))
     lines += ["", f"Command: `{cmd}`", ""]
+    if sim_seeds:
+        lines += [f"Each row pools the samples of simulation seeds {', '.join(map(str, sim_seeds))} (`seed_medians` or "
+                  "`subset_medians` in the JSON).", ""]
     if family.name == "collab":
         lines.append("Each row pools random subsets of the tags of one run (`subsets` in the JSON), as the paper did.")
         lines.append("")
