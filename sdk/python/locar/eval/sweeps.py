@@ -111,7 +111,7 @@ def run_family(family: Family, scenarios_dir: Path, out_dir: Path, *, seed=None,
     from dataclasses import replace as dc_replace
 
     from locar.eval.methods import parse_methods
-    from locar.eval.runner import evaluate, json_number, pooled_json
+    from locar.eval.runner import evaluate
 
     seeds = None if sim_seeds is None else [int(x) for x in sim_seeds]
     if seeds is not None and (not seeds or len(set(seeds)) != len(seeds)):
@@ -131,24 +131,8 @@ def run_family(family: Family, scenarios_dir: Path, out_dir: Path, *, seed=None,
                               progress=(lambda m, f, p=path.stem: progress(f"{p}:{m}", f)) if progress else None)
             rows.append(_row(path, result))
     else:
-        rows = []
-        for path in files:
-            pooled: dict[str, list] = {}
-            skipped: dict[str, str] = {}
-            duration = 0.0
-            for s in seeds:
-                log.info("sweep %s: %s, simulation seed %d", family.name, path, s)
-                result = evaluate(path, family.methods, s, duration_s, filter_config=filter_config, workers=workers,
-                                  progress=(lambda m, f, p=f"{path.stem}@{s}": progress(f"{p}:{m}", f)) if progress else None)
-                skipped.update(result.skipped)
-                duration = result.duration_s
-                for name, res in result.methods.items():
-                    pooled.setdefault(name, []).append(res.metrics)
-            methods_js = {name: {**pooled_json(metrics), "seed_medians": [json_number(m.error_stats.median) for m in metrics]}
-                          for name, metrics in pooled.items()}
-            rows.append({"scenario": path.stem, "source": str(path), "duration_s": round(float(duration), 3),
-                         "static_tags": _static_tag_count(path), "simulation_seeds": seeds, "methods": methods_js,
-                         "skipped": skipped})
+        rows = [_pooled_scenario_row(family, path, seeds, duration_s=duration_s, filter_config=filter_config,
+                                     workers=workers, progress=progress) for path in files]
     out_dir.mkdir(parents=True, exist_ok=True)
     js = out_dir / f"{family.name}.json"
     js.write_text(json.dumps({"family": family.name, "rows": rows}, indent=2) + "\n")
@@ -157,6 +141,29 @@ def run_family(family: Family, scenarios_dir: Path, out_dir: Path, *, seed=None,
     png = out_dir / f"{family.name}.png"
     _plot(family, rows, png)
     return [js, md, png]
+
+
+def _pooled_scenario_row(family: Family, path: Path, seeds: list[int], *, duration_s, filter_config, workers,
+                         progress) -> dict[str, Any]:
+    """One scenario simulated once per seed, every method's samples pooled over the runs."""
+    from locar.eval.runner import evaluate, json_number, pooled_json
+
+    pooled: dict[str, list] = {}
+    skipped: dict[str, str] = {}
+    duration = 0.0
+    for s in seeds:
+        log.info("sweep %s: %s, simulation seed %d", family.name, path, s)
+        result = evaluate(path, family.methods, s, duration_s, filter_config=filter_config, workers=workers,
+                          progress=(lambda m, f, p=f"{path.stem}@{s}": progress(f"{p}:{m}", f)) if progress else None)
+        skipped.update(result.skipped)
+        duration = result.duration_s
+        for name, res in result.methods.items():
+            pooled.setdefault(name, []).append(res.metrics)
+    methods = {name: {**pooled_json(metrics), "seed_medians": [json_number(m.error_stats.median) for m in metrics]}
+               for name, metrics in pooled.items()}
+    return {"scenario": path.stem, "source": str(path), "duration_s": round(float(duration), 3),
+            "static_tags": _static_tag_count(path), "simulation_seeds": list(seeds), "methods": methods,
+            "skipped": skipped}
 
 
 def _collab_rows(family: Family, files: list[Path], *, seeds, duration_s, filter_config, workers, progress) -> list[dict[str, Any]]:
