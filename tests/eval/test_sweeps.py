@@ -94,3 +94,19 @@ def test_sim_seeds_need_a_sweep_and_distinct_values(tmp_path, capsys):
     assert main(["eval", "--sweep", "nlos", "--scenarios", str(tmp_path), "--report", str(tmp_path / "o"),
                  "--sim-seeds", "3,3"]) == 1
     assert "distinct" in capsys.readouterr().err
+
+
+def test_a_sweep_scores_at_the_given_interval(tmp_path):
+    scen = tmp_path / "scen"
+    scen.mkdir()
+    shutil.copy(SCENARIOS / "nlos-mixed.toml", scen / "nlos-mixed.toml")
+    expected = {}
+    for interval in ("5", "10"):
+        out = tmp_path / f"out{interval}"
+        assert main(["eval", "--sweep", "nlos", "--scenarios", str(scen), "--report", str(out), "--duration", "20",
+                     "--methods", "vio-only", "--interval", interval]) == 0
+        rows = json.loads((out / "nlos.json").read_text())["rows"]
+        expected[interval] = rows[0]["methods"]["vio-only"]["expected_samples"]
+    # instants at 5, 10, 15, 20 s against 10, 20 s: half as many (display, target) samples
+    assert expected["5"] == 2 * expected["10"] > 0
+    assert "--interval 10" in (tmp_path / "out10" / "nlos.md").read_text()

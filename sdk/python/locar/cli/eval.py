@@ -107,7 +107,7 @@ def run(args: argparse.Namespace) -> int:
         try:
             paths = run_sweeps(args.sweep, Path(args.scenarios), Path(args.report), seed=args.seed,
                                duration_s=args.duration, filter_config=config, workers=args.workers,
-                               progress=bar, methods=args.methods,
+                               progress=bar, methods=args.methods, interval_s=args.interval,
                                sim_seeds=None if args.sim_seeds is None else parse_seeds(args.sim_seeds, "--sim-seeds"))
         finally:
             bar.close()

@@ -26,6 +26,7 @@ from typing import Any
 import numpy as np
 
 from locar.errors import ConfigError
+from locar.eval.plan import DEFAULT_INTERVAL_S
 
 log = logging.getLogger(__name__)
 
@@ -102,7 +103,8 @@ def _row(path: Path, result) -> dict[str, Any]:
 
 
 def run_family(family: Family, scenarios_dir: Path, out_dir: Path, *, seed=None, duration_s=None,
-               filter_config=None, workers: int = 1, progress=None, methods=None, sim_seeds=None) -> list[Path]:
+               filter_config=None, workers: int = 1, progress=None, methods=None, sim_seeds=None,
+               interval_s: float = DEFAULT_INTERVAL_S) -> list[Path]:
     """Evaluate every scenario of ``family`` (``methods`` default: the family's); write ``<family>.json``,
     ``<family>.md`` and ``<family>.png``.
 
@@ -121,30 +123,31 @@ def run_family(family: Family, scenarios_dir: Path, out_dir: Path, *, seed=None,
         family = dc_replace(family, methods=chosen, plotted=tuple(m for m in family.plotted if m in chosen) or chosen)
     files = family_scenarios(family, scenarios_dir)
     if family.name == "collab":
-        rows = _collab_rows(family, files, seeds=seeds or [seed], duration_s=duration_s,
+        rows = _collab_rows(family, files, seeds=seeds or [seed], duration_s=duration_s, interval_s=interval_s,
                             filter_config=filter_config, workers=workers, progress=progress)
     elif seeds is None:
         rows = []
         for path in files:
             log.info("sweep %s: %s", family.name, path)
             result = evaluate(path, family.methods, seed, duration_s, filter_config=filter_config, workers=workers,
+                              interval_s=interval_s,
                               progress=(lambda m, f, p=path.stem: progress(f"{p}:{m}", f)) if progress else None)
             rows.append(_row(path, result))
     else:
-        rows = [_pooled_scenario_row(family, path, seeds, duration_s=duration_s, filter_config=filter_config,
-                                     workers=workers, progress=progress) for path in files]
+        rows = [_pooled_scenario_row(family, path, seeds, duration_s=duration_s, interval_s=interval_s,
+                                     filter_config=filter_config, workers=workers, progress=progress) for path in files]
     out_dir.mkdir(parents=True, exist_ok=True)
     js = out_dir / f"{family.name}.json"
     js.write_text(json.dumps({"family": family.name, "rows": rows}, indent=2) + "\n")
     md = out_dir / f"{family.name}.md"
-    md.write_text(_markdown(family, rows, duration_s, seeds))
+    md.write_text(_markdown(family, rows, duration_s, seeds, interval_s))
     png = out_dir / f"{family.name}.png"
     _plot(family, rows, png)
     return [js, md, png]
 
 
-def _pooled_scenario_row(family: Family, path: Path, seeds: list[int], *, duration_s, filter_config, workers,
-                         progress) -> dict[str, Any]:
+def _pooled_scenario_row(family: Family, path: Path, seeds: list[int], *, duration_s, interval_s, filter_config,
+                         workers, progress) -> dict[str, Any]:
     """One scenario simulated once per seed, every method's samples pooled over the runs."""
     from locar.eval.runner import evaluate, json_number, pooled_json
 
@@ -154,6 +157,7 @@ def _pooled_scenario_row(family: Family, path: Path, seeds: list[int], *, durati
     for s in seeds:
         log.info("sweep %s: %s, simulation seed %d", family.name, path, s)
         result = evaluate(path, family.methods, s, duration_s, filter_config=filter_config, workers=workers,
+                          interval_s=interval_s,
                           progress=(lambda m, f, p=f"{path.stem}@{s}": progress(f"{p}:{m}", f)) if progress else None)
         skipped.update(result.skipped)
         duration = result.duration_s
@@ -166,7 +170,8 @@ def _pooled_scenario_row(family: Family, path: Path, seeds: list[int], *, durati
             "skipped": skipped}
 
 
-def _collab_rows(family: Family, files: list[Path], *, seeds, duration_s, filter_config, workers, progress) -> list[dict[str, Any]]:
+def _collab_rows(family: Family, files: list[Path], *, seeds, duration_s, interval_s, filter_config, workers,
+                 progress) -> list[dict[str, Any]]:
     """The paper's protocol (module docstring): one run with every tag, each tag count on subsets of it;
     with several simulation ``seeds`` (None = the scenario's own), one such run per seed. A row pools the
     scored samples of all its subsets (so each subset weighs by its samples)."""
@@ -189,7 +194,7 @@ def _collab_rows(family: Family, files: list[Path], *, seeds, duration_s, filter
                 recording = loaded.recording.without_nodes([t for t in tags if t not in subset])
                 label = f"{n} tags ({k + 1}/{len(subsets[n])})"
                 result = evaluate(recording, family.methods, loaded.seed, filter_config=filter_config, workers=workers,
-                                  network=loaded.network,
+                                  network=loaded.network, interval_s=interval_s,
                                   progress=(lambda m, f, p=label: progress(f"{p}:{m}", f)) if progress else None)
                 skipped.update(result.skipped)
                 chosen[n].append(list(subset))
@@ -224,7 +229,7 @@ def _f(x, digits: int = 2) -> str:
     return "-" if x is None else f"{float(x):.{digits}f}"
 
 
-def _markdown(family: Family, rows: list[dict], duration_s, sim_seeds=None) -> str:
+def _markdown(family: Family, rows: list[dict], duration_s, sim_seeds=None, interval_s: float = DEFAULT_INTERVAL_S) -> str:
     head = ["scenario", "duration s"] + [f"{m} median m (p90)" for m in family.methods]
     head.append("locar DPE median (p99)")
     lines = [f"# {family.title}", "", "| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
@@ -240,7 +245,8 @@ def _markdown(family: Family, rows: list[dict], duration_s, sim_seeds=None) -> s
         lines.append("| " + " | ".join(cells) + " |")
     cmd = (f"locar eval --sweep {family.name} --methods {','.join(family.methods)} --report DIR"
            + (f" --duration {duration_s:g}" if duration_s else "")
-           + (f" --sim-seeds {','.join(map(str, sim_seeds))}" if sim_seeds else ""))
+           + (f" --sim-seeds {','.join(map(str, sim_seeds))}" if sim_seeds else "")
+           + (f" --interval {interval_s:g}" if interval_s != DEFAULT_INTERVAL_S else ""))
     lines += ["", f"Command: `{cmd}`", ""]
     if sim_seeds:
         lines += [f"Each row pools the samples of simulation seeds {', '.join(map(str, sim_seeds))} (`seed_medians` or "
