@@ -128,14 +128,7 @@ def run(args: argparse.Namespace) -> int:
                           interval_s=args.interval, warmup_s=args.warmup, workers=args.workers, progress=bar)
     finally:
         bar.close()
-    if args.json == "-":
-        json.dump(result.to_json(), sys.stdout, indent=2)
-        sys.stdout.write("\n")
-    else:
-        print(format_table(result))
-        if args.json:
-            Path(args.json).write_text(json.dumps(result.to_json(), indent=2) + "\n")
-            print(f"results written to {args.json}")
+    _print_results(result.to_json(), format_table(result), args.json)
     if args.report:
         write_report(result, args.report, command=command_line(args))
         print(f"report written to {args.report}", file=sys.stderr if args.json == "-" else sys.stdout)
@@ -176,12 +169,18 @@ def _run_seeds(args: argparse.Namespace, config: dict | None) -> int:
                                 interval_s=args.interval, warmup_s=args.warmup, workers=args.workers, progress=bar)
     finally:
         bar.close()
-    if args.json == "-":
-        json.dump(result.to_json(), sys.stdout, indent=2)
-        sys.stdout.write("\n")
-        return 0
-    print(format_seeds_table(result))
-    if args.json:
-        Path(args.json).write_text(json.dumps(result.to_json(), indent=2) + "\n")
-        print(f"results written to {args.json}")
+    _print_results(result.to_json(), format_seeds_table(result), args.json)
     return 0
+
+
+def _print_results(js: dict, table: str, json_arg: str | None) -> None:
+    """``--json -``: the JSON alone on stdout (so it can be piped); otherwise the table, and the JSON
+    written to the ``--json`` file when one is given."""
+    if json_arg == "-":
+        json.dump(js, sys.stdout, indent=2)
+        sys.stdout.write("\n")
+        return
+    print(table)
+    if json_arg:
+        Path(json_arg).write_text(json.dumps(js, indent=2) + "\n")
+        print(f"results written to {json_arg}")

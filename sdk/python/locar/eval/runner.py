@@ -280,12 +280,12 @@ class SeedsResult:
         methods: dict[str, Any] = {}
         for name in self.results[0].methods:
             seeds = self.per_seed(name)
-            medians = np.array([np.nan if v is None else v for v in seeds["median"]])
+            medians = np.array([v for v in seeds["median"] if v is not None])
             methods[name] = {
                 **pooled_json([r.methods[name].metrics for r in self.results]),
                 "per_seed": seeds,
-                "median_mean": json_number(float(np.nanmean(medians)) if np.isfinite(medians).any() else None),
-                "median_spread": json_number(float(np.nanmax(medians) - np.nanmin(medians)) if np.isfinite(medians).any() else None),
+                "median_mean": json_number(float(medians.mean())) if medians.size else None,
+                "median_spread": json_number(float(medians.max() - medians.min())) if medians.size else None,
             }
         return {"source": first["source"], "duration_s": first["duration_s"], "nodes": first["nodes"],
                 "methods": methods, "simulation_seed": first["seed"], "filter_seeds": list(self.filter_seeds),

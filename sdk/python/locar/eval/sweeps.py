@@ -146,10 +146,17 @@ def run_family(family: Family, scenarios_dir: Path, out_dir: Path, *, seed=None,
     return [js, md, png]
 
 
+def _pooled_with_medians(metrics: list, key: str) -> dict[str, Any]:
+    """A row's entry for one method: the statistics pooled over its runs, and each run's median as ``key``."""
+    from locar.eval.runner import json_number, pooled_json
+
+    return {**pooled_json(metrics), key: [json_number(m.error_stats.median) for m in metrics]}
+
+
 def _pooled_scenario_row(family: Family, path: Path, seeds: list[int], *, duration_s, interval_s, filter_config,
                          workers, progress) -> dict[str, Any]:
     """One scenario simulated once per seed, every method's samples pooled over the runs."""
-    from locar.eval.runner import evaluate, json_number, pooled_json
+    from locar.eval.runner import evaluate
 
     pooled: dict[str, list] = {}
     skipped: dict[str, str] = {}
@@ -163,8 +170,7 @@ def _pooled_scenario_row(family: Family, path: Path, seeds: list[int], *, durati
         duration = result.duration_s
         for name, res in result.methods.items():
             pooled.setdefault(name, []).append(res.metrics)
-    methods = {name: {**pooled_json(metrics), "seed_medians": [json_number(m.error_stats.median) for m in metrics]}
-               for name, metrics in pooled.items()}
+    methods = {name: _pooled_with_medians(metrics, "seed_medians") for name, metrics in pooled.items()}
     return {"scenario": path.stem, "source": str(path), "duration_s": round(float(duration), 3),
             "static_tags": _static_tag_count(path), "simulation_seeds": list(seeds), "methods": methods,
             "skipped": skipped}
@@ -175,7 +181,7 @@ def _collab_rows(family: Family, files: list[Path], *, seeds, duration_s, interv
     """The paper's protocol (module docstring): one run with every tag, each tag count on subsets of it;
     with several simulation ``seeds`` (None = the scenario's own), one such run per seed. A row pools the
     scored samples of all its subsets (so each subset weighs by its samples)."""
-    from locar.eval.runner import evaluate, json_number, load_source, pooled_json
+    from locar.eval.runner import evaluate, load_source
 
     counts = sorted({_static_tag_count(f) for f in files})
     base = max(files, key=_static_tag_count)
@@ -202,8 +208,7 @@ def _collab_rows(family: Family, files: list[Path], *, seeds, duration_s, interv
                     pooled[n].setdefault(name, []).append(res.metrics)
     rows = []
     for n in counts:
-        methods = {name: {**pooled_json(metrics), "subset_medians": [json_number(m.error_stats.median) for m in metrics]}
-                   for name, metrics in pooled[n].items()}
+        methods = {name: _pooled_with_medians(metrics, "subset_medians") for name, metrics in pooled[n].items()}
         row = {"scenario": f"{base.stem}, {n} of {tag_total} tags", "source": str(base),
                "duration_s": round(float(duration), 3), "static_tags": n, "subsets": chosen[n], "methods": methods,
                "skipped": skipped}
