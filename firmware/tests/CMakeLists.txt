@@ -59,5 +59,6 @@ add_test(NAME tuwb_table_reproducible COMMAND locar_sim table --seconds 20 --see
 set_tests_properties(tuwb_table_reproducible PROPERTIES TIMEOUT 120)
 
 # The stdio UART mode: commands on stdin, replies on stdout, exit at end of input.
-add_test(NAME stdio_node COMMAND sh -c "printf 'AT+ID\\r\\nAT+RATE 7\\r\\n' | $<TARGET_FILE:locar_node> --stdio --id 3 | tr -d '\\r' | tr '\\n' '|' | grep -q '^+BOOT:1,0,3,0.1.0,power-on,defaults-empty|+ID:3|OK|ERROR RATE: expected'")
+# The boot line's t_ms is wall time since start: on a loaded machine it is not 0.
+add_test(NAME stdio_node COMMAND sh -c "printf 'AT+ID\\r\\nAT+RATE 7\\r\\n' | $<TARGET_FILE:locar_node> --stdio --id 3 | tr -d '\\r' | tr '\\n' '|' | grep -q '^+BOOT:1,[0-9]*,3,0.1.0,power-on,defaults-empty|+ID:3|OK|ERROR RATE: expected'")
 set_tests_properties(stdio_node PROPERTIES TIMEOUT 10)
