@@ -4,6 +4,7 @@ tools/run_nodes.py; checks AT replies over the pty, ranges within 0.1 m of the t
 reboot is announced with a reset reason. Exits non-zero on the first failed check."""
 import math
 import os
+import re
 import sys
 import time
 from pathlib import Path
@@ -156,7 +157,8 @@ def main() -> int:
                   f"FORMAT 3: {len(samples)} locar.v1.Envelope range records decode with the contract's code")
         os.write(fds[1], b"AT+FORMAT 0\r\n")
         reply = command(fds[3], "AT+REBOOT")
-        check("+BOOT:1,0,3,0.1.0,software," in reply, f"reboot announced with its reset reason ({reply!r})")
+        # t_ms is wall time since the reboot: under load it is not always 0
+        check(re.search(r"\+BOOT:1,\d+,3,0\.1\.0,software,", reply) is not None, f"reboot announced with its reset reason ({reply!r})")
         for fd in fds.values():
             os.close(fd)
     # settings survive a power cycle of the process (--flash files)
