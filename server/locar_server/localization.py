@@ -57,6 +57,7 @@ log = logging.getLogger(__name__)
 
 SERVICE_NAME = svc_pb2.DESCRIPTOR.services_by_name["LocalizationService"].full_name
 JOIN_TIMEOUT_S = 10.0
+REMOTE_OVERFLOW_FACTOR = 8  # remote (MQTT) events held beyond a full team queue, in team queues' worth
 #: At most one DROPPED notice per session per this many seconds (the count is cumulative).
 NOTICE_INTERVAL_S = 1.0
 
@@ -156,6 +157,10 @@ class TeamRuntime:
         self.counters: dict[str, NodeCounters] = {}
         self.latest_batch: dict[str, types_pb2.EstimateBatch] = {}
         self.queue: asyncio.Queue[tuple] = asyncio.Queue(maxsize=config.team_queue_items)
+        # MQTT cannot be back-pressured like a phone's stream: what finds the queue full waits here (in
+        # arrival order) for the loop's next pass, and only beyond this bound is it dropped and counted.
+        self.remote_overflow: collections.deque[tuple] = collections.deque()
+        self.remote_overflow_max = REMOTE_OVERFLOW_FACTOR * config.team_queue_items
         self.remote_dropped = 0
         self.remote_events = 0
         self._mqtt_last_vio: dict[str, float] = {}
@@ -193,7 +198,7 @@ class TeamRuntime:
                 item = await asyncio.wait_for(self.queue.get(), timeout=0.1)
             except TimeoutError:
                 item = None
-                if not self.sessions and self.queue.empty() and time.monotonic() - self.last_activity > self.server.config.team_idle_s:
+                if not self.sessions and self.queue.empty() and not self.remote_overflow and time.monotonic() - self.last_activity > self.server.config.team_idle_s:
                     # Nobody left for a while: forget the team (no await between check and removal).
                     if self.server.teams.get(self.team) is self:
                         del self.server.teams[self.team]
@@ -209,6 +214,8 @@ class TeamRuntime:
                     items.append(self.queue.get_nowait())
                 except asyncio.QueueEmpty:
                     break
+            while self.remote_overflow:
+                items.append(self.remote_overflow.popleft())
             for kind, *args in items:
                 if kind == "event":
                     source, event, local, arrival = args
@@ -315,13 +322,23 @@ class TeamRuntime:
                 other.offer_notice(notice)
 
     def remote_event(self, source: str, event: VioEvent | RangeEvent) -> None:
-        """An event from MQTT (loop thread). Dropped, counted, when the queue is full."""
+        """An event from MQTT (loop thread). Into the team queue, or behind it when it is full; dropped and
+        counted only beyond ``REMOTE_OVERFLOW_FACTOR`` queues' worth of backlog."""
         if source in self.sessions:
             return  # our own phone, echoed by the broker or another instance's stale copy
-        try:
-            self.queue.put_nowait(("event", source, event, False, time.monotonic()))
+        item = ("event", source, event, False, time.monotonic())
+        if not self.remote_overflow:
+            try:
+                self.queue.put_nowait(item)
+                self.remote_events += 1
+                return
+            except asyncio.QueueFull:
+                pass
+        # Behind earlier overflow (or a full queue): wait in order for the loop's next pass.
+        if len(self.remote_overflow) < self.remote_overflow_max:
+            self.remote_overflow.append(item)
             self.remote_events += 1
-        except asyncio.QueueFull:
+        else:
             self.remote_dropped += 1
 
     def stats(self) -> svc_pb2.GetSessionStatsResponse:

@@ -32,7 +32,11 @@ def test_second_instance_on_the_same_broker_serves_the_same_team(make_mosquitto_
         # The synthetic team ranges in clean line of sight (0.1 m noise): configure the filters for it, as a
         # deployment would with a fitted range model (the defaults are tuned for NLOS-heavy buildings).
         los = {"range_sigma_m": 0.1, "nlos_prob": 0.1, "nlos_bias_mean_m": 0.8}
-        common = dict(tokens=TOKENS, broker_url=broker.url, broker_username="locar-server", broker_password="server-pw", filter=los)
+        # The stream plays 4x faster than real time, so the remote hold (in data seconds) is scaled by 4 to
+        # give the broker hop the wall-clock margin a real-time deployment has (0.15 s); unscaled, a slow
+        # machine's remote samples arrived after their time had been released and were dropped as late.
+        common = dict(tokens=TOKENS, broker_url=broker.url, broker_username="locar-server", broker_password="server-pw", filter=los,
+                      remote_hold_s=4 * 0.15)
         server_a, port_a = create_server("127.0.0.1:0", instance_id="serve-a", **common)
         server_b, port_b = create_server("127.0.0.1:0", instance_id="serve-b", **common)
         await server_a.start()
@@ -57,20 +61,30 @@ def test_second_instance_on_the_same_broker_serves_the_same_team(make_mosquitto_
                 if request.HasField("range"):
                     pair = tuple(sorted((request.range.initiator_id, request.range.responder_id)))
                     last_range[pair] = request.range.distance_m
+            # The checks below are about the data, not the machine's speed: on a slow machine the filters
+            # trail the 4x stream, so wait (bounded) until every phone's batches reach the stream's end.
+            last = stream[-1][1]
+            t_end = last.vio.time_s if last.HasField("vio") else last.range.time_s
+            deadline = loop.time() + 30.0
+            while loop.time() < deadline and not all(c.batches and c.batches[-1].time_s >= t_end - 0.5
+                                                     for c in clients.values()):
+                await asyncio.sleep(0.1)
             await asyncio.sleep(0.5)
             batches = {n: list(c.batches) for n, c in clients.items()}
             remote_b = server_b.teams["team-a"].remote_events
             remote_a = server_a.teams["team-a"].remote_events
+            remote_dropped = server_a.teams["team-a"].remote_dropped + server_b.teams["team-a"].remote_dropped
         finally:
             for c in clients.values():
                 await c.close()
             watcher.close()
             await server_a.stop(0.2)
             await server_b.stop(0.2)
-        return batches, last_range, remote_a, remote_b
+        return batches, last_range, remote_a, remote_b, remote_dropped
 
-    batches, last_range, remote_a, remote_b = asyncio.run(asyncio.wait_for(main(), 90))
+    batches, last_range, remote_a, remote_b, remote_dropped = asyncio.run(asyncio.wait_for(main(), 90))
     assert remote_a > 0 and remote_b > 0
+    assert remote_dropped == 0  # a busy team loop holds MQTT samples back instead of dropping them
     # carol (instance B) estimates alice and bob (instance A), and they estimate her.
     final = {n: {e.target_id: e for e in batches[n][-1].estimates} for n in nodes}
     assert set(final["carol"]) == {"alice", "bob"}
