@@ -15,9 +15,11 @@ from phones import PhoneClient, team_streams  # noqa: E402
 
 from locar.transport.mqtt import MqttTransport  # noqa: E402
 from locar.transport.topics import subscription  # noqa: E402
+from locar_server.config import ServerConfig  # noqa: E402
 from locar_server.localization import create_server  # noqa: E402
 
 TOKENS = {"team-a": ("token-a",)}
+SPEEDUP = 4.0  # the stream plays this much faster than real time
 
 
 @pytest.mark.slow
@@ -32,11 +34,11 @@ def test_second_instance_on_the_same_broker_serves_the_same_team(make_mosquitto_
         # The synthetic team ranges in clean line of sight (0.1 m noise): configure the filters for it, as a
         # deployment would with a fitted range model (the defaults are tuned for NLOS-heavy buildings).
         los = {"range_sigma_m": 0.1, "nlos_prob": 0.1, "nlos_bias_mean_m": 0.8}
-        # The stream plays 4x faster than real time, so the remote hold (in data seconds) is scaled by 4 to
-        # give the broker hop the wall-clock margin a real-time deployment has (0.15 s); unscaled, a slow
-        # machine's remote samples arrived after their time had been released and were dropped as late.
+        # The remote hold (in data seconds) is scaled by the playback speed to give the broker hop the
+        # wall-clock margin a real-time deployment has; unscaled, a slow machine's remote samples arrived
+        # after their time had been released and were dropped as late.
         common = dict(tokens=TOKENS, broker_url=broker.url, broker_username="locar-server", broker_password="server-pw", filter=los,
-                      remote_hold_s=4 * 0.15)
+                      remote_hold_s=SPEEDUP * ServerConfig().remote_hold_s)
         server_a, port_a = create_server("127.0.0.1:0", instance_id="serve-a", **common)
         server_b, port_b = create_server("127.0.0.1:0", instance_id="serve-b", **common)
         await server_a.start()
@@ -50,11 +52,11 @@ def test_second_instance_on_the_same_broker_serves_the_same_team(make_mosquitto_
             for c in clients.values():
                 await c.join()
             loop = asyncio.get_running_loop()
-            start, t0, speedup = loop.time(), stream[0][1].vio.time_s, 4.0
+            start, t0 = loop.time(), stream[0][1].vio.time_s
             last_range: dict[tuple[str, str], float] = {}
             for node, request in stream:
                 sample = request.vio if request.HasField("vio") else request.range
-                wait = start + (sample.time_s - t0) / speedup - loop.time()
+                wait = start + (sample.time_s - t0) / SPEEDUP - loop.time()
                 if wait > 0:
                     await asyncio.sleep(wait)
                 await clients[node].send(request)
@@ -62,12 +64,11 @@ def test_second_instance_on_the_same_broker_serves_the_same_team(make_mosquitto_
                     pair = tuple(sorted((request.range.initiator_id, request.range.responder_id)))
                     last_range[pair] = request.range.distance_m
             # The checks below are about the data, not the machine's speed: on a slow machine the filters
-            # trail the 4x stream, so wait (bounded) until every phone's batches reach the stream's end.
+            # trail the sped-up stream, so wait (bounded) until every phone's batches reach its end.
             last = stream[-1][1]
             t_end = last.vio.time_s if last.HasField("vio") else last.range.time_s
             deadline = loop.time() + 30.0
-            while loop.time() < deadline and not all(c.batches and c.batches[-1].time_s >= t_end - 0.5
-                                                     for c in clients.values()):
+            while loop.time() < deadline and min(c.latest_time() for c in clients.values()) < t_end - 0.5:
                 await asyncio.sleep(0.1)
             await asyncio.sleep(0.5)
             batches = {n: list(c.batches) for n, c in clients.items()}
