@@ -2,6 +2,7 @@ import json
 import tomllib
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from locar.cli.main import main
@@ -53,6 +54,29 @@ def test_eval_on_a_recording_directory_with_tum_export(tmp_path, capsys):
     first = true_files[0].read_text().splitlines()
     assert first[0].startswith("#") and len(first[1].split()) == 8
     assert "vio-only" in capsys.readouterr().out
+    # evo reads the export as written, and its APE (translation, no alignment: the documented
+    # `evo_ape tum true_A_B.tum est_A_B.tum`) pooled over the pairs is locar's own 3D error.
+    for method in ("vio-only", "oracle"):
+        ape = np.concatenate([_evo_ape(f, tmp_path / "tum" / method / f.name.replace("true_", "est_"))
+                              for f in true_files])
+        assert ape.size == js["methods"][method]["samples"]
+        assert np.median(ape) == pytest.approx(js["methods"][method]["error_3d_m"]["median"], abs=1e-6)
+        assert np.mean(ape) == pytest.approx(js["methods"][method]["error_3d_m"]["mean"], abs=1e-6)
+
+
+def _evo_ape(true_file: Path, est_file: Path) -> np.ndarray:
+    """Per-instant APE of one pair's estimate, computed by evo itself."""
+    from evo.core import metrics, sync
+    from evo.tools import file_interface
+
+    if not est_file.exists():
+        return np.zeros(0)
+    ref = file_interface.read_tum_trajectory_file(str(true_file))
+    est = file_interface.read_tum_trajectory_file(str(est_file))
+    ref, est = sync.associate_trajectories(ref, est, max_diff=1e-3)
+    ape = metrics.APE(metrics.PoseRelation.translation_part)
+    ape.process_data((ref, est))
+    return np.asarray(ape.error)
 
 
 def test_unknown_method_is_refused_by_the_cli(capsys):
