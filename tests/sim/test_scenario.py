@@ -2,6 +2,7 @@ import dataclasses
 import tomllib
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from locar.errors import ScenarioError
@@ -170,3 +171,29 @@ def test_every_key_rejects_wrong_types_and_out_of_range_values(section, f):
         assert "out of range" in str(refused(meta["hi"] + 1 if f.type == "int" else meta["hi"] * 1.5 + 1))
     if meta.get("choices"):
         refused("no-such-choice")
+
+
+ABLATIONS = SCENARIOS / "ablations"
+
+
+def test_ablation_scenarios_replay_the_reference_without_the_named_errors():
+    """The error-budget copies (docs/evaluation.md) are paired with the reference: every random stream is
+    drawn the same, so the walks, the ranging schedule and the range noise are identical and only the
+    zeroed error sources differ. Removing the NLOS bias can only shorten a range."""
+    from locar.sim import simulate
+
+    files = sorted(ABLATIONS.glob("*.toml"))
+    assert {f.stem for f in files} == {"paper-3floor-5users-no-drift-no-nlos", "paper-3floor-5users-ideal-sensors"}
+    reference = simulate(load_scenario(REFERENCE), duration_s=30.0)
+    for f in files:
+        ablation = load_scenario(f)
+        assert ablation.name == f.stem
+        assert ablation.uwb.nlos_bias_scale == 0.0 and ablation.vio.velocity_bias_walk_m_per_s_per_sqrt_s == 0.0
+        rec = simulate(ablation, duration_s=30.0)
+        np.testing.assert_array_equal(rec.groundtruth.position, reference.groundtruth.position)
+        np.testing.assert_array_equal(rec.ranges.t, reference.ranges.t)
+        np.testing.assert_array_equal(rec.ranges.initiator, reference.ranges.initiator)
+        np.testing.assert_array_equal(rec.ranges.responder, reference.ranges.responder)
+        shorter = reference.ranges.range_m - rec.ranges.range_m
+        assert shorter.min() >= -1e-9
+        assert (shorter > 0.05).mean() > 0.3  # most ranges of this building cross walls or slabs
