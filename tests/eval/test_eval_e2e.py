@@ -31,6 +31,9 @@ def test_locar_eval_short_reference_run_all_methods(tmp_path):
         assert set(entry["dpe"]) == {"median", "p99"}
         assert entry["samples"] > 0, name
         assert entry["cpu_s_per_s"] >= 0.0
+        # The vertical part never exceeds the whole error; the reference building has 4 m floors.
+        assert 0.0 <= entry["error_vertical_m"]["median"] <= entry["error_3d_m"]["p90"], name
+        assert 0.0 <= entry["floor_off_share"] <= 1.0, name
     assert js["methods"]["vio-only"]["samples"] == 5 * 4 * 6
     for f in ("cdf_error_3d.png", "cdf_dpe.png", "error_vs_distance.png", "error_over_time.png",
               "results.json", "summary.md"):

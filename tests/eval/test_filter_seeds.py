@@ -42,6 +42,12 @@ def test_seeds_share_the_simulation_and_the_statistics_pool_their_samples(two_se
     assert loc["per_seed"]["median"] == pytest.approx(medians, abs=1e-6)
     assert loc["median_mean"] == pytest.approx(np.mean(medians), abs=1e-6)
     assert loc["median_spread"] == pytest.approx(abs(medians[0] - medians[1]), abs=1e-6)
+    vertical = np.concatenate([np.asarray(r.methods["locar"].metrics.vertical_error) for r in two_seeds.results])
+    assert loc["error_vertical_m"]["median"] == pytest.approx(np.nanmedian(vertical), abs=1e-6)
+    shares = [r.methods["locar"].metrics.floor_off_share for r in two_seeds.results]
+    counts = [r.methods["locar"].metrics.samples for r in two_seeds.results]
+    assert loc["floor_off_share"] == pytest.approx(np.dot(shares, counts) / sum(counts), abs=1e-6)
+    assert loc["floor_off_share"] == pytest.approx(np.mean(vertical[np.isfinite(vertical)] > 2.0), abs=1e-6)
 
 
 def test_repeated_or_missing_seeds_are_refused():

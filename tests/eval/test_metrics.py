@@ -15,6 +15,7 @@ from locar.eval.metrics import (
     error_vs_distance,
     error_vs_time,
     score,
+    vertical_error,
 )
 
 
@@ -153,3 +154,37 @@ def test_dpe_agrees_with_the_overlay_module():
     ours = display_proportional_error(est, true).dpe
     theirs = [overlay_dpe(e, t) for e, t in zip(est, true)]
     np.testing.assert_allclose(ours, theirs, rtol=1e-9)
+
+
+def test_vertical_error_is_the_error_along_gravity_whatever_the_camera_pose():
+    rng = np.random.default_rng(11)
+    n = 200
+    q = rng.normal(size=(n, 4))
+    q /= np.linalg.norm(q, axis=1, keepdims=True)  # any pose, tilted and rolled
+    r = quat_to_matrix(q)  # camera -> world
+    true_world = rng.uniform(-10.0, 10.0, (n, 3))
+    err_world = np.column_stack([rng.normal(0, 1, n), rng.choice([-4.2, -0.3, 0.0, 0.5, 4.1], n), rng.normal(0, 1, n)])
+    true_cam = np.einsum("nji,nj->ni", r, true_world)  # R^T p
+    est_cam = np.einsum("nji,nj->ni", r, true_world + err_world)
+    np.testing.assert_allclose(vertical_error(est_cam, true_cam, q), np.abs(err_world[:, 1]), atol=1e-9)
+
+    est_cam[:20] = np.nan  # no estimate: not scored
+    m = score(np.arange(n, dtype=float), np.full(n, "a", dtype=object), np.full(n, "b", dtype=object),
+              true_cam, est_cam, display_orientation=q, floor_height_m=4.0)
+    off = np.abs(err_world[20:, 1]) > 2.0
+    assert m.floor_off_share == pytest.approx(off.mean())
+    assert m.vertical_stats.count == n - 20
+    assert np.isnan(m.vertical_error[:20]).all()
+    assert m.vertical_stats.median == pytest.approx(np.median(np.abs(err_world[20:, 1])))
+    # Without an orientation the split is not made.
+    plain = score(np.arange(n, dtype=float), np.full(n, "a", dtype=object), np.full(n, "b", dtype=object),
+                  true_cam, est_cam)
+    assert plain.vertical_error is None and np.isnan(plain.floor_off_share)
+
+
+def test_vertical_error_refuses_bad_orientations_and_floor_heights():
+    with pytest.raises(LocarInputError, match="display_orientation"):
+        vertical_error(np.zeros((2, 3)), np.zeros((2, 3)), np.zeros((3, 4)))
+    with pytest.raises(LocarInputError, match="floor_height_m"):
+        score(np.zeros(1), np.array(["a"], dtype=object), np.array(["b"], dtype=object), np.zeros((1, 3)),
+              np.zeros((1, 3)), display_orientation=np.array([[0.0, 0.0, 0.0, 1.0]]), floor_height_m=0.0)

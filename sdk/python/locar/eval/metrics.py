@@ -9,6 +9,10 @@ camera looks along -z), in metres: ``est`` from a method, ``true`` from ground t
   the overlay on screen) and ``eps_z`` (along the view direction, positive = the estimate lies *farther*
   than the truth, so ``|dist + eps_z|`` is the depth of the estimate); then
   ``DPE = eps_xy / |dist + eps_z| * f_x / H_x``: the on-screen offset as a fraction of the display width.
+- Vertical error: ``|e_up|``, the error's component along gravity (the display's true orientation turns
+  the camera-frame error into the world frame, +y up). In a multi-floor building an estimate more than
+  half a floor off vertically draws the teammate on the wrong floor, whatever its horizontal accuracy:
+  ``floor_off_share`` is the share of scored samples with ``|e_up| > floor_height / 2``.
 - Convergence time, error vs true distance, error vs time.
 
 Arrays inside results are read-only views, so a result can be shared without being changed behind a
@@ -29,6 +33,10 @@ DPE_MIN_DEPTH_M = 0.01
 DEFAULT_DISTANCE_EDGES: tuple[float, ...] = (0.0, 2.5, 5.0, 7.5, 10.0, 12.5, 15.0, 20.0, 25.0, 30.0, np.inf)
 
 CONVERGENCE_THRESHOLD_M = 1.0
+
+# Floor height assumed when a source does not give its building's (the reference building's, and the
+# filter's default ``floor_height_m``).
+DEFAULT_FLOOR_HEIGHT_M = 4.0
 
 
 def _frozen(a: np.ndarray) -> np.ndarray:
@@ -70,6 +78,25 @@ def error_3d(est: np.ndarray, true: np.ndarray) -> np.ndarray:
     est = _as_points(est, "est")
     true = _as_points(true, "true")
     return _frozen(np.linalg.norm(est - true, axis=1))
+
+
+def vertical_error(est: np.ndarray, true: np.ndarray, display_orientation: np.ndarray) -> np.ndarray:
+    """|vertical component| (N,) m of the error between camera-frame positions (N, 3), given the display's
+    true orientations (N, 4) (qx, qy, qz, qw, camera to a gravity-aligned frame with +y up)."""
+    est = _as_points(est, "est")
+    true = _as_points(true, "true")
+    q = np.asarray(display_orientation, dtype=float)
+    if q.ndim == 1:
+        q = q[None, :]
+    if q.shape != (est.shape[0], 4):
+        from locar.errors import LocarInputError
+
+        raise LocarInputError("display_orientation", f"expected an (N, 4) array of quaternions, got shape {q.shape}")
+    q = q / np.linalg.norm(q, axis=1, keepdims=True)
+    x, y, z, w = q.T
+    # Second row of the rotation matrix: the world +y component of a camera-frame vector.
+    up = np.stack([2.0 * (x * y + z * w), 1.0 - 2.0 * (x * x + z * z), 2.0 * (y * z - x * w)], axis=1)
+    return _frozen(np.abs(np.sum(up * (est - true), axis=1)))
 
 
 @dataclass(frozen=True)
@@ -240,6 +267,10 @@ class MethodMetrics:
     by_distance_dpe: BinnedErrors
     by_time_error: BinnedErrors
     extras: dict = field(default_factory=dict)
+    # Given the display's orientation (score(..., display_orientation=...)); None and NaN otherwise.
+    vertical_error: np.ndarray | None = None
+    vertical_stats: ErrorStats = ErrorStats(float("nan"), float("nan"), float("nan"), float("nan"), 0)
+    floor_off_share: float = float("nan")
 
     @property
     def coverage(self) -> float:
@@ -267,10 +298,13 @@ def score(
     est_cam: np.ndarray,
     camera: CameraModel = CameraModel(),
     time_bin_s: float = 60.0,
+    display_orientation: np.ndarray | None = None,
+    floor_height_m: float = DEFAULT_FLOOR_HEIGHT_M,
 ) -> MethodMetrics:
     """All metrics of one method. Inputs aligned by row (N,): ``t_rel`` s since the session start,
     ``display``/``target`` ids, ``true_cam`` and ``est_cam`` (N, 3) camera-frame positions (``est_cam`` rows
-    all-NaN where the method produced no estimate)."""
+    all-NaN where the method produced no estimate); ``display_orientation`` (N, 4) the display's true
+    orientation, for the vertical error and ``floor_off_share`` (more than ``floor_height_m / 2`` off)."""
     t_rel = np.asarray(t_rel, dtype=float)
     display = np.asarray(display, dtype=object)
     target = np.asarray(target, dtype=object)
@@ -283,6 +317,18 @@ def score(
         err[have] = error_3d(est_cam[have], true_cam[have])
         dpe_all[have] = display_proportional_error(est_cam[have], true_cam[have], camera).dpe
     distance = np.linalg.norm(true_cam, axis=1) if t_rel.size else np.zeros(0)
+    vertical = None
+    floor_off = float("nan")
+    if display_orientation is not None:
+        if not (np.isfinite(floor_height_m) and floor_height_m > 0):
+            from locar.errors import LocarInputError
+
+            raise LocarInputError("floor_height_m", f"must be a positive number of metres, got {floor_height_m!r}")
+        vertical = np.full(t_rel.size, np.nan)
+        if have.any():
+            q = np.asarray(display_orientation, dtype=float).reshape(-1, 4)
+            vertical[have] = vertical_error(est_cam[have], true_cam[have], q[have])
+            floor_off = float(np.mean(vertical[have] > 0.5 * floor_height_m))
     pairs = sorted({(str(d), str(g)) for d, g in zip(display.tolist(), target.tolist())})
     conv = []
     for d, g in pairs:
@@ -299,4 +345,7 @@ def score(
         by_distance_error=error_vs_distance(distance, err),
         by_distance_dpe=error_vs_distance(distance, dpe_all),
         by_time_error=error_vs_time(t_rel, err, time_bin_s),
+        vertical_error=None if vertical is None else _frozen(vertical),
+        vertical_stats=ErrorStats.of(np.zeros(0) if vertical is None else vertical),
+        floor_off_share=floor_off,
     )

@@ -16,7 +16,7 @@ import numpy as np
 
 from locar.errors import ConfigError
 from locar.eval.methods import EvalContext, MethodRun, get_method, parse_methods
-from locar.eval.metrics import CameraModel, ErrorStats, MethodMetrics, score
+from locar.eval.metrics import DEFAULT_FLOOR_HEIGHT_M, CameraModel, ErrorStats, MethodMetrics, score
 from locar.eval.plan import DEFAULT_INTERVAL_S, EvalPlan, build_plan
 from locar.io.model import PoseTable, RangeTable, Recording
 
@@ -64,6 +64,7 @@ class EvalResult:
                 "cpu_s_per_s": json_number(res.run.cpu_s_per_s),
                 # extras
                 "expected_samples": m.expected,
+                **vertical_json(m.vertical_stats, m.floor_off_share),
                 "convergence_s_median": m.median_convergence_s,
                 "converged_pairs": json_number(m.converged_fraction),
                 "notes": list(res.run.notes),
@@ -117,6 +118,12 @@ def stats_json(error: ErrorStats, dpe: ErrorStats) -> dict[str, Any]:
                        "p90": json_number(error.p90), "p99": json_number(error.p99)},
         "dpe": {"median": json_number(dpe.median), "p99": json_number(dpe.p99)},
     }
+
+
+def vertical_json(vertical: ErrorStats, floor_off_share: float) -> dict[str, Any]:
+    """The ``error_vertical_m`` (|error along gravity|) and ``floor_off_share`` entries of a method."""
+    return {"error_vertical_m": {"median": json_number(vertical.median), "p90": json_number(vertical.p90)},
+            "floor_off_share": json_number(floor_off_share)}
 
 
 def truncate(recording: Recording, duration_s: float) -> Recording:
@@ -220,6 +227,7 @@ def evaluate(
         seed=loaded.seed, filter_config=filter_config, network=loaded.network, workers=workers, progress=progress,
         oracle_particles=oracle_particles,
     )
+    floor_height = building_prior(rec).get("floor_height_m", DEFAULT_FLOOR_HEIGHT_M)
     has_beacons = any(n.kind == "beacon" and n.position is not None for n in rec.nodes)
     results: dict[str, MethodResult] = {}
     skipped: dict[str, str] = {}
@@ -235,7 +243,8 @@ def evaluate(
         run = spec.run(rec, plan, context)
         run = replace(run, est_cam=run.est_cam[scored_rows])
         metrics = score(scored_plan.t_rel, scored_plan.display, scored_plan.target, scored_plan.true_cam,
-                        run.est_cam, camera)
+                        run.est_cam, camera, display_orientation=scored_plan.display_orientation,
+                        floor_height_m=floor_height)
         results[name] = MethodResult(name, metrics, run)
         if progress is not None:
             progress(name, 1.0)
@@ -247,8 +256,15 @@ def pooled_json(metrics: list[MethodMetrics]) -> dict[str, Any]:
     ``error_3d_m`` / ``dpe`` entries), plus the scored and expected sample counts summed."""
     error = ErrorStats.of(np.concatenate([np.asarray(m.error_3d) for m in metrics]))
     dpe = ErrorStats.of(np.concatenate([np.asarray(m.dpe) for m in metrics]))
-    return {**stats_json(error, dpe), "samples": sum(m.samples for m in metrics),
-            "expected_samples": sum(m.expected for m in metrics)}
+    out = {**stats_json(error, dpe), "samples": sum(m.samples for m in metrics),
+           "expected_samples": sum(m.expected for m in metrics)}
+    if all(m.vertical_error is not None for m in metrics):
+        vertical = np.concatenate([np.asarray(m.vertical_error) for m in metrics])
+        scored = vertical[np.isfinite(vertical)]
+        shares = [m.floor_off_share * m.samples for m in metrics if np.isfinite(m.floor_off_share)]
+        share = sum(shares) / scored.size if scored.size and shares else float("nan")
+        out.update(vertical_json(ErrorStats.of(vertical), share))
+    return out
 
 
 @dataclass(frozen=True)
