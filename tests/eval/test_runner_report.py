@@ -75,6 +75,8 @@ def test_report_files_are_written(tmp_path):
     assert "| vio-only |" in md and "paper median" not in md  # not the paper's building
     table = format_table(result)
     assert table.splitlines()[0].startswith("method") and "paper" not in table.splitlines()[0]
+    share = result.methods["vio-only"].metrics.floor_off_share
+    assert "floor off %" in table.splitlines()[0] and f"{100 * share:.1f}" in table.splitlines()[2]
     from dataclasses import replace
 
     ref = replace(result, recording=replace(rec, name="paper-3floor-5users"))

@@ -197,14 +197,15 @@ def is_reference(result: EvalResult) -> bool:
 
 
 def comparison_rows(result: EvalResult) -> list[list[str]]:
-    """Table rows: method, median, mean, p90, p99 (m), DPE median, p99, samples, CPU %, and on the
-    reference scenario the paper's median."""
+    """Table rows: method, median, mean, p90, p99 (m), DPE median, p99, floor-off share (%), samples, CPU %,
+    and on the reference scenario the paper's median."""
     rows = []
     for name, res in result.methods.items():
         e, d = res.metrics.error_stats, res.metrics.dpe_stats
         row = [
             name, _fmt(e.median), _fmt(e.mean), _fmt(e.p90), _fmt(e.p99), _fmt(d.median, 3), _fmt(d.p99, 3),
-            f"{res.metrics.samples}/{res.metrics.expected}", _fmt(100.0 * res.run.cpu_s_per_s, 2),
+            _fmt(100.0 * res.metrics.floor_off_share, 1), f"{res.metrics.samples}/{res.metrics.expected}",
+            _fmt(100.0 * res.run.cpu_s_per_s, 2),
         ]
         if is_reference(result):
             paper = PAPER.get(name, {}).get("error_median_m")
@@ -213,7 +214,8 @@ def comparison_rows(result: EvalResult) -> list[list[str]]:
     return rows
 
 
-HEADER = ["method", "median m", "mean m", "p90 m", "p99 m", "DPE med", "DPE p99", "samples", "CPU %/display"]
+HEADER = ["method", "median m", "mean m", "p90 m", "p99 m", "DPE med", "DPE p99", "floor off %", "samples",
+          "CPU %/display"]
 
 
 def header(result: EvalResult) -> list[str]:
@@ -239,11 +241,13 @@ def format_seeds_table(result: SeedsResult) -> str:
     """Plain-text table of a multi-seed evaluation: statistics over every seed's samples, then each seed's
     median with their mean and spread."""
     js = result.to_json()
-    rows = [["method", "median m", "p90 m", "p99 m", "DPE med", "DPE p99", "samples", "median per seed m", "mean", "spread"]]
+    rows = [["method", "median m", "p90 m", "p99 m", "DPE med", "DPE p99", "floor off %", "samples", "median per seed m",
+             "mean", "spread"]]
     for name, m in js["methods"].items():
         e, d = m["error_3d_m"], m["dpe"]
         rows.append([
             name, _fmt(e["median"]), _fmt(e["p90"]), _fmt(e["p99"]), _fmt(d["median"], 3), _fmt(d["p99"], 3),
+            _fmt(None if m.get("floor_off_share") is None else 100.0 * m["floor_off_share"], 1),
             f"{m['samples']}/{m['expected_samples']}", " ".join(_fmt(v) for v in m["per_seed"]["median"]),
             _fmt(m["median_mean"], 3), _fmt(m["median_spread"], 3),
         ])
