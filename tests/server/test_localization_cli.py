@@ -8,6 +8,7 @@ import sys
 import time
 
 import grpc
+import pytest
 from grpc_health.v1 import health_pb2, health_pb2_grpc
 
 
@@ -43,3 +44,14 @@ def test_locar_serve_refuses_to_start_without_tokens():
     proc = subprocess.run([sys.executable, "-m", "locar", "serve", "--address", "127.0.0.1:0"],
                           capture_output=True, text=True, timeout=30)
     assert proc.returncode == 1 and "--token" in proc.stderr
+
+
+def test_token_options_group_by_team_and_refuse_malformed_pairs():
+    from locar.cli.serve import team_tokens
+    from locar.errors import ConfigError
+
+    assert team_tokens(["alpha=a1", "beta=b1", "alpha=a2"]) == {"alpha": ("a1", "a2"), "beta": ("b1",)}
+    assert team_tokens([]) == {}
+    for bad in ("alpha", "=tok", "alpha=", ""):
+        with pytest.raises(ConfigError, match="TEAM=TOKEN"):
+            team_tokens([bad])

@@ -11,6 +11,8 @@ from __future__ import annotations
 import argparse
 import sys
 
+from locar.cli.serve import team_tokens
+
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     sub = parser.add_subparsers(dest="action", metavar="ACTION", required=True)
@@ -47,18 +49,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     export.add_argument("--out", required=True, help="output recording directory")
     export.add_argument("--team", help="team to export (required when the database holds several)")
     export.add_argument("--name", help="recording name (default groundtruth-TEAM)")
-
-
-def _tokens(pairs: list[str]) -> dict[str, tuple[str, ...]]:
-    from locar.errors import ConfigError
-
-    tokens: dict[str, list[str]] = {}
-    for pair in pairs:
-        team, sep, token = pair.partition("=")
-        if not sep or not team or not token:
-            raise ConfigError("--token", f"expected TEAM=TOKEN, got {pair!r}")
-        tokens.setdefault(team, []).append(token)
-    return {team: tuple(values) for team, values in tokens.items()}
 
 
 def describe_round(r) -> str:
@@ -157,7 +147,7 @@ def _serve(args: argparse.Namespace) -> int:
         synchronous=args.synchronous,
         tls_cert=args.tls_cert,
         tls_key=args.tls_key,
-        tokens=_tokens(args.token),
+        tokens=team_tokens(args.token),
     )
     if not config.tag_map:
         raise ConfigError("tag_map", "give --tag-map FILE (or tag_map in the [groundtruth] config section)")

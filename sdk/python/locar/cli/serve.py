@@ -37,7 +37,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--port-file", help="write the bound port to this file once the server listens")
 
 
-def _tokens(pairs: list[str]) -> dict[str, tuple[str, ...]]:
+def team_tokens(pairs: list[str]) -> dict[str, tuple[str, ...]]:
+    """Repeated ``--token TEAM=TOKEN`` options as {team: tokens} (both servers take them)."""
     from locar.errors import ConfigError
 
     tokens: dict[str, list[str]] = {}
@@ -67,7 +68,7 @@ def run(args: argparse.Namespace) -> int:
     if password:
         changes["broker_password"] = password
     if args.token:
-        changes["tokens"] = {**dict(config.tokens), **_tokens(args.token)}
+        changes["tokens"] = {**dict(config.tokens), **team_tokens(args.token)}
     if args.strict:
         changes["invalid_sample_policy"] = "reject"
     config = config.replace(**changes)
