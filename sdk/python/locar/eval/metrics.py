@@ -99,6 +99,15 @@ def vertical_error(est: np.ndarray, true: np.ndarray, display_orientation: np.nd
     return _frozen(np.abs(np.sum(up * (est - true), axis=1)))
 
 
+def floor_off_share(vertical: np.ndarray | None, floor_height_m: float) -> float:
+    """Share of the scored (finite) vertical errors (m) above half a floor; NaN when there are none."""
+    if vertical is None:
+        return float("nan")
+    v = np.asarray(vertical, dtype=float)
+    v = v[np.isfinite(v)]
+    return float(np.mean(v > 0.5 * floor_height_m)) if v.size else float("nan")
+
+
 @dataclass(frozen=True)
 class DpeResult:
     """Per-sample DPE parts (N,): ``eps_xy`` m, ``eps_z`` m, ``distance`` m (true), ``dpe`` (fraction)."""
@@ -267,10 +276,17 @@ class MethodMetrics:
     by_distance_dpe: BinnedErrors
     by_time_error: BinnedErrors
     extras: dict = field(default_factory=dict)
-    # Given the display's orientation (score(..., display_orientation=...)); None and NaN otherwise.
+    # Given the display's orientation (score(..., display_orientation=...)); None otherwise.
     vertical_error: np.ndarray | None = None
-    vertical_stats: ErrorStats = ErrorStats(float("nan"), float("nan"), float("nan"), float("nan"), 0)
-    floor_off_share: float = float("nan")
+    floor_height_m: float = DEFAULT_FLOOR_HEIGHT_M
+
+    @property
+    def vertical_stats(self) -> ErrorStats:
+        return ErrorStats.of(np.zeros(0) if self.vertical_error is None else self.vertical_error)
+
+    @property
+    def floor_off_share(self) -> float:
+        return floor_off_share(self.vertical_error, self.floor_height_m)
 
     @property
     def coverage(self) -> float:
@@ -318,7 +334,6 @@ def score(
         dpe_all[have] = display_proportional_error(est_cam[have], true_cam[have], camera).dpe
     distance = np.linalg.norm(true_cam, axis=1) if t_rel.size else np.zeros(0)
     vertical = None
-    floor_off = float("nan")
     if display_orientation is not None:
         if not (np.isfinite(floor_height_m) and floor_height_m > 0):
             from locar.errors import LocarInputError
@@ -328,7 +343,6 @@ def score(
         if have.any():
             q = np.asarray(display_orientation, dtype=float).reshape(-1, 4)
             vertical[have] = vertical_error(est_cam[have], true_cam[have], q[have])
-            floor_off = float(np.mean(vertical[have] > 0.5 * floor_height_m))
     pairs = sorted({(str(d), str(g)) for d, g in zip(display.tolist(), target.tolist())})
     conv = []
     for d, g in pairs:
@@ -346,6 +360,5 @@ def score(
         by_distance_dpe=error_vs_distance(distance, dpe_all),
         by_time_error=error_vs_time(t_rel, err, time_bin_s),
         vertical_error=None if vertical is None else _frozen(vertical),
-        vertical_stats=ErrorStats.of(np.zeros(0) if vertical is None else vertical),
-        floor_off_share=floor_off,
+        floor_height_m=float(floor_height_m),
     )

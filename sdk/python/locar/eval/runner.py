@@ -16,7 +16,7 @@ import numpy as np
 
 from locar.errors import ConfigError
 from locar.eval.methods import EvalContext, MethodRun, get_method, parse_methods
-from locar.eval.metrics import DEFAULT_FLOOR_HEIGHT_M, CameraModel, ErrorStats, MethodMetrics, score
+from locar.eval.metrics import DEFAULT_FLOOR_HEIGHT_M, CameraModel, ErrorStats, MethodMetrics, floor_off_share, score
 from locar.eval.plan import DEFAULT_INTERVAL_S, EvalPlan, build_plan
 from locar.io.model import PoseTable, RangeTable, Recording
 
@@ -258,12 +258,9 @@ def pooled_json(metrics: list[MethodMetrics]) -> dict[str, Any]:
     dpe = ErrorStats.of(np.concatenate([np.asarray(m.dpe) for m in metrics]))
     out = {**stats_json(error, dpe), "samples": sum(m.samples for m in metrics),
            "expected_samples": sum(m.expected for m in metrics)}
-    if all(m.vertical_error is not None for m in metrics):
+    if all(m.vertical_error is not None for m in metrics):  # evaluations of one source: one floor height
         vertical = np.concatenate([np.asarray(m.vertical_error) for m in metrics])
-        scored = vertical[np.isfinite(vertical)]
-        shares = [m.floor_off_share * m.samples for m in metrics if np.isfinite(m.floor_off_share)]
-        share = sum(shares) / scored.size if scored.size and shares else float("nan")
-        out.update(vertical_json(ErrorStats.of(vertical), share))
+        out.update(vertical_json(ErrorStats.of(vertical), floor_off_share(vertical, metrics[0].floor_height_m)))
     return out
 
 
