@@ -212,17 +212,36 @@ def _peer_range_world(seed: int):
 
 
 def test_teammate_ranges_sharpen_a_target_the_display_rarely_hears():
-    errors = {True: [], False: []}
+    # Team re-seeding is off in both arms: it re-fits the tag from the display's first 3 s of ranges even
+    # without teammates' ranges (0.7-1.0 m on these seeds), which would hide what this test measures.
+    errors = {True: [], False: [], "defaults": []}
     for seed in range(4):
         world, events = _peer_range_world(seed)
-        for on in (True, False):
-            loc = _run(events, seed=seed, config=SMALL.replace(peer_ranges=on))
+        for on in (True, False, "defaults"):
+            config = SMALL if on == "defaults" else SMALL.replace(peer_ranges=on, team_reseed=False)
+            loc = _run(events, seed=seed, config=config)
             est = loc.estimate("T")
             errors[on].append(float(np.linalg.norm(est.position_camera - world.truth_camera("T", est.t))))
             if on:
                 assert loc.stats()["peer_ranges_applied"] > 100
     # Without them the tag stays on its shell (metres off); with them it is placed from B's loop.
     assert min(errors[False]) > 1.5 and np.mean(errors[True]) < 0.5 * np.mean(errors[False]), errors
+    assert np.mean(errors["defaults"]) < 0.5 * np.mean(errors[False]), errors
+
+
+def test_team_reseeding_refits_a_target_from_ranges_that_stopped():
+    """The display hears the tag only in its first 3 s: too few ranges for the per-target window search,
+    which runs on a target's own ranges as they come. The team search runs on the clock (every
+    team_reseed_period_s, on anyone's range) and re-fits the tag from those first ranges."""
+    errors = {True: [], False: []}
+    for seed in range(4):
+        world, events = _peer_range_world(seed)
+        for on in (True, False):
+            loc = _run(events, seed=seed, config=SMALL.replace(peer_ranges=False, team_reseed=on))
+            est = loc.estimate("T")
+            errors[on].append(float(np.linalg.norm(est.position_camera - world.truth_camera("T", est.t))))
+            assert (loc.stats()["team_reseeds"] > 0) == on
+    assert np.mean(errors[True]) < 0.5 * np.mean(errors[False]), errors
 
 
 @pytest.mark.parametrize("distance", [float("nan"), -1.0, 301.0, "far"])

@@ -35,6 +35,7 @@ def test_from_dict_accepts_a_fitted_range_model_fragment():
         ("target_particles_min", 10_000), ("resample_threshold", 0.0), ("recovery_alpha_slow", 0.5),
         ("reorder_window_s", -1.0), ("floor_levels", -1), ("tempering_min_exponent", 0.0),
         ("slab_nlos_prob", 1.0), ("slab_nlos_prob", -0.1), ("slab_nlos_mean_m", 0.0),
+        ("team_reseed", 1), ("team_reseed_period_s", -1.0), ("team_reseed_max_ranges", 4),
     ],
 )
 def test_invalid_values_raise_config_error_naming_the_key(key, value):

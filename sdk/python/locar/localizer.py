@@ -415,6 +415,8 @@ class RelativeLocalizer:
             particle_updates=f.particle_updates,
             adaptive_shrinks=f.shrinks,
             adaptive_grows=f.grows,
+            window_reseeds=f.reseeds,
+            team_reseeds=f.team_reseeds,
             vio_resets=sum(tr.resets for tr in self._tracks.values()),
             tracking_losses=sum(tr.tracking_losses for tr in self._tracks.values()),
             display_baseline_m=self._display_baseline,

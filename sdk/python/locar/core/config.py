@@ -72,6 +72,10 @@ class FilterConfig:
         beats the filter's estimate by reseed_margin_nats, replace reseed_fraction of every set by particles
         around the best hypotheses. A runner-up within reseed_ambiguity_nats marks the target ambiguous
         (not converged).
+        team_reseed: also, at most once per team_reseed_period_s, fit every target at once to the window's
+        direct and teammates' ranges (at most team_reseed_max_ranges), starting from the filter's own
+        estimates; targets the joint fit moves get particles around it when it beats the filter's estimates
+        by reseed_margin_nats (locar.core.reseed.team_search).
     Outputs: converged_position_m (sqrt of covariance trace), converged_yaw_rad, min_display_baseline_m.
     Range-bias self-calibration: estimate_range_bias adds a per-target bias dimension with a uniform prior
         on [0, range_bias_prior_max_m] and random walk range_bias_sigma_per_sqrt_s.
@@ -148,6 +152,9 @@ class FilterConfig:
     reseed_margin_nats: float = 3.0
     reseed_fraction: float = 0.3
     reseed_ambiguity_nats: float = 2.0
+    team_reseed: bool = True
+    team_reseed_period_s: float = 10.0
+    team_reseed_max_ranges: int = 256
 
     converged_position_m: float = 1.0
     converged_yaw_rad: float = 0.3
@@ -207,7 +214,7 @@ class FilterConfig:
             "vio_yaw_sigma_per_sqrt_m", "vio_reset_min_jump_m", "tracking_loss_speed_mps",
             "extrapolation_max_s", "roughening", "roughening_min_m", "roughening_min_rad",
             "height_prior_weight", "single_level_prior_weight", "min_display_baseline_m", "range_bias_sigma_per_sqrt_s",
-            "reorder_window_s", "reseed_period_s", "reseed_margin_nats", "reseed_ambiguity_nats", "floor_constraint_penalty",
+            "reorder_window_s", "reseed_period_s", "team_reseed_period_s", "reseed_margin_nats", "reseed_ambiguity_nats", "floor_constraint_penalty",
         )
         for name in non_negative:
             if getattr(self, name) < 0.0:
@@ -244,6 +251,8 @@ class FilterConfig:
             raise ConfigError("reseed_max_ranges", "must be >= reseed_min_ranges")
         if self.reseed_min_ranges < 4:
             raise ConfigError("reseed_min_ranges", "must be >= 4")
+        if self.team_reseed_max_ranges < self.reseed_min_ranges:
+            raise ConfigError("team_reseed_max_ranges", "must be >= reseed_min_ranges")
         if not 0.0 < self.reseed_fraction <= 0.9:
             raise ConfigError("reseed_fraction", "must be in (0, 0.9]")
         if not 0.0 < self.peer_range_weight <= 1.0:

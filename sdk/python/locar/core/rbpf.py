@@ -33,7 +33,7 @@ from locar.core.config import FilterConfig
 from locar.core.initialization import build_height_prior, sample_shell
 from locar.core.motion import STATE_DIM, Displacement, drift_particles, motion_noise, move_target_particles
 from locar.core.range_models import MODEL_TABLE, PairTempering, build_range_likelihood, range_loglik, range_loglik_vertical
-from locar.core.reseed import _window_cost, best_hypotheses
+from locar.core.reseed import _window_cost, best_hypotheses, team_search
 from locar.core.resampling import (
     normalize_logweights,
     resample_rows,
@@ -218,6 +218,7 @@ def peer_range_kernel(parts, logw, others, z, model_id, params, tables, inv_slab
 
 
 HISTORY = 256  # ranges kept per target for window re-seeding
+TEAM_HISTORY = 1024  # ranges kept (direct and teammates') for team re-seeding
 
 
 @njit(cache=True, nogil=True)
@@ -411,6 +412,7 @@ class FilterCounters:
     shrinks: int = 0
     grows: int = 0
     reseeds: int = 0
+    team_reseeds: int = 0
     peer_ranges_applied: int = 0
     targets_initialized_from_peers: int = 0
     extra: dict = field(default_factory=dict)
@@ -459,6 +461,16 @@ class CollaborativeRBPF:
         self._marginal = np.empty(display_particles)
         self._ess = np.empty(display_particles)
         self._peer_tempering: dict[tuple[str, str], PairTempering] = {}
+        # Team window (direct and teammates' ranges) for team re-seeding: per range its time, z, both ends
+        # (-1 the display, else an index into _team_ids) and each end's position (display) or cumulative VIO.
+        self._team_ids: list[str] = []
+        self._team_index: dict[str, int] = {}
+        self._team_t = np.full(TEAM_HISTORY, -np.inf)
+        self._team_z = np.zeros(TEAM_HISTORY)
+        self._team_ends = np.zeros((TEAM_HISTORY, 2), dtype=np.int64)
+        self._team_c = np.zeros((TEAM_HISTORY, 2, 3))
+        self._team_count = 0
+        self._last_team_reseed_t = -math.inf
 
     # -- motion ---------------------------------------------------------------------------------------
 
@@ -540,7 +552,9 @@ class CollaborativeRBPF:
         ts.moment_cache = None
         ts.updates += 1
         ts.last_t = t
-        ts.record(t, z_eff, self.display_mean())
+        display_mean = self.display_mean()
+        ts.record(t, z_eff, display_mean)
+        self._team_record(t, z_eff, -1, display_mean, self._team_node(target_id), ts.cumulative)
         self.counters.ranges_applied += 1
         self.counters.particle_updates += self.m_count * k_count
 
@@ -579,6 +593,7 @@ class CollaborativeRBPF:
         if c.adaptive_particles and self.k_min < self.k_max and ts.updates % 8 == 0:
             self._adapt(ts, inject_fraction > 0.01 or force_inject)
         ts.moment_cache = None
+        self._maybe_team_reseed(t)
 
     def _move_target(self, ts: TargetSet, target_disp: Displacement | None, t: float) -> float:
         """Bring a target's sets to time t: its own VIO displacement since it was last moved (None for a
@@ -658,6 +673,8 @@ class CollaborativeRBPF:
             if not tight:
                 return False
             self._initialize_from_peer(new, t, z_eff, new_disp is None, known)
+            self._team_record(t, z_eff, self._team_node(a), self.targets[a].cumulative, self._team_node(b),
+                              self.targets[b].cumulative)
             return True
         gate = c.peer_range_gate_m
         informs_a = self._spread(tb) < gate
@@ -670,6 +687,8 @@ class CollaborativeRBPF:
         if tempering is None:
             tempering = self._peer_tempering[key] = self._new_tempering()
         alpha = c.peer_range_weight * tempering.exponent(t, moved)
+        self._team_record(t, z_eff, self._team_node(a), ta.cumulative, self._team_node(b), tb.cumulative)
+        self._maybe_team_reseed(t)
         if not (informs_a or informs_b):
             return True
         s_count = c.peer_range_samples
@@ -801,10 +820,16 @@ class CollaborativeRBPF:
         gain = cost_pf - hyps[0, 0]
         if gain < c.reseed_margin_nats:
             return
+        self._inject_hypotheses(ts, hyps[:3])
+
+    def _inject_hypotheses(self, ts: TargetSet, hyps: np.ndarray) -> None:
+        """Replace reseed_fraction of every set of ``ts`` by particles around hypotheses ``hyps`` (rows
+        cost, theta, p0x, p0y, p0z; best first), shared out by their likelihood."""
+        c = self.config
+        d_mean = self.display_mean()
         fraction = c.reseed_fraction
         k_count = ts.particles_per_set
         n_inject = max(1, int(round(fraction * k_count)))
-        hyps = hyps[:3]
         weights = np.exp(-(hyps[:, 0] - hyps[0, 0]))
         weights /= weights.sum()
         which = self.rng.choice(hyps.shape[0], size=n_inject, p=weights)
@@ -835,6 +860,84 @@ class CollaborativeRBPF:
         ts.moment_cache = None
         ts.reseeds += 1
         self.counters.reseeds += 1
+
+    # -- team re-seeding ------------------------------------------------------------------------------
+
+    def _team_node(self, target_id: str) -> int:
+        index = self._team_index.get(target_id)
+        if index is None:
+            index = self._team_index[target_id] = len(self._team_ids)
+            self._team_ids.append(target_id)
+        return index
+
+    def _team_record(self, t: float, z: float, a: int, ca: np.ndarray, b: int, cb: np.ndarray) -> None:
+        i = self._team_count % TEAM_HISTORY
+        self._team_t[i] = t
+        self._team_z[i] = z
+        self._team_ends[i] = (a, b)
+        self._team_c[i, 0] = ca
+        self._team_c[i, 1] = cb
+        self._team_count += 1
+
+    def _maybe_team_reseed(self, t: float) -> None:
+        c = self.config
+        if not c.team_reseed or c.reseed_interval == 0 or t - self._last_team_reseed_t < c.team_reseed_period_s:
+            return
+        self._last_team_reseed_t = t
+        self._team_reseed(t)
+
+    def _team_reseed(self, t: float) -> None:
+        """Team re-seeding (``locar.core.reseed.team_search``): fit every target at once to the window's
+        direct and teammates' ranges, from the filter's own estimates; when the fit beats them by
+        reseed_margin_nats, the targets it moved get particles around it."""
+        c = self.config
+        n = min(self._team_count, TEAM_HISTORY)
+        rows = np.flatnonzero(self._team_t[:n] >= t - c.reseed_window_s)
+        if rows.size < c.reseed_min_ranges:
+            return
+        rows = rows[np.argsort(self._team_t[rows], kind="stable")]
+        if rows.size > c.team_reseed_max_ranges:  # bound the cost: an even subsample of the window
+            rows = rows[np.linspace(0, rows.size - 1, c.team_reseed_max_ranges).round().astype(np.int64)]
+        ends = self._team_ends[rows]
+        present = np.unique(ends[ends >= 0])
+        if present.size == 0:
+            return
+        sets = [self.targets[self._team_ids[k]] for k in present]
+        # Re-index the ends onto the targets present in the window.
+        remap = np.full(len(self._team_ids), -2, dtype=np.int64)
+        remap[present] = np.arange(present.size)
+        ia = np.where(ends[:, 0] < 0, -1, remap[np.maximum(ends[:, 0], 0)])
+        ib = np.where(ends[:, 1] < 0, -1, remap[np.maximum(ends[:, 1], 0)])
+        d_mean = self.display_mean()
+        levels = self._height_levels()
+        start = np.empty((present.size, 4))
+        static = np.zeros(present.size, dtype=bool)
+        candidates: list[np.ndarray] = []
+        for i, ts in enumerate(sets):
+            moments = self.moments(ts, np.zeros(3), np.zeros(3))
+            theta = 0.0 if ts.static else moments.theta
+            start[i, :3] = moments.mean + d_mean - _rot(theta) @ ts.cumulative
+            start[i, 3] = theta
+            static[i] = ts.static
+            # Floors: the target `level` floors above the display now, as the building allows.
+            y_lo, y_hi = self.allowed_vertical_offsets(ts)
+            allowed = levels[(levels >= y_lo) & (levels <= y_hi)] if math.isfinite(y_lo) else levels
+            candidates.append(d_mean[1] + allowed - ts.cumulative[1])
+        lk = self.likelihood
+        start_cost, cost, fitted = team_search(
+            self._team_z[rows], ia, ib, self._team_c[rows, 0], self._team_c[rows, 1], start, static, candidates,
+            c.range_sigma_m, lk,
+        )
+        if start_cost - cost < c.reseed_margin_nats:
+            return
+        for i, ts in enumerate(sets):
+            moved_m = float(np.linalg.norm((fitted[i, :3] + _rot(fitted[i, 3]) @ ts.cumulative)
+                                           - (start[i, :3] + _rot(start[i, 3]) @ ts.cumulative)))
+            turned = abs(math.remainder(fitted[i, 3] - start[i, 3], 2.0 * math.pi))
+            if moved_m < 1.0 and turned < math.radians(10.0):
+                continue
+            self._inject_hypotheses(ts, np.array([[cost, fitted[i, 3], fitted[i, 0], fitted[i, 1], fitted[i, 2]]]))
+            self.counters.team_reseeds += 1
 
     def _initialize(self, target_id: str, t: float, z_eff: float, static: bool) -> None:
         c = self.config
@@ -972,6 +1075,7 @@ class CollaborativeRBPF:
         total = self.display_pos.nbytes + self.display_logw.nbytes + self.display_bias.nbytes
         total += self._marginal.nbytes + self._ess.nbytes
         total += self.likelihood.nbytes + self.height.table.nbytes + self.noise_table.nbytes
+        total += self._team_t.nbytes + self._team_z.nbytes + self._team_ends.nbytes + self._team_c.nbytes
         for ts in self.targets.values():
             total += ts.nbytes
         return int(total)
@@ -982,4 +1086,5 @@ class CollaborativeRBPF:
         for key in sorted(self.targets):
             ts = self.targets[key]
             arrays += [ts.parts, ts.logw, np.array([ts.w_slow, ts.w_fast, ts.updates, ts.tempering.count])]
+        arrays += [self._team_t, self._team_z, self._team_ends, self._team_c]
         return arrays

@@ -242,3 +242,108 @@ def best_hypotheses(
             if len(chosen) >= count:
                 break
     return np.array(chosen) if chosen else np.empty((0, 5))
+
+
+# -- team re-seeding --------------------------------------------------------------------------------------
+#
+# The per-target search above sees only the display's own ranges to that target. A teammate the display
+# rarely ranges (another floor, out of UWB reach) is placed by teammates' ranges alone, through a one-step
+# belief propagation that trusts whatever the teammates' sets say; one confidently wrong teammate then drags
+# the others with it. The team search fits every target at once to the window's direct *and* teammates'
+# ranges, so a hypothesis must agree with the whole team. Parameters per target: (p0x, p0y, p0z, theta),
+# the target at p0 + R(theta) C_j as in the per-target search; node index -1 is the display (positions
+# given). It is a coordinate search (iterated conditional modes) from the filter's own estimates: each
+# target in turn is searched over theta and floors with the other ends of its ranges as anchors at their
+# current hypotheses, and kept when the team's cost falls.
+
+
+@njit(cache=True, nogil=True)
+def _team_positions(node, c, params, out):
+    """out (n, 3): node j's position for each row; node -1 is the display (c holds its position)."""
+    for j in range(node.shape[0]):
+        k = node[j]
+        if k < 0:
+            out[j, 0] = c[j, 0]
+            out[j, 1] = c[j, 1]
+            out[j, 2] = c[j, 2]
+        else:
+            co = math.cos(params[k, 3])
+            si = math.sin(params[k, 3])
+            out[j, 0] = params[k, 0] + c[j, 0] * co + c[j, 2] * si
+            out[j, 1] = params[k, 1] + c[j, 1]
+            out[j, 2] = params[k, 2] + c[j, 2] * co - c[j, 0] * si
+
+
+@njit(cache=True, nogil=True)
+def team_cost(z, ia, ib, ca, cb, params, model_id, lk_params, tables, inv_slab_height):
+    """Negative log-likelihood of a window of ranges (rows: z, ends ia/ib, their positions or cumulative
+    VIO ca/cb) under per-target parameters ``params`` (T, 4)."""
+    n = z.shape[0]
+    pa = np.empty((n, 3))
+    pb = np.empty((n, 3))
+    _team_positions(ia, ca, params, pa)
+    _team_positions(ib, cb, params, pb)
+    cost = 0.0
+    for j in range(n):
+        dx = pb[j, 0] - pa[j, 0]
+        dy = pb[j, 1] - pa[j, 1]
+        dz = pb[j, 2] - pa[j, 2]
+        cost -= range_loglik_vertical(model_id, lk_params, tables, inv_slab_height,
+                                      z[j] - math.sqrt(dx * dx + dy * dy + dz * dz), dy)
+    return cost
+
+
+def team_search(
+    z: np.ndarray,
+    ia: np.ndarray,
+    ib: np.ndarray,
+    ca: np.ndarray,
+    cb: np.ndarray,
+    start: np.ndarray,
+    static: np.ndarray,
+    p0y_candidates: list[np.ndarray],
+    sigma: float,
+    likelihood,
+    *,
+    sweeps: int = 2,
+    min_ranges: int = 4,
+) -> tuple[float, float, np.ndarray]:
+    """Coordinate search of every target's (p0x, p0y, p0z, theta) on a window of ranges.
+
+    z (n,) ranges minus the constant bias; ia, ib (n,) int64 ends (-1 the display, else a row of
+    ``start``); ca, cb (n, 3) the display's position or the target's cumulative anchored VIO at each range;
+    start (T, 4) the filter's own estimates; static (T,) bool; p0y_candidates[i] the p0y values (floors)
+    target i may take. Returns (cost of start, cost of the result, result (T, 4))."""
+    lk = likelihood
+    params = np.array(start, dtype=np.float64)
+
+    def cost_of(p: np.ndarray) -> float:
+        return float(team_cost(z, ia, ib, ca, cb, p, lk.model_id, lk.params, lk.tables, lk.inv_slab_height))
+
+    start_cost = best = cost_of(params)
+    involved = [np.flatnonzero((ia == i) | (ib == i)) for i in range(params.shape[0])]
+    order = np.argsort([-rows.size for rows in involved], kind="stable")
+    for _ in range(sweeps):
+        improved = False
+        for i in order:
+            rows = involved[i]
+            if rows.size < min_ranges or p0y_candidates[i].size == 0:
+                continue
+            own_is_a = ia[rows] == i
+            own = np.where(own_is_a[:, None], ca[rows], cb[rows])
+            other = np.where(own_is_a, ib[rows], ia[rows])
+            other_c = np.where(own_is_a[:, None], cb[rows], ca[rows])
+            anchors = np.empty((rows.size, 3))
+            _team_positions(other.astype(np.int64), other_c, params, anchors)
+            mean_y = float(np.mean(anchors[:, 1] - own[:, 1]))
+            hyps = best_hypotheses(z[rows], anchors, own, p0y_candidates[i] - mean_y, sigma, lk,
+                                   static=bool(static[i]), count=3)
+            for h in hyps:
+                trial = params.copy()
+                trial[i] = (h[2], h[3], h[4], 0.0 if static[i] else h[1])
+                cost = cost_of(trial)
+                if cost < best - 1e-9:
+                    best, params, improved = cost, trial, True
+        if not improved:
+            break
+    return start_cost, best, params

@@ -1,0 +1,124 @@
+"""Window and team re-seeding (locar.core.reseed): the searches find the configuration the ranges say,
+on synthetic windows with known truth."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from locar.core.config import FilterConfig
+from locar.core.range_models import build_range_likelihood
+from locar.core.reseed import best_hypotheses, team_cost, team_search
+
+ONE_FLOOR = FilterConfig(floor_levels=0)
+
+
+def _place(p0, theta, c):
+    """Positions p0 + R(theta) c of a target with cumulative anchored VIO c (n, 3)."""
+    co, si = math.cos(theta), math.sin(theta)
+    return np.stack([p0[0] + c[:, 0] * co + c[:, 2] * si, p0[1] + c[:, 1], p0[2] + c[:, 2] * co - c[:, 0] * si], axis=1)
+
+
+def _loop(t, centre, radius, period, phase=0.0):
+    a = 2 * math.pi * t / period + phase
+    return np.stack([centre[0] + radius * np.cos(a), np.zeros_like(t), centre[1] + radius * np.sin(a)], axis=1)
+
+
+class _Team:
+    """Display D on a loop; targets A and B on loops in their own VIO frames (cumulative from 0)."""
+
+    def __init__(self, rng: np.random.Generator) -> None:
+        self.t = np.arange(0.0, 60.0, 0.5)
+        self.display = _loop(self.t, (0.0, 0.0), 3.0, 30.0)
+        self.truth = np.array([[8.0, 0.0, 3.0, 0.7], [14.0, 0.0, -6.0, -2.0]])  # p0 (3), theta per target
+        raw = [_loop(self.t, (0.0, 0.0), 2.5, 25.0, 1.0), _loop(self.t, (0.0, 0.0), 2.0, 20.0, 2.0)]
+        self.cumulative = [c - c[0] for c in raw]
+        self.world = [_place(self.truth[i, :3], self.truth[i, 3], self.cumulative[i]) for i in range(2)]
+        rows = []  # (time index, a, b): the display ranges A often and B three times; A ranges B often
+        for j in range(0, self.t.size, 2):
+            rows.append((j, -1, 0))
+            rows.append((j + 1, 0, 1))
+        for j in (10, 50, 90):
+            rows.append((j, -1, 1))
+        j = np.array([r[0] for r in rows])
+        self.ia = np.array([r[1] for r in rows], dtype=np.int64)
+        self.ib = np.array([r[2] for r in rows], dtype=np.int64)
+        self.ca = self._ends(self.ia, j)
+        self.cb = self._ends(self.ib, j)
+        pa, pb = self._world(self.ia, j), self._world(self.ib, j)
+        z = np.linalg.norm(pa - pb, axis=1) + rng.normal(0.0, 0.1, j.size)
+        z[rng.random(j.size) < 0.1] += rng.exponential(1.0)  # a few ranges read long (NLOS)
+        self.z = z
+
+    def _ends(self, node, j):
+        return np.stack([self.display[jj] if k < 0 else self.cumulative[k][jj] for k, jj in zip(node, j)])
+
+    def _world(self, node, j):
+        return np.stack([self.display[jj] if k < 0 else self.world[k][jj] for k, jj in zip(node, j)])
+
+    def now_error(self, params) -> np.ndarray:
+        """Per target, the distance between where params and the truth put it at the window's end (m)."""
+        return np.array([np.linalg.norm(_place(params[i, :3], params[i, 3], self.cumulative[i][-1:])[0]
+                                        - self.world[i][-1]) for i in range(2)])
+
+    def search(self, start):
+        lk = build_range_likelihood(ONE_FLOOR)
+        floors = [np.array([self.display[-1, 1] - c[-1, 1]]) for c in self.cumulative]  # the display's floor
+        return team_search(self.z, self.ia, self.ib, self.ca, self.cb, start, np.zeros(2, dtype=bool), floors,
+                           ONE_FLOOR.range_sigma_m, lk)
+
+
+def test_the_window_search_recovers_a_targets_heading_and_offset_from_the_display_ranges():
+    team = _Team(np.random.default_rng(0))
+    direct = team.ia == -1
+    direct &= team.ib == 0
+    lk = build_range_likelihood(ONE_FLOOR)
+    hyps = best_hypotheses(team.z[direct], team.ca[direct], team.cb[direct], np.zeros(1), ONE_FLOOR.range_sigma_m,
+                           lk, static=False)
+    best = np.array([[hyps[0, 2], hyps[0, 3], hyps[0, 4], hyps[0, 1]], team.truth[1]])
+    assert team.now_error(best)[0] < 0.5
+    assert abs(math.remainder(hyps[0, 1] - team.truth[0, 3], 2 * math.pi)) < math.radians(5.0)
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_the_team_search_moves_a_target_the_display_hardly_ranges_to_where_its_teammate_places_it(seed):
+    team = _Team(np.random.default_rng(seed))
+    start = team.truth.copy()
+    start[1] = (start[1, 0] - 7.0, 0.0, start[1, 2] + 5.0, start[1, 3] + 1.8)  # B confidently wrong
+    start_cost, cost, fitted = team.search(start)
+    assert team.now_error(start)[1] > 5.0
+    assert start_cost - cost > 3.0  # clears the filter's re-seeding margin
+    assert np.all(team.now_error(fitted) < 0.6), team.now_error(fitted)
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_a_wrong_teammate_corrected_by_its_own_window_brings_the_target_placed_from_it(seed):
+    """The filter's two searches together. A coordinate search cannot move two targets at once: with A and
+    B both wrong but consistent with each other, moving either alone breaks their 60 shared ranges. A's own
+    window search (the display ranges it directly) corrects A; the team search then brings B."""
+    team = _Team(np.random.default_rng(seed))
+    start = team.truth.copy()
+    start[0] = (start[0, 0] + 6.0, 0.0, start[0, 2] - 6.0, start[0, 3] - 1.2)  # A wrong...
+    start[1] = (start[1, 0] + 6.0, 0.0, start[1, 2] - 6.0, start[1, 3] - 1.2)  # ...and B placed from it
+    assert np.all(team.now_error(start) > 4.0)
+    direct = (team.ia == -1) & (team.ib == 0)
+    lk = build_range_likelihood(ONE_FLOOR)
+    hyp = best_hypotheses(team.z[direct], team.ca[direct], team.cb[direct], np.zeros(1), ONE_FLOOR.range_sigma_m,
+                          lk, static=False)[0]
+    start[0] = (hyp[2], hyp[3], hyp[4], hyp[1])
+    _, _, fitted = team.search(start)
+    assert np.all(team.now_error(fitted) < 0.6), team.now_error(fitted)
+
+
+def test_the_team_search_keeps_the_truth_and_its_cost_is_the_windows_likelihood():
+    team = _Team(np.random.default_rng(3))
+    start_cost, cost, fitted = team.search(team.truth.copy())
+    assert cost <= start_cost
+    assert np.all(team.now_error(fitted) < 0.3)
+    lk = build_range_likelihood(ONE_FLOOR)
+    moved = team.truth.copy()
+    moved[0, 0] += 2.0
+    assert team_cost(team.z, team.ia, team.ib, team.ca, team.cb, moved, lk.model_id, lk.params, lk.tables,
+                     lk.inv_slab_height) > start_cost + 10.0
