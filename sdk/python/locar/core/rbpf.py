@@ -807,13 +807,8 @@ class CollaborativeRBPF:
             return
         ts.ambiguous = hyps.shape[0] > 1 and hyps[1, 0] - hyps[0, 0] < c.reseed_ambiguity_nats
         # The filter's own estimate, scored on the same window.
-        moments = self.moments(ts, np.zeros(3), np.zeros(3))
-        d_mean = self.display_mean()
-        theta = moments.theta
-        r = _rot(theta)
-        now_pf = moments.mean + d_mean
-        p0_pf = now_pf - r @ ts.cumulative
-        anchors = display - cumulative @ r.T
+        p0_pf, theta = self._filter_pose(ts, self.display_mean())
+        anchors = display - cumulative @ _rot(theta).T
         cost_pf = _window_cost(anchors[:, 0].copy(), anchors[:, 1].copy(), anchors[:, 2].copy(), z, p0_pf[0],
                                p0_pf[1], p0_pf[2], self.likelihood.model_id, self.likelihood.params,
                                self.likelihood.tables, self.likelihood.inv_slab_height)
@@ -886,6 +881,13 @@ class CollaborativeRBPF:
         self._last_team_reseed_t = t
         self._team_reseed(t)
 
+    def _filter_pose(self, ts: TargetSet, d_mean: np.ndarray) -> tuple[np.ndarray, float]:
+        """The filter's own hypothesis for ``ts`` in the form the window searches score: (p0, theta), the
+        target at p0 + R(theta) C for its cumulative VIO C (static targets: theta 0)."""
+        moments = self.moments(ts, np.zeros(3), np.zeros(3))
+        theta = 0.0 if ts.static else moments.theta
+        return (moments.mean + d_mean) - _rot(theta) @ ts.cumulative, theta
+
     def _team_reseed(self, t: float) -> None:
         """Team re-seeding (``locar.core.reseed.team_search``): fit every target at once to the window's
         direct and teammates' ranges, from the filter's own estimates; when the fit beats them by
@@ -914,10 +916,7 @@ class CollaborativeRBPF:
         static = np.zeros(present.size, dtype=bool)
         candidates: list[np.ndarray] = []
         for i, ts in enumerate(sets):
-            moments = self.moments(ts, np.zeros(3), np.zeros(3))
-            theta = 0.0 if ts.static else moments.theta
-            start[i, :3] = moments.mean + d_mean - _rot(theta) @ ts.cumulative
-            start[i, 3] = theta
+            start[i, :3], start[i, 3] = self._filter_pose(ts, d_mean)
             static[i] = ts.static
             # Floors: the target `level` floors above the display now, as the building allows.
             y_lo, y_hi = self.allowed_vertical_offsets(ts)

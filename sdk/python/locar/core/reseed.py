@@ -334,7 +334,7 @@ def team_search(
             other = np.where(own_is_a, ib[rows], ia[rows])
             other_c = np.where(own_is_a[:, None], cb[rows], ca[rows])
             anchors = np.empty((rows.size, 3))
-            _team_positions(other.astype(np.int64), other_c, params, anchors)
+            _team_positions(other, other_c, params, anchors)
             mean_y = float(np.mean(anchors[:, 1] - own[:, 1]))
             hyps = best_hypotheses(z[rows], anchors, own, p0y_candidates[i] - mean_y, sigma, lk,
                                    static=bool(static[i]), count=3)
