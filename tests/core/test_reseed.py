@@ -63,11 +63,11 @@ class _Team:
         return np.array([np.linalg.norm(_place(params[i, :3], params[i, 3], self.cumulative[i][-1:])[0]
                                         - self.world[i][-1]) for i in range(2)])
 
-    def search(self, start):
+    def search(self, start, **options):
         lk = build_range_likelihood(ONE_FLOOR)
         floors = [np.array([self.display[-1, 1] - c[-1, 1]]) for c in self.cumulative]  # the display's floor
         return team_search(self.z, self.ia, self.ib, self.ca, self.cb, start, np.zeros(2, dtype=bool), floors,
-                           ONE_FLOOR.range_sigma_m, lk)
+                           ONE_FLOOR.range_sigma_m, lk, **options)
 
 
 def test_the_window_search_recovers_a_targets_heading_and_offset_from_the_display_ranges():
@@ -82,12 +82,14 @@ def test_the_window_search_recovers_a_targets_heading_and_offset_from_the_displa
     assert abs(math.remainder(hyps[0, 1] - team.truth[0, 3], 2 * math.pi)) < math.radians(5.0)
 
 
+@pytest.mark.parametrize("search_rows", [1 << 30, 24])
 @pytest.mark.parametrize("seed", [0, 1, 2])
-def test_the_team_search_moves_a_target_the_display_hardly_ranges_to_where_its_teammate_places_it(seed):
+def test_the_team_search_moves_a_target_the_display_hardly_ranges_to_where_its_teammate_places_it(seed, search_rows):
+    """Also when each target's conditional search sees only an even subsample of its ranges (B has 63)."""
     team = _Team(np.random.default_rng(seed))
     start = team.truth.copy()
     start[1] = (start[1, 0] - 7.0, 0.0, start[1, 2] + 5.0, start[1, 3] + 1.8)  # B confidently wrong
-    start_cost, cost, fitted = team.search(start)
+    start_cost, cost, fitted = team.search(start, search_rows=search_rows)
     assert team.now_error(start)[1] > 5.0
     assert start_cost - cost > 3.0  # clears the filter's re-seeding margin
     assert np.all(team.now_error(fitted) < 0.6), team.now_error(fitted)
@@ -122,3 +124,24 @@ def test_the_team_search_keeps_the_truth_and_its_cost_is_the_windows_likelihood(
     moved[0, 0] += 2.0
     assert team_cost(team.z, team.ia, team.ib, team.ca, team.cb, moved, lk.model_id, lk.params, lk.tables,
                      lk.inv_slab_height) > start_cost + 10.0
+
+
+def test_the_team_search_searches_a_target_again_only_after_a_neighbour_moved(monkeypatch):
+    """Sweep 1 searches A (most ranges) then B, which moves; sweep 2 searches A again (its neighbour B
+    moved) but not B (A did not move since B's search: the same anchors would give the same hypotheses)."""
+    import locar.core.reseed as reseed
+
+    team = _Team(np.random.default_rng(0))
+    start = team.truth.copy()
+    start[1] = (start[1, 0] - 7.0, 0.0, start[1, 2] + 5.0, start[1, 3] + 1.8)
+    searched = []  # the number of ranges of each searched target: A has 120 (60 direct), B 63 (3 direct)
+    real = reseed.best_hypotheses
+
+    def spy(z, *args, **kwargs):
+        searched.append({120: "A", 63: "B"}[z.size])
+        return real(z, *args, **kwargs)
+
+    monkeypatch.setattr(reseed, "best_hypotheses", spy)
+    _, _, fitted = team.search(start)
+    assert np.all(team.now_error(fitted) < 0.6)
+    assert searched == ["A", "B", "A"]

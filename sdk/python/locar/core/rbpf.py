@@ -925,7 +925,7 @@ class CollaborativeRBPF:
         lk = self.likelihood
         start_cost, cost, fitted = team_search(
             self._team_z[rows], ia, ib, self._team_c[rows, 0], self._team_c[rows, 1], start, static, candidates,
-            c.range_sigma_m, lk,
+            c.range_sigma_m, lk, search_rows=c.reseed_max_ranges,
         )
         if start_cost - cost < c.reseed_margin_nats:
             return

@@ -226,22 +226,37 @@ def best_hypotheses(
                       likelihood.tables, likelihood.inv_slab_height, out_fine)
         out = np.concatenate([out, out_fine])
         order = np.argsort(out[:, 0])
-    chosen: list[np.ndarray] = []
+    chosen = _pick_distinct(out, order, count)
+    return out[chosen].copy()
+
+
+@njit(cache=True, nogil=True)
+def _pick_distinct(out, order, count):
+    """Indices of the first ``count`` finite rows of ``out`` in ``order`` that are no closer than 1 m and
+    10 degrees to an earlier pick (greedy, best first)."""
+    chosen = np.empty(count, dtype=np.int64)
+    n_chosen = 0
+    max_dtheta = math.radians(10.0)
     for idx in order:
-        row = out[idx]
-        if not np.isfinite(row[0]):
+        if not math.isfinite(out[idx, 0]):
             continue
         distinct = True
-        for other in chosen:
-            dtheta = abs(math.remainder(row[1] - other[1], 2.0 * math.pi))
-            if np.linalg.norm(row[2:5] - other[2:5]) < 1.0 and dtheta < math.radians(10.0):
+        for c in range(n_chosen):
+            other = chosen[c]
+            turn = out[idx, 1] - out[other, 1]
+            dtheta = abs(turn - 2.0 * math.pi * np.rint(turn / (2.0 * math.pi)))  # math.remainder
+            dx = out[idx, 2] - out[other, 2]
+            dy = out[idx, 3] - out[other, 3]
+            dz = out[idx, 4] - out[other, 4]
+            if math.sqrt(dx * dx + dy * dy + dz * dz) < 1.0 and dtheta < max_dtheta:
                 distinct = False
                 break
         if distinct:
-            chosen.append(row.copy())
-            if len(chosen) >= count:
+            chosen[n_chosen] = idx
+            n_chosen += 1
+            if n_chosen >= count:
                 break
-    return np.array(chosen) if chosen else np.empty((0, 5))
+    return chosen[:n_chosen]
 
 
 # -- team re-seeding --------------------------------------------------------------------------------------
@@ -307,13 +322,16 @@ def team_search(
     *,
     sweeps: int = 2,
     min_ranges: int = 4,
+    search_rows: int = 1 << 30,
 ) -> tuple[float, float, np.ndarray]:
     """Coordinate search of every target's (p0x, p0y, p0z, theta) on a window of ranges.
 
     z (n,) ranges minus the constant bias; ia, ib (n,) int64 ends (-1 the display, else a row of
     ``start``); ca, cb (n, 3) the display's position or the target's cumulative anchored VIO at each range;
     start (T, 4) the filter's own estimates; static (T,) bool; p0y_candidates[i] the p0y values (floors)
-    target i may take. Returns (cost of start, cost of the result, result (T, 4))."""
+    target i may take. Each target's conditional search sees an even subsample of at most ``search_rows``
+    of its ranges (its cost grows with them); every hypothesis is then scored on the whole window.
+    Returns (cost of start, cost of the result, result (T, 4))."""
     lk = likelihood
     params = np.array(start, dtype=np.float64)
 
@@ -321,14 +339,27 @@ def team_search(
         return float(team_cost(z, ia, ib, ca, cb, p, lk.model_id, lk.params, lk.tables, lk.inv_slab_height))
 
     start_cost = best = cost_of(params)
-    involved = [np.flatnonzero((ia == i) | (ib == i)) for i in range(params.shape[0])]
+    count = params.shape[0]
+    involved = [np.flatnonzero((ia == i) | (ib == i)) for i in range(count)]
+    neighbours = [np.setdiff1d(np.concatenate([ia[rows], ib[rows]]), [-1, i]) for i, rows in enumerate(involved)]
     order = np.argsort([-rows.size for rows in involved], kind="stable")
+    # A target's conditional search depends only on its neighbours' parameters: when none of them moved
+    # since its last search, searching it again would find the same hypotheses, so it is skipped.
+    step = 0
+    searched_at = np.full(count, -1)
+    changed_at = np.full(count, -1)
     for _ in range(sweeps):
         improved = False
         for i in order:
             rows = involved[i]
             if rows.size < min_ranges or p0y_candidates[i].size == 0:
                 continue
+            if searched_at[i] >= 0 and (neighbours[i].size == 0 or changed_at[neighbours[i]].max() < searched_at[i]):
+                continue
+            step += 1
+            searched_at[i] = step
+            if rows.size > search_rows:  # the conditional search on an even subsample; the team cost on all
+                rows = rows[np.linspace(0, rows.size - 1, search_rows).round().astype(np.int64)]
             own_is_a = ia[rows] == i
             own = np.where(own_is_a[:, None], ca[rows], cb[rows])
             other = np.where(own_is_a, ib[rows], ia[rows])
@@ -344,6 +375,7 @@ def team_search(
                 cost = cost_of(trial)
                 if cost < best - 1e-9:
                     best, params, improved = cost, trial, True
+                    changed_at[i] = step
         if not improved:
             break
     return start_cost, best, params
