@@ -145,3 +145,20 @@ def test_the_team_search_searches_a_target_again_only_after_a_neighbour_moved(mo
     _, _, fitted = team.search(start)
     assert np.all(team.now_error(fitted) < 0.6)
     assert searched == ["A", "B", "A"]
+
+
+def test_hypotheses_closer_than_a_metre_and_ten_degrees_count_once():
+    from locar.core.reseed import _pick_distinct
+
+    rows = np.array([  # cost, theta, p0 (3)
+        [1.0, 0.0, 0.0, 0.0, 0.0],
+        [2.0, math.radians(5.0), 0.5, 0.0, 0.0],  # same hypothesis as the first
+        [3.0, math.radians(30.0), 0.5, 0.0, 0.0],  # another heading
+        [np.nan, 0.0, 9.0, 0.0, 0.0],  # not a hypothesis
+        [4.0, 2 * math.pi - math.radians(5.0), 3.0, 0.0, 0.0],  # another place (headings wrap)
+        [5.0, 2 * math.pi - math.radians(5.0), 0.2, 0.0, 0.0],  # the first again, across the wrap
+    ])
+    order = np.argsort(rows[:, 0])  # NaN last
+    assert list(_pick_distinct(rows, order, 3)) == [0, 2, 4]
+    assert list(_pick_distinct(rows, order, 5)) == [0, 2, 4]
+    assert _pick_distinct(rows[3:4], np.zeros(1, dtype=np.int64), 3).size == 0
