@@ -74,7 +74,8 @@ class FilterConfig:
         (not converged).
         team_reseed: also, at most once per team_reseed_period_s, fit every target at once to the window's
         direct and teammates' ranges (at most team_reseed_max_ranges; each target's own search on at most
-        reseed_max_ranges of them), starting from the filter's own estimates; targets the joint fit moves get particles around it when it beats the filter's estimates
+        reseed_max_ranges of them), starting from the filter's own estimates; targets the joint fit moves
+        get particles around it when it beats the filter's estimates
         by reseed_margin_nats (locar.core.reseed.team_search).
     Outputs: converged_position_m (sqrt of covariance trace), converged_yaw_rad, min_display_baseline_m.
     Range-bias self-calibration: estimate_range_bias adds a per-target bias dimension with a uniform prior

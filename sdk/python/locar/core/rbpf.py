@@ -33,7 +33,7 @@ from locar.core.config import FilterConfig
 from locar.core.initialization import build_height_prior, sample_shell
 from locar.core.motion import STATE_DIM, Displacement, drift_particles, motion_noise, move_target_particles
 from locar.core.range_models import MODEL_TABLE, PairTempering, build_range_likelihood, range_loglik, range_loglik_vertical
-from locar.core.reseed import _window_cost, best_hypotheses, team_search
+from locar.core.reseed import _window_cost, best_hypotheses, even_subsample, team_search
 from locar.core.resampling import (
     normalize_logweights,
     resample_rows,
@@ -786,8 +786,7 @@ class CollaborativeRBPF:
         if int(mask.sum()) < c.reseed_min_ranges:
             return
         chosen = np.flatnonzero(mask)
-        if chosen.size > c.reseed_max_ranges:  # bound the cost: an even subsample of the window
-            chosen = chosen[np.linspace(0, chosen.size - 1, c.reseed_max_ranges).round().astype(np.int64)]
+        chosen = even_subsample(chosen, c.reseed_max_ranges)
         z = ts.hist_z[chosen]
         display = ts.hist_display[chosen]
         cumulative = ts.hist_cumulative[chosen]
@@ -898,8 +897,7 @@ class CollaborativeRBPF:
         if rows.size < c.reseed_min_ranges:
             return
         rows = rows[np.argsort(self._team_t[rows], kind="stable")]
-        if rows.size > c.team_reseed_max_ranges:  # bound the cost: an even subsample of the window
-            rows = rows[np.linspace(0, rows.size - 1, c.team_reseed_max_ranges).round().astype(np.int64)]
+        rows = even_subsample(rows, c.team_reseed_max_ranges)
         ends = self._team_ends[rows]
         present = np.unique(ends[ends >= 0])
         if present.size == 0:

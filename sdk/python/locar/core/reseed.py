@@ -25,6 +25,14 @@ from numba import njit
 from locar.core.range_models import range_loglik_vertical
 
 
+def even_subsample(rows: np.ndarray, limit: int) -> np.ndarray:
+    """``rows`` itself, or ``limit`` of them evenly spaced (first and last kept): bounds a search's cost
+    while keeping the whole window's time span."""
+    if rows.size <= limit:
+        return rows
+    return rows[np.linspace(0, rows.size - 1, limit).round().astype(np.int64)]
+
+
 @njit(cache=True, nogil=True)
 def _solve_horizontal(ax, ay, az, z, p0y, start_x, start_z, sigma, iterations):
     """Robust Gauss-Newton for the horizontal position (x, z) given the vertical p0y; Huber weights."""
@@ -358,8 +366,7 @@ def team_search(
                 continue
             step += 1
             searched_at[i] = step
-            if rows.size > search_rows:  # the conditional search on an even subsample; the team cost on all
-                rows = rows[np.linspace(0, rows.size - 1, search_rows).round().astype(np.int64)]
+            rows = even_subsample(rows, search_rows)  # the conditional search on a subsample; the cost on all
             own_is_a = ia[rows] == i
             own = np.where(own_is_a[:, None], ca[rows], cb[rows])
             other = np.where(own_is_a, ib[rows], ia[rows])
