@@ -74,8 +74,12 @@ def _check_vector(field: str, value: Any, length: int) -> np.ndarray:
         raise LocarInputError(field, f"expected {length} numbers, got {value!r}") from None
     if arr.shape != (length,):
         raise LocarInputError(field, f"expected shape ({length},), got {arr.shape}")
-    # One reduction: the sum is finite iff every element is (finite values near 1e308 are rejected too).
-    if not math.isfinite(float(arr.sum())):
+    # The sum is finite iff every element is (finite values near 1e308 are rejected too). A plain loop:
+    # for 3 or 4 values it costs a third of a numpy reduction, and this runs twice per VIO sample.
+    total = 0.0
+    for v in arr.tolist():
+        total += v
+    if not math.isfinite(total):
         raise LocarInputError(field, f"values must be finite, got {arr.tolist()}")
     return arr
 
@@ -164,7 +168,7 @@ class RelativeLocalizer:
         t = _check_time(t)
         p = _check_vector("position", position, 3)
         q = _check_vector("orientation", orientation, 4)
-        norm = float(np.linalg.norm(q))
+        norm = math.sqrt(float(q.dot(q)))  # what np.linalg.norm computes, without its dispatch
         if abs(norm - 1.0) > QUATERNION_NORM_TOLERANCE:
             raise LocarInputError("orientation", f"quaternion must have unit norm (got {norm:.6f}); normalise it")
         if not isinstance(tracking, (bool, np.bool_)):

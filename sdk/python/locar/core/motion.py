@@ -160,6 +160,7 @@ class NodeTrack:
         self.anchor_yaw: float | None = None
         self.t_last = -math.inf
         self.p_last = np.zeros(3)
+        self._p_last_xyz = (0.0, 0.0, 0.0)
         self.yaw_last = 0.0
         self.q_last = (0.0, 0.0, 0.0, 1.0)
         self.velocity = np.zeros(3)
@@ -200,6 +201,7 @@ class NodeTrack:
             self.anchor_yaw = yaw
             self.t_last, self.yaw_last, self.q_last = t, yaw, (qx, qy, qz, qw)
             self.p_last = np.array([px, py, pz])
+            self._p_last_xyz = (px, py, pz)
             self.p_consumed = self.p_last.copy()
             self.t_consumed = t
             self.tracking = True
@@ -207,7 +209,7 @@ class NodeTrack:
         dt = t - self.t_last if t > self.t_last else 0.0
         # A silent gap (no samples at all, e.g. a tracking loss the tracker did not report) counts as a loss.
         regained_silently = dt > self.gap_s
-        lx, ly, lz = self.p_last
+        lx, ly, lz = self._p_last_xyz  # Python floats: numpy scalars would cost more than the arithmetic
         sx, sy, sz = px - lx, py - ly, pz - lz
         step_len = math.sqrt(sx * sx + sy * sy + sz * sz)
         dyaw = wrap_angle(yaw - self.yaw_last)
@@ -243,6 +245,7 @@ class NodeTrack:
                 self.velocity = np.zeros(3)
         self.tracking = True
         self.t_last, self.p_last, self.yaw_last, self.q_last = t, p, yaw, (qx, qy, qz, qw)
+        self._p_last_xyz = (px, py, pz)
 
     @property
     def rotation_last(self) -> np.ndarray:
