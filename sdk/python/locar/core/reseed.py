@@ -211,11 +211,12 @@ def best_hypotheses(
     static: bool,
     count: int = 3,
     coarse_step_rad: float = math.radians(5.0),
+    fine_half_width_deg: float = 4.0,
 ) -> np.ndarray:
     """The ``count`` best distinct hypotheses, rows (cost, theta, p0x, p0y, p0z), best first.
 
-    A coarse theta grid is refined around the best few candidates (1 degree steps). Static targets have no
-    theta (a single theta = 0)."""
+    A coarse theta grid (``coarse_step_rad``) is refined in 1 degree steps within ``fine_half_width_deg``
+    of its ``count`` best candidates. Static targets have no theta (a single theta = 0)."""
     if static:
         thetas = np.zeros(1)
     else:
@@ -225,9 +226,13 @@ def best_hypotheses(
                   likelihood.tables, likelihood.inv_slab_height, out)
     order = np.argsort(out[:, 0])
     if not static:
+        # Refining only the best `count` coarse candidates: the fine grid around 3 x count of them cost
+        # twice the coarse grid, and the hypotheses it found past the first few were not the ones kept
+        # (filter seeds 1-3 on three simulations: the same accuracy, docs/estimator.md section 8).
+        offsets = np.radians(np.arange(-fine_half_width_deg, fine_half_width_deg + 0.5, 1.0))
         refine = []
-        for row in out[order[: 3 * count]]:
-            refine.append(row[1] + np.radians(np.arange(-4.0, 4.5, 1.0)))
+        for row in out[order[:count]]:
+            refine.append(row[1] + offsets)
         fine = np.unique(np.concatenate(refine))
         out_fine = np.empty((fine.size * levels.size * 2, 5))
         search_window(z, display, cumulative, fine, levels, sigma, likelihood.model_id, likelihood.params,
@@ -316,6 +321,12 @@ def team_cost(z, ia, ib, ca, cb, params, model_id, lk_params, tables, inv_slab_h
     return cost
 
 
+# The team search runs every target's search up to twice every 10 s; its start is the filter's own
+# estimate, so a coarser heading grid (10 degrees, refined within +-5) is enough to find a better basin.
+TEAM_COARSE_STEP_RAD = math.radians(10.0)
+TEAM_FINE_HALF_WIDTH_DEG = 5.0
+
+
 def team_search(
     z: np.ndarray,
     ia: np.ndarray,
@@ -375,7 +386,8 @@ def team_search(
             _team_positions(other, other_c, params, anchors)
             mean_y = float(np.mean(anchors[:, 1] - own[:, 1]))
             hyps = best_hypotheses(z[rows], anchors, own, p0y_candidates[i] - mean_y, sigma, lk,
-                                   static=bool(static[i]), count=3)
+                                   static=bool(static[i]), count=3, coarse_step_rad=TEAM_COARSE_STEP_RAD,
+                                   fine_half_width_deg=TEAM_FINE_HALF_WIDTH_DEG)
             for h in hyps:
                 trial = params.copy()
                 trial[i] = (h[2], h[3], h[4], 0.0 if static[i] else h[1])
