@@ -10,8 +10,16 @@ Every broker has ``.url`` (``mqtt://127.0.0.1:PORT``), ``.host``, ``.port``, ``.
 from __future__ import annotations
 
 import pytest
+from hypothesis import settings
 
 from locar.transport.mosquitto import MosquittoBroker, find_mosquitto
+
+# Property tests search the same examples on every run (a test's own @settings inherit this profile):
+# a fresh CI machine must not find a different input than the one that passed here. Searching wider is
+# a deliberate act: --hypothesis-profile=explore.
+settings.register_profile("deterministic", derandomize=True)
+settings.register_profile("explore", derandomize=False, max_examples=1000)
+settings.load_profile("deterministic")
 
 
 def pytest_addoption(parser):

@@ -282,6 +282,8 @@ BAD_CALLS = [
     ("add_vio", ("D", 1.0, [0, 0, 0], [0, 0, 0, 2.0]), {}, "orientation"),
     ("add_vio", ("D", 1.0, [0, 0, 0], [0, 0, 1.0]), {}, "orientation"),
     ("add_vio", ("D", 1.0, [0, 0, 0], ["a", 0, 0, 1]), {}, "orientation"),
+    ("add_vio", ("D", 1.0, [10**400, 0, 0], UNIT_Q), {}, "position"),  # an int beyond the float range
+    ("add_vio", ("D", 10**400, [0, 0, 0], UNIT_Q), {}, "t"),
     ("add_vio", ("D", 1.0, [0, 0, 0], UNIT_Q), {"tracking": "yes"}, "tracking"),
     ("add_vio", (3, 1.0, [0, 0, 0], UNIT_Q), {}, "node"),
     ("add_vio", ("T", 1.0, [0, 0, 0], UNIT_Q), {}, "node"),
@@ -289,6 +291,7 @@ BAD_CALLS = [
     ("add_range", ("B", 1.0, 300.5), {}, "distance_m"),
     ("add_range", ("B", 1.0, float("nan")), {}, "distance_m"),
     ("add_range", ("B", 1.0, "far"), {}, "distance_m"),
+    ("add_range", ("B", 1.0, 10**400), {}, "distance_m"),
     ("add_range", ("B", float("inf"), 3.0), {}, "t"),
     ("add_range", ("B", 1.0, 3.0), {"rssi_dbm": float("nan")}, "rssi_dbm"),
     ("add_range", ("nobody", 1.0, 3.0), {}, "peer"),

@@ -122,6 +122,15 @@ def test_directory_to_pblog_and_back_is_identical(rec, up_axis, tmp_path):
     assert recording_differences(loaded, read_pblog(path)) == []
 
 
+def test_control_characters_in_names_and_meta_survive_the_directory_form(tmp_path):
+    # TOML forbids raw control characters and DEL (U+007F) in strings; JSON escaping covers all but DEL.
+    text = "a\x7fb\x01\n\"\\"
+    rec = Recording(text, (NodeInfo("a"), NodeInfo("b")), _simple().vio, _simple().ranges, PoseTable.empty(),
+                    meta={"notes": text, "site": {text: text}})
+    loaded = read_recording(write_recording(rec, tmp_path / "rec"))
+    assert recording_differences(rec, loaded) == []
+
+
 def _simple() -> Recording:
     vio = PoseTable(np.array([0.0, 0.0, 0.5]), np.array(["a", "b", "a"], dtype=object), np.zeros((3, 3)),
                     np.tile([0.0, 0.0, 0.0, 1.0], (3, 1)))

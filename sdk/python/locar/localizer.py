@@ -56,7 +56,7 @@ def _number(field: str, value: Any, what: str) -> float:
         raise LocarInputError(field, f"{what}, got {value!r}")
     try:
         return float(value)
-    except (TypeError, ValueError):
+    except (TypeError, ValueError, OverflowError):  # OverflowError: an int beyond the float range
         raise LocarInputError(field, f"{what}, got {value!r}") from None
 
 
@@ -70,7 +70,7 @@ def _check_time(t: Any) -> float:
 def _check_vector(field: str, value: Any, length: int) -> np.ndarray:
     try:
         arr = np.array(value, dtype=np.float64)
-    except (TypeError, ValueError):
+    except (TypeError, ValueError, OverflowError):  # OverflowError: an int beyond the float range
         raise LocarInputError(field, f"expected {length} numbers, got {value!r}") from None
     if arr.shape != (length,):
         raise LocarInputError(field, f"expected shape ({length},), got {arr.shape}")

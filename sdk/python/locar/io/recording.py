@@ -556,8 +556,14 @@ def _write_ranges(path: Path, table: RangeTable) -> None:
 _BARE_KEY = re.compile(r"^[A-Za-z0-9_-]+$")
 
 
+def _toml_string(text: str) -> str:
+    """A TOML basic string. JSON's escapes are TOML's, but JSON leaves DEL (U+007F) raw, which TOML
+    forbids in a basic string."""
+    return json.dumps(text, ensure_ascii=False).replace("\x7f", "\\u007f")
+
+
 def _toml_key(key: str) -> str:
-    return key if _BARE_KEY.match(key) else json.dumps(key, ensure_ascii=False)
+    return key if _BARE_KEY.match(key) else _toml_string(key)
 
 
 def _toml_value(value, where: Path, key: str) -> str:
@@ -572,7 +578,7 @@ def _toml_value(value, where: Path, key: str) -> str:
             return "inf" if value > 0 else "-inf"
         return repr(value)
     if isinstance(value, str):
-        return json.dumps(value, ensure_ascii=False)
+        return _toml_string(value)
     if isinstance(value, (_dt.datetime, _dt.date, _dt.time)):
         return value.isoformat()
     if isinstance(value, (list, tuple)):
@@ -600,7 +606,7 @@ def _meta_toml(rec: Recording, up_axis: str, where: Path) -> str:
         for k, v in table.items():
             lines.append(f"{_toml_key(k)} = {_toml_value(v, where, key + '.' + k)}")
     for node in rec.nodes:
-        lines += ["", "[[nodes]]", f"id = {json.dumps(node.id, ensure_ascii=False)}", f"kind = {json.dumps(node.kind)}"]
+        lines += ["", "[[nodes]]", f"id = {_toml_string(node.id)}", f"kind = {json.dumps(node.kind)}"]
         if node.position is not None:
             p = np.array(node.position, dtype=float)
             if up_axis == "z":
