@@ -117,6 +117,9 @@ def _stored(db: Path) -> list[float]:
         conn.close()
 
 
+BACKLOG = 300
+
+
 def test_sigkill_loses_no_check_in_sent_over_mqtt(tmp_path, mosquitto_broker):
     import paho.mqtt.client as paho
     from paho.mqtt.enums import CallbackAPIVersion
@@ -133,7 +136,9 @@ def test_sigkill_loses_no_check_in_sent_over_mqtt(tmp_path, mosquitto_broker):
     sent: list[float] = []
     try:
         infos = []
-        for k in range(80):
+        # Enough check-ins that the server is still working through them when it is killed, on a fast
+        # machine too (80 were all stored before the kill on one).
+        for k in range(BACKLOG):
             t = 100.0 + k
             payload = envelope_pb2.Envelope(check_in=corners_check_in("phone-a", t, 1, position, rotation)).SerializeToString()
             infos.append(device.publish("locar/v1/alpha/phone-a/checkin", payload, qos=1))
@@ -143,8 +148,8 @@ def test_sigkill_loses_no_check_in_sent_over_mqtt(tmp_path, mosquitto_broker):
         # Kill the server while it works through the backlog: delivered but uncommitted check-ins
         # must come back from the broker.
         deadline = time.monotonic() + 20.0
-        while time.monotonic() < deadline and len(_stored(db)) < 10:
-            time.sleep(0.005)
+        while time.monotonic() < deadline and len(_stored(db)) < 1:
+            time.sleep(0.002)
         os.killpg(proc.pid, signal.SIGKILL)
         proc.wait(timeout=10)
     finally:

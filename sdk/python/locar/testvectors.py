@@ -103,8 +103,24 @@ def _checkin_vectors() -> dict:
 GENERATORS = {"overlay.json": _overlay_vectors, "gatt.json": _gatt_vectors, "checkin.json": _checkin_vectors}
 
 
+VECTOR_SIGNIFICANT_DIGITS = 12
+
+
+def _rounded(value):
+    """Every float to VECTOR_SIGNIFICANT_DIGITS: numpy's vectorised dot products differ in the last bit
+    between CPUs (the checked-in files must not depend on the machine that wrote them), and the Swift
+    tests compare to 1e-9 at the finest."""
+    if isinstance(value, float):
+        return float(f"{value:.{VECTOR_SIGNIFICANT_DIGITS}g}")
+    if isinstance(value, dict):
+        return {k: _rounded(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_rounded(v) for v in value]
+    return value
+
+
 def render_all() -> dict[str, str]:
-    return {name: json.dumps(gen(), indent=1, sort_keys=True) + "\n" for name, gen in GENERATORS.items()}
+    return {name: json.dumps(_rounded(gen()), indent=1, sort_keys=True) + "\n" for name, gen in GENERATORS.items()}
 
 
 def write_all(directory: Path = VECTOR_DIR) -> list[Path]:
