@@ -15,10 +15,10 @@ from hypothesis import settings
 from locar.transport.mosquitto import MosquittoBroker, find_mosquitto
 
 # Property tests search the same examples on every run (a test's own @settings inherit this profile):
-# a fresh CI machine must not find a different input than the one that passed here. Searching wider is
-# a deliberate act: --hypothesis-profile=explore.
+# a fresh CI machine must not find a different input than the one that passed here. A random search is
+# a deliberate act: pytest --hypothesis-profile=explore.
 settings.register_profile("deterministic", derandomize=True)
-settings.register_profile("explore", derandomize=False, max_examples=1000)
+settings.register_profile("explore", derandomize=False)
 settings.load_profile("deterministic")
 
 

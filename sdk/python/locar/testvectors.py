@@ -107,9 +107,10 @@ VECTOR_SIGNIFICANT_DIGITS = 12
 
 
 def _rounded(value):
-    """Every float to VECTOR_SIGNIFICANT_DIGITS: numpy's vectorised dot products differ in the last bit
-    between CPUs (the checked-in files must not depend on the machine that wrote them), and the Swift
-    tests compare to 1e-9 at the finest."""
+    """Every float to VECTOR_SIGNIFICANT_DIGITS. Float results can differ in the last bit between CPUs
+    (numpy picks SIMD paths by machine): the overlay.json written on an earlier machine differed from this
+    one's in two DPE values. The checked-in files must not depend on the machine that wrote them, and the
+    Swift tests compare to 1e-9 at the finest."""
     if isinstance(value, float):
         return float(f"{value:.{VECTOR_SIGNIFICANT_DIGITS}g}")
     if isinstance(value, dict):
