@@ -227,8 +227,8 @@ def best_hypotheses(
     order = np.argsort(out[:, 0])
     if not static:
         # Refining only the best `count` coarse candidates: the fine grid around 3 x count of them cost
-        # twice the coarse grid, and the hypotheses it found past the first few were not the ones kept
-        # (filter seeds 1-3 on three simulations: the same accuracy, docs/estimator.md section 12).
+        # twice the coarse grid, for the same accuracy (filter seeds 1-3 on three simulations,
+        # docs/estimator.md section 12).
         offsets = np.radians(np.arange(-fine_half_width_deg, fine_half_width_deg + 0.5, 1.0))
         refine = []
         for row in out[order[:count]]:
