@@ -27,8 +27,8 @@ from typing import Any
 import numpy as np
 
 from locar.core.config import FilterConfig
-from locar.core.estimate import PeerEstimate
-from locar.core.frames import rot_y, wrap_angle
+from locar.core.estimate import PeerEstimate, display_frame_kernel
+from locar.core.frames import wrap_angle
 from locar.core.motion import NodeTrack
 from locar.core.rbpf import CollaborativeRBPF
 from locar.errors import ConfigError, LocarInputError
@@ -354,24 +354,22 @@ class RelativeLocalizer:
         d_target = target_track.peek(t) if (target_track is not None and not ts.static) else np.zeros(3)
         moments = self.filter.moments(ts, d_target, d_display)
         c = self.config
-        anchor = display_track.anchor_yaw if display_started else 0.0
-        to_vio = rot_y(anchor)
-        relative_vio = to_vio @ moments.mean
-        display_vio = display_track._position_at(t) if display_started else np.zeros(3)
-        position = display_vio + relative_vio
-        covariance = to_vio @ moments.covariance @ to_vio.T
+        if display_started:
+            anchor = display_track.anchor_yaw
+            position, covariance, camera = np.empty(3), np.empty((3, 3)), np.empty(3)
+            display_frame_kernel(moments.mean, moments.covariance, anchor, display_track.position_at(t),
+                                 *display_track.q_last, position, covariance, camera)
+        else:  # the internal frame is the display's VIO frame until its first sample anchors it
+            anchor, camera = 0.0, None
+            position, covariance = moments.mean.copy(), moments.covariance.copy()
         if ts.static:
             yaw_offset = 0.0
         else:
             yaw_offset = wrap_angle(anchor + moments.theta - target_track.anchor_yaw)
-        camera = None
-        if display_started:
-            camera = display_track.rotation_last.T @ relative_vio
-        spread = math.sqrt(max(float(np.trace(moments.covariance)), 0.0))
         converged = (
             ts.updates + ts.peer_updates >= MIN_UPDATES_FOR_CONVERGED
             and self._display_baseline >= c.min_display_baseline_m
-            and spread < c.converged_position_m
+            and moments.spread < c.converged_position_m
             and (ts.static or moments.yaw_spread < c.converged_yaw_rad)
             and not (c.reseed_interval > 0 and ts.ambiguous)
         )

@@ -252,21 +252,30 @@ class NodeTrack:
         """(3, 3) orientation of the last good sample (device -> VIO frame)."""
         return quaternion_to_matrix(np.array(self.q_last))
 
-    def _position_at(self, t: float) -> np.ndarray:
-        ahead = min(max(t - self.t_last, 0.0), self.extrapolation_max_s)
-        if not self.tracking:
-            ahead = 0.0
-        return self.p_last + self.velocity * ahead
+    def position_at(self, t: float) -> np.ndarray:
+        """(3,) VIO position (m) at time t: the last good sample, extrapolated at most extrapolation_max_s."""
+        return self.p_last + self.velocity * self._ahead(t)
+
+    def _ahead(self, t: float) -> float:
+        """How far (s) the last good sample is extrapolated to time t: none while tracking is lost."""
+        return min(max(t - self.t_last, 0.0), self.extrapolation_max_s) if self.tracking else 0.0
 
     def peek(self, t: float) -> np.ndarray:
         """(3,) displacement (anchored frame, m) since the last :meth:`take`, without consuming it."""
         if not self.started:
             return np.zeros(3)
-        return rot_y(-self.anchor_yaw) @ (self._position_at(t) - self.p_consumed)
+        # rot_y(-anchor) @ (position_at(t) - p_consumed), on floats: an estimate peeks twice per frame.
+        ahead = self._ahead(t)
+        lx, ly, lz = self._p_last_xyz
+        vx, vy, vz = self.velocity.tolist()
+        cx, cy, cz = self.p_consumed.tolist()
+        dx, dy, dz = lx + vx * ahead - cx, ly + vy * ahead - cy, lz + vz * ahead - cz
+        c, s = math.cos(self.anchor_yaw), math.sin(self.anchor_yaw)
+        return np.array([c * dx - s * dz, dy, s * dx + c * dz])
 
     def take(self, t: float) -> Displacement:
         """Consume the displacement up to time ``t`` (s)."""
-        p_est = self._position_at(t)
+        p_est = self.position_at(t)
         d = rot_y(-self.anchor_yaw) @ (p_est - self.p_consumed) if self.started else np.zeros(3)
         ahead = float(np.linalg.norm(p_est - self.p_last))
         path = max(self.path_since + ahead - self.extrapolated_len, float(np.linalg.norm(d)))

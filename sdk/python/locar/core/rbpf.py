@@ -289,7 +289,9 @@ def combine_moments(cache, display_logw, display_pos, d_target, d_display, movin
 
     The pending target displacement d_target (anchored target frame) is rotated by each set's mean
     rotation; d_display (internal frame) shifts every display particle. out (16,): [0:3] mean,
-    [3:12] E[r r^T] row-major, [12] E[cos theta], [13] E[sin theta], [14] E[bias].
+    [3:12] covariance row-major (symmetrized), [12] E[cos theta], [13] E[sin theta], [14] E[bias],
+    [15] circular mean of theta (0 for a static target). Finished here rather than in numpy: an estimate
+    is read at every display frame, and a dozen small array operations cost three times this kernel.
     """
     for i in range(out.shape[0]):
         out[i] = 0.0
@@ -337,6 +339,15 @@ def combine_moments(cache, display_logw, display_pos, d_target, d_display, movin
         out[12] += w * cs
         out[13] += w * sn
         out[14] += w * cache[m, 11]
+    # Covariance E[r r^T] - mean mean^T, then symmetrized: the same operations, in the same order, as
+    # 0.5 * (cov + cov.T) on cov = second - outer(mean, mean).
+    for i in range(3):
+        for j in range(3):
+            sec[i, j] = out[3 + 3 * i + j] - out[i] * out[j]
+    for i in range(3):
+        for j in range(3):
+            out[3 + 3 * i + j] = 0.5 * (sec[i, j] + sec[j, i])
+    out[15] = math.atan2(out[13], out[12]) if moving else 0.0
 
 
 @dataclass
@@ -392,13 +403,15 @@ class TargetSet:
 @dataclass(frozen=True)
 class TargetMoments:
     """Estimate of one target in the internal frame: mean (3,) and covariance (3, 3) of the
-    display-to-target vector, circular mean ``theta`` and spread ``yaw_spread`` (rad), mean ``bias`` (m)."""
+    display-to-target vector, circular mean ``theta`` and spread ``yaw_spread`` (rad), mean ``bias`` (m),
+    and ``spread`` (m), the square root of the covariance's trace."""
 
     mean: np.ndarray
     covariance: np.ndarray
     theta: float
     yaw_spread: float
     bias: float
+    spread: float
 
 
 @dataclass
@@ -734,8 +747,7 @@ class CollaborativeRBPF:
 
     def _spread(self, ts: TargetSet) -> float:
         """sqrt of the trace of a target's position covariance (m), over all display particles."""
-        moments = self.moments(ts, np.zeros(3), np.zeros(3))
-        return math.sqrt(max(float(np.trace(moments.covariance)), 0.0))
+        return self.moments(ts, np.zeros(3), np.zeros(3)).spread
 
     def allowed_vertical_offsets(self, ts: TargetSet) -> tuple[float, float]:
         """Range (m) of the target's vertical offset to the display that the building allows now.
@@ -1023,7 +1035,7 @@ class CollaborativeRBPF:
     def _adapt(self, ts: TargetSet, uncertain_event: bool) -> None:
         c = self.config
         moments = self.moments(ts, np.zeros(3), np.zeros(3))
-        spread = math.sqrt(max(float(np.trace(moments.covariance)), 0.0))
+        spread = moments.spread
         yaw_ok = ts.static or moments.yaw_spread < 0.5 * c.converged_yaw_rad
         k = ts.particles_per_set
         all_rows = np.arange(self.m_count, dtype=np.int64)
@@ -1049,16 +1061,18 @@ class CollaborativeRBPF:
         cache = ts.moment_cache
         out = np.empty(16)
         combine_moments(cache, self.display_logw, self.display_pos, d_target, d_display, not ts.static, out)
-        mean = out[0:3].copy()
-        cov = out[3:12].reshape(3, 3) - np.outer(mean, mean)
-        cov = 0.5 * (cov + cov.T)
-        c_mean, s_mean = float(out[12]), float(out[13])
-        resultant = math.hypot(c_mean, s_mean)
-        theta = math.atan2(s_mean, c_mean) if not ts.static else 0.0
-        yaw_spread = 0.0 if ts.static else math.sqrt(-2.0 * math.log(min(max(resultant, 1e-12), 1.0)))
-        display_share = float(np.exp(self.display_logw) @ self.display_bias / np.exp(self.display_logw).sum())
-        return TargetMoments(mean=mean, covariance=cov, theta=theta, yaw_spread=yaw_spread,
-                             bias=float(out[14]) + display_share)
+        values = out.tolist()
+        if ts.static:
+            yaw_spread = 0.0
+        else:
+            resultant = math.hypot(values[12], values[13])
+            yaw_spread = math.sqrt(-2.0 * math.log(min(max(resultant, 1e-12), 1.0)))
+        bias = values[14]
+        if self.config.estimate_range_bias:  # else every display bias is 0
+            bias += float(np.exp(self.display_logw) @ self.display_bias / np.exp(self.display_logw).sum())
+        trace = values[3] + values[7] + values[11]
+        return TargetMoments(mean=out[0:3], covariance=out[3:12].reshape(3, 3), theta=values[15],
+                             yaw_spread=yaw_spread, bias=bias, spread=math.sqrt(max(trace, 0.0)))
 
     def target_moments(self, target_id: str, d_target: np.ndarray, d_display: np.ndarray) -> TargetMoments | None:
         ts = self.targets.get(target_id)
