@@ -196,6 +196,27 @@ def test_ranges_between_unknown_peers_or_with_peer_ranges_off_are_ignored_and_co
     assert off.stats()["ranges_ignored"] == 1
 
 
+def test_both_boards_reports_of_one_exchange_are_used_once():
+    """Each board reports every exchange it takes part in, so B's shared report of a D-B exchange is a
+    copy of what D's own board reported: dropped and counted whichever arrives first."""
+    loc = RelativeLocalizer("D", config=SMALL)
+    for node in ("D", "B"):
+        loc.add_vio(node, 0.0, [0.0, 0.0, 0.0], UNIT_Q)
+    loc.add_range("B", 1.00, 3.00)                                                   # D's board
+    assert loc.add_range_between("B", "D", 1.02, 3.04, reported_by="B") is False   # B's report of it
+    assert loc.add_range_between("D", "B", 1.40, 3.20, reported_by="B") is True    # one D's board missed
+    assert loc.add_range_between("B", "D", 1.41, 3.22) is False                      # ... reported late by D
+    assert loc.add_range_between("B", "D", 1.60, 3.20, reported_by="B") is True    # alone
+    assert loc.add_range_between("B", "D", 1.61, 4.30, reported_by="B") is True    # same reporter: two exchanges
+    assert loc.add_range_between("B", "D", 1.62, 5.50) is True                       # a metre off: another exchange
+    loc.add_range("B", 2.00, 3.30)
+    loc.add_range("B", 2.01, 3.30)                                                   # the same board twice: kept
+    stats = loc.stats()
+    assert stats["duplicate_ranges"] == 2 and stats["ranges_received"] == 7
+    loc.flush()
+    assert loc.stats()["events_processed"] == 2 + 7  # the two VIO samples and the ranges kept
+
+
 def _peer_range_world(seed: int):
     """Display D and teammate B walk loops; the display hears tag T only in the first 3 s (its set is
     still a shell of unknown bearing), but B ranges T at 4 Hz and shares those ranges."""
@@ -296,6 +317,10 @@ BAD_CALLS = [
     ("add_range", ("B", 1.0, 3.0), {"rssi_dbm": float("nan")}, "rssi_dbm"),
     ("add_range", ("nobody", 1.0, 3.0), {}, "peer"),
     ("add_range", ("D", 1.0, 3.0), {}, "peer"),
+    ("add_range_between", ("B", "D", 1.0, 3.0), {"reported_by": ""}, "reported_by"),
+    ("add_range_between", ("B", "D", 1.0, 3.0), {"reported_by": 7}, "reported_by"),
+    ("add_range_between", ("B", "D", 1.0, -1.0), {"reported_by": "B"}, "distance_m"),
+    ("add_range_between", ("nobody", "D", 1.0, 3.0), {"reported_by": "nobody"}, "peer"),
     ("add_static_peer", ("D",), {}, "node"),
     ("add_static_peer", ("B",), {}, "node"),
     ("flush", (float("nan"),), {}, "t"),

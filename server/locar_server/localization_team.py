@@ -29,7 +29,7 @@ import logging
 import math
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any
 
 from locar.errors import LocarInputError
@@ -69,13 +69,16 @@ class VioEvent:
 @dataclass(frozen=True, slots=True)
 class RangeEvent:
     """A UWB range between ``initiator`` and ``responder``, metres; ``quality`` as add_range kwargs
-    (``rssi_dbm``, ``quality``, ``nlos_hint`` = "los" | "nlos")."""
+    (``rssi_dbm``, ``quality``, ``nlos_hint`` = "los" | "nlos"). ``reported_by``: the node whose device
+    sent it, so that a phone's filter can tell its own board's report of an exchange from a teammate's
+    copy (``RelativeLocalizer.add_range_between``)."""
 
     t: float
     initiator: str
     responder: str
     distance_m: float
     quality: tuple[tuple[str, float], ...] = ()
+    reported_by: str = ""  # the source that sent it (set by TeamState.push); "" = unknown
 
 
 Event = VioEvent | RangeEvent
@@ -201,7 +204,8 @@ def add_event(localizer: Any, display: str, event: Event) -> bool:
             else:
                 localizer.add_vio(event.node, event.t, event.position, event.orientation, tracking=event.tracking)
             return True
-        return bool(localizer.add_range_between(event.initiator, event.responder, event.t, event.distance_m, **dict(event.quality)))
+        return bool(localizer.add_range_between(event.initiator, event.responder, event.t, event.distance_m,
+                                                reported_by=event.reported_by or None, **dict(event.quality)))
     except LocarInputError as err:
         log.debug("filter of %s refused %s: %s", display, type(event).__name__, err)
         return False
@@ -322,6 +326,8 @@ class TeamState:
         source.last_wall = self.clock()
         source.sequence += 1
         source.events += 1
+        if isinstance(event, RangeEvent) and event.reported_by != source_node:
+            event = replace(event, reported_by=source_node)
         if event.t > source.latest_t:
             source.latest_t = event.t
         late = event.t < self.released_until

@@ -49,6 +49,10 @@ def test_feed_envelopes_into_a_localizer():
     assert feed(loc, envelope_pb2.Envelope(range=types_pb2.RangeSample(initiator_id="bob", responder_id="alice",
                                                                         time_s=0.1, distance_m=3.0)))
     assert not feed(loc, types_pb2.RangeSample(initiator_id="bob", responder_id="carol", time_s=0.1, distance_m=3.0))
+    # bob's board reported the same exchange: the envelope's sender says the copy is not alice's own.
+    assert not feed(loc, envelope_pb2.Envelope(sender_id="bob", range=types_pb2.RangeSample(
+        initiator_id="bob", responder_id="alice", time_s=0.11, distance_m=3.02)))
+    assert loc.stats()["duplicate_ranges"] == 1
     assert not feed(loc, envelope_pb2.Envelope(estimate=types_pb2.PeerEstimate()))
     with pytest.raises(LocarInputError) as err:
         feed(loc, types_pb2.VioSample(node_id="bob", time_s=0.2))  # unset orientation: not a unit quaternion

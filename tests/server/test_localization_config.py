@@ -163,3 +163,31 @@ def test_peer_vio_is_thinned_but_resets_are_kept():
     assert sum(e.node == "a" for e in kept) == 12
     # b: 10 Hz, the reset at 1.05 kept and the 10 Hz grid restarting from it.
     assert [round(e.t, 4) for e in kept if e.node == "b"] == [1.0, 1.05, 1.15]
+
+
+def test_an_exchange_both_phones_uploaded_reaches_each_filter_once():
+    """Both boards report every exchange, so phones a and b both upload the a-b range; each phone's
+    filter (a real RelativeLocalizer) keeps its own board's report and drops the teammate's copy."""
+    from locar.core.config import FilterConfig
+    from locar.localizer import RelativeLocalizer
+    from locar_server.localization_team import RangeEvent
+
+    def make(node, **_site):
+        return RelativeLocalizer(node, config=FilterConfig(display_particles=4, target_particles=32,
+                                                           target_particles_min=16), seed=0)
+
+    team = TeamState("t", make_localizer=make, clock=FakeClock())
+    phones = {node: team.add_phone(node, 10.0) for node in ("a", "b")}
+    for node in ("a", "b"):
+        team.push(node, vio(node, 1.0), local=True)
+    team.push("a", RangeEvent(1.20, "a", "b", 3.00), local=True)  # a's board: a initiated
+    team.push("b", RangeEvent(1.21, "a", "b", 3.03), local=True)  # b's board: the same exchange
+    team.push("b", RangeEvent(1.50, "b", "a", 3.10), local=True)  # an exchange only b's board reported
+    for node in ("a", "b"):
+        team.push(node, vio(node, 2.0), local=True)
+    events, until = team.release()
+    assert [e.reported_by for e in events if isinstance(e, RangeEvent)] == ["a", "b", "b"]
+    team.process(events, until)
+    for node in ("a", "b"):
+        stats = phones[node].localizer.stats()
+        assert (node, stats["ranges_received"], stats["duplicate_ranges"]) == (node, 2, 1)

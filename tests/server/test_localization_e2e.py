@@ -63,7 +63,7 @@ def offline_ticks(display: str, stream, *, seed_base: int, rate_hz: float,
         else:
             r = request.range
             try:
-                loc.add_range_between(r.initiator_id, r.responder_id, r.time_s, r.distance_m)
+                loc.add_range_between(r.initiator_id, r.responder_id, r.time_s, r.distance_m, reported_by=node)
             except Exception:  # noqa: BLE001 - the server drops the same refused ranges (peer not seen yet)
                 pass
     return ticks

@@ -161,3 +161,41 @@ def test_a_teammates_ranges_reach_a_third_device(make_mosquitto_broker):
     finally:
         for exchange in exchanges.values():
             exchange.close()
+
+
+def test_an_exchange_both_boards_report_is_used_once(make_mosquitto_broker):
+    """Each board reports every exchange it takes part in (docs/driver.md): alice's filter keeps her
+    board's report and drops bob's shared copy, so every exchange is applied once."""
+    broker = make_mosquitto_broker(users={"team-a": "token-a"})
+    nodes = ("alice", "bob")
+    exchanges = {
+        n: PeerExchange.connect(broker.url, "team-a", n, RelativeLocalizer(n, seed=i), token="token-a")
+        for i, n in enumerate(nodes)
+    }
+    try:
+        deadline = time.monotonic() + 15
+        while not all(exchanges[a].peers().get(b) is True for a in nodes for b in nodes if a != b):
+            assert time.monotonic() < deadline, "the devices never saw each other online"
+            time.sleep(0.02)
+        hz, sent = 60.0, 0
+        for k in range(int(3.0 * hz)):
+            t = 100.0 + k / hz
+            for i, n in enumerate(nodes):
+                exchanges[n].add_own_vio(t, walk(i, t), (0.0, 0.0, 0.0, 1.0))
+            if k % 6 == 3:
+                d = float(np.linalg.norm(walk(0, t) - walk(1, t)))
+                exchanges["alice"].add_own_range("bob", t, d)
+                exchanges["bob"].add_own_range("alice", t + 0.004, d + 0.02)  # the responder's report
+                sent += 1
+            time.sleep(0.002)
+        deadline = time.monotonic() + 10
+        while any(exchanges[n].localizer.stats()["duplicate_ranges"] < sent - 1 for n in nodes):
+            assert time.monotonic() < deadline, {n: exchanges[n].localizer.stats() for n in nodes}
+            time.sleep(0.05)
+        for n in nodes:
+            stats = exchanges[n].localizer.stats()
+            assert stats["ranges_received"] == exchanges[n].stats()["own_ranges"] == sent
+            assert stats["duplicate_ranges"] <= sent
+    finally:
+        for exchange in exchanges.values():
+            exchange.close()

@@ -156,9 +156,13 @@ def from_proto(msg: Any):
 
 def feed(localizer: Any, item: Any) -> bool:
     """Feed a VioSample / RangeSample (domain object or message, or an Envelope carrying one) into a
-    RelativeLocalizer. Returns False when the item is not for the estimator (another payload, or a range
-    the display did not take part in). Invalid values raise LocarInputError from the localizer."""
+    RelativeLocalizer. Returns False when the item is not for the estimator (another payload, a range the
+    localizer does not use, or a teammate's copy of one of the display's own exchanges: an Envelope's
+    ``sender_id`` names who reported its range, see ``RelativeLocalizer.add_range_between``). Invalid
+    values raise LocarInputError from the localizer."""
+    reported_by = None
     if isinstance(item, envelope_pb2.Envelope):
+        reported_by = item.sender_id or None
         kind = item.WhichOneof("payload")
         if kind == "vio":
             item = item.vio
@@ -174,5 +178,6 @@ def feed(localizer: Any, item: Any) -> bool:
         return True
     if isinstance(item, RangeSample):
         quality = {k: v for k, v in (("rssi_dbm", item.rssi_dbm), ("quality", item.quality)) if v is not None}
-        return localizer.add_range_between(item.initiator, item.responder, item.t, item.distance_m, **quality)
+        return localizer.add_range_between(item.initiator, item.responder, item.t, item.distance_m,
+                                           reported_by=reported_by, **quality)
     raise TypeError(f"cannot feed {type(item).__name__} to a localizer")

@@ -7,7 +7,7 @@ teammates' shared ranges; ask it where each peer is relative to the display::
     loc.add_vio("alice", t, position, orientation)      # the display's own VIO (60 Hz)
     loc.add_vio("bob", t, position, orientation)        # shared by bob (10 Hz, ~100 ms late)
     loc.add_range("bob", t, 4.2)                        # a range between alice and bob
-    loc.add_range_between("bob", "carol", t, 6.1)       # bob's range to carol, shared by bob
+    loc.add_range_between("bob", "carol", t, 6.1, reported_by="bob")  # bob's range to carol, shared by bob
     est = loc.estimate("bob")                           # PeerEstimate | None
 
 Events may arrive out of order: they wait in a reorder buffer and are processed in timestamp order once
@@ -40,6 +40,14 @@ MAX_RANGE_M = 300.0
 QUATERNION_NORM_TOLERANCE = 1e-3
 MIN_UPDATES_FOR_CONVERGED = 10
 PEER_BURST_S = 2.0  # the teammates' range budget absorbs bursts of this many seconds' worth
+# Both boards of an exchange report it (docs/driver.md), so a range between the display and a teammate can
+# arrive twice: from the display's board and, shared, from the teammate's. A range to the same peer from
+# another reporter within this time (s) and distance (m) is taken for that copy. With boards that report
+# only what they initiate, it can be a distinct exchange instead (each board polls every 100 ms); dropping
+# it loses a range of the same geometry 50 ms away, which the pair tempering would mostly discount anyway.
+DUPLICATE_WINDOW_S = 0.05
+DUPLICATE_DISTANCE_M = 0.3
+_RECENT_DIRECT = 8  # direct ranges remembered per peer for the duplicate check
 
 _VIO, _RANGE, _PEER_RANGE = 0, 1, 2  # processing order for equal timestamps: VIO first, then ranges
 
@@ -148,8 +156,10 @@ class RelativeLocalizer:
         self._counts = {
             "vio_received": 0, "ranges_received": 0, "events_processed": 0, "late_dropped": 0,
             "ranges_before_vio": 0, "ranges_ignored": 0, "peer_ranges_received": 0, "peer_ranges_unused": 0,
-            "peer_ranges_over_budget": 0,
+            "peer_ranges_over_budget": 0, "duplicate_ranges": 0,
         }
+        # peer -> the last direct ranges queued, (t, distance, reporter), for the duplicate check
+        self._recent_direct: dict[str, list[tuple[float, float, str]]] = {}
         self._peer_tokens = config.peer_range_budget_hz
         self._peer_budget_t = -math.inf
 
@@ -183,36 +193,33 @@ class RelativeLocalizer:
         self._push(t, _VIO, node, (p, q / norm, bool(tracking), bool(relocalized)))
 
     def add_range(self, peer: str, t: float, distance_m: float, **quality: Any) -> None:
-        """A range (m) measured at time t (s) between the display and ``peer``.
+        """A range (m) measured at time t (s) between the display and ``peer`` by the display's own board.
 
         Optional quality fields (rssi_dbm, quality, nlos_hint) are validated when given; other keywords
         are accepted and ignored (recordings may carry extra columns).
         """
-        _check_node("peer", peer)
-        if peer == self.self_id:
-            raise LocarInputError("peer", f"a range from {peer!r} to itself is meaningless")
-        if peer not in self._mobile and peer not in self._static:
-            raise LocarInputError(
-                "peer", f"unknown peer {peer!r}: send its VIO first or declare it with add_static_peer()"
-            )
-        t = _check_time(t)
-        d = _check_distance(distance_m)
-        _check_quality(quality)
-        self._counts["ranges_received"] += 1
-        self._push(t, _RANGE, peer, d)
+        t, d = self._check_direct_range(peer, t, distance_m, quality)
+        self._queue_direct(peer, t, d, self.self_id)
 
-    def add_range_between(self, initiator: str, responder: str, t: float, distance_m: float, **quality: Any) -> bool:
+    def add_range_between(self, initiator: str, responder: str, t: float, distance_m: float, *,
+                          reported_by: str | None = None, **quality: Any) -> bool:
         """A range sample as streamed (initiator, responder); returns True when queued.
 
-        A range between two peers (a teammate's own range, shared over the network) is used when
+        reported_by: the node whose device reported the range (None: the display's own board). A range
+        between two peers (a teammate's own range, shared over the network) is used when
         ``config.peer_ranges`` is on and both peers are known (they sent VIO or are declared static);
-        otherwise it is ignored and counted (``stats()["ranges_ignored"]``)."""
+        otherwise it is ignored and counted (``stats()["ranges_ignored"]``). A range the display took part
+        in is a direct range (:meth:`add_range`); when its reporter differs from that of a direct range to
+        the same peer within ``DUPLICATE_WINDOW_S`` and ``DUPLICATE_DISTANCE_M``, it is the other board's
+        report of the same exchange: dropped, counted (``stats()["duplicate_ranges"]``), False returned."""
         _check_node("initiator", initiator)
         _check_node("responder", responder)
-        if initiator == self.self_id:
-            peer = responder
-        elif responder == self.self_id:
-            peer = initiator
+        if reported_by is not None:
+            _check_node("reported_by", reported_by)
+        if initiator == self.self_id or responder == self.self_id:
+            peer = responder if initiator == self.self_id else initiator
+            t, d = self._check_direct_range(peer, t, distance_m, quality)
+            return self._queue_direct(peer, t, d, reported_by or self.self_id)
         else:
             if (not self.config.peer_ranges or initiator == responder
                     or not self._is_known(initiator) or not self._is_known(responder)):
@@ -224,8 +231,34 @@ class RelativeLocalizer:
             self._counts["peer_ranges_received"] += 1
             self._push(t, _PEER_RANGE, initiator, (responder, d))
             return True
-        self.add_range(peer, t, distance_m, **quality)
+
+    def _queue_direct(self, peer: str, t: float, d: float, reporter: str) -> bool:
+        """Queue a validated direct range unless it is another board's report of one already queued."""
+        recent = self._recent_direct.setdefault(peer, [])
+        for t_other, d_other, by in recent:
+            if by != reporter and abs(t - t_other) <= DUPLICATE_WINDOW_S and abs(d - d_other) <= DUPLICATE_DISTANCE_M:
+                self._counts["duplicate_ranges"] += 1
+                return False
+        recent.append((t, d, reporter))
+        if len(recent) > _RECENT_DIRECT:
+            del recent[0]
+        self._counts["ranges_received"] += 1
+        self._push(t, _RANGE, peer, d)
         return True
+
+    def _check_direct_range(self, peer: str, t: Any, distance_m: Any, quality: dict[str, Any]) -> tuple[float, float]:
+        """Validate a range between the display and ``peer``; returns (t, distance) as floats."""
+        _check_node("peer", peer)
+        if peer == self.self_id:
+            raise LocarInputError("peer", f"a range from {peer!r} to itself is meaningless")
+        if peer not in self._mobile and peer not in self._static:
+            raise LocarInputError(
+                "peer", f"unknown peer {peer!r}: send its VIO first or declare it with add_static_peer()"
+            )
+        t = _check_time(t)
+        d = _check_distance(distance_m)
+        _check_quality(quality)
+        return t, d
 
     def _is_known(self, node: str) -> bool:
         return node in self._mobile or node in self._static
@@ -440,6 +473,6 @@ class RelativeLocalizer:
         h.update(repr(sorted(self._static)).encode())
         h.update(repr([(e[0], e[1], e[2], e[3]) for e in sorted(self._queue, key=lambda e: e[:4])]).encode())
         h.update(repr((self._seq, self._newest, self._processed_until, sorted(self._counts.items()))).encode())
-        h.update(repr((self._peer_tokens, self._peer_budget_t)).encode())
+        h.update(repr((self._peer_tokens, self._peer_budget_t, sorted(self._recent_direct.items()))).encode())
         h.update(repr(self.filter.rng.bit_generator.state).encode())
         return h.hexdigest()

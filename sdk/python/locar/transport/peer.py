@@ -171,8 +171,10 @@ class PeerExchange:
                 quality = {k: getattr(r, k) for k in ("rssi_dbm", "quality") if r.HasField(k)}
                 with self._lock:
                     # Ranges between two teammates are used too (FilterConfig.peer_ranges); the localizer
-                    # counts the ones it cannot use.
-                    if self.localizer.add_range_between(r.initiator_id, r.responder_id, r.time_s, r.distance_m, **quality):
+                    # counts the ones it cannot use, and the teammate's reports of exchanges this device's
+                    # board reported too (both boards of an exchange report it).
+                    if self.localizer.add_range_between(r.initiator_id, r.responder_id, r.time_s, r.distance_m,
+                                                        reported_by=message.node, **quality):
                         key = "peer_ranges" if self.node in (r.initiator_id, r.responder_id) else "teammate_ranges"
                         self._counts[key] += 1
             elif message.kind == "status":
