@@ -255,32 +255,45 @@ def set_moments_kernel(parts, logw, out):
     m_count, k_count = parts.shape[0], parts.shape[1]
     stride = max(1, k_count // 128)
     for m in range(m_count):
-        for i in range(12):
-            out[m, i] = 0.0
-        wc = 0.0
+        # Sums in locals (in registers: out may alias logw as far as the compiler knows), each in the
+        # order of k, so the result is what accumulating into out[m] directly gives.
+        s_x = s_y = s_z = 0.0
+        s_xx = s_xy = s_xz = s_yy = s_yz = s_zz = 0.0
+        s_b = 0.0
         for k in range(k_count):
             w = math.exp(logw[m, k])
             x = parts[m, k, 0]
             y = parts[m, k, 1]
             z = parts[m, k, 2]
-            out[m, 0] += w * x
-            out[m, 1] += w * y
-            out[m, 2] += w * z
-            out[m, 3] += w * x * x
-            out[m, 4] += w * x * y
-            out[m, 5] += w * x * z
-            out[m, 6] += w * y * y
-            out[m, 7] += w * y * z
-            out[m, 8] += w * z * z
-            out[m, 11] += w * parts[m, k, 4]
-            if k % stride == 0:
-                th = parts[m, k, 3]
-                out[m, 9] += w * math.cos(th)
-                out[m, 10] += w * math.sin(th)
-                wc += w
-        if wc > 0.0:
-            out[m, 9] /= wc
-            out[m, 10] /= wc
+            s_x += w * x
+            s_y += w * y
+            s_z += w * z
+            s_xx += w * x * x
+            s_xy += w * x * y
+            s_xz += w * x * z
+            s_yy += w * y * y
+            s_yz += w * y * z
+            s_zz += w * z * z
+            s_b += w * parts[m, k, 4]
+        s_c = s_s = wc = 0.0
+        for k in range(0, k_count, stride):
+            w = math.exp(logw[m, k])
+            th = parts[m, k, 3]
+            s_c += w * math.cos(th)
+            s_s += w * math.sin(th)
+            wc += w
+        out[m, 0] = s_x
+        out[m, 1] = s_y
+        out[m, 2] = s_z
+        out[m, 3] = s_xx
+        out[m, 4] = s_xy
+        out[m, 5] = s_xz
+        out[m, 6] = s_yy
+        out[m, 7] = s_yz
+        out[m, 8] = s_zz
+        out[m, 9] = s_c / wc if wc > 0.0 else s_c
+        out[m, 10] = s_s / wc if wc > 0.0 else s_s
+        out[m, 11] = s_b
 
 
 @njit(cache=True, nogil=True)
