@@ -129,19 +129,28 @@ def test_exchange_survives_a_broker_restart(mosquitto_broker):
 
 
 @pytest.mark.slow
-def test_a_teammates_ranges_reach_a_third_device(make_mosquitto_broker):
-    """carol never ranges bob, but alice's ranges to bob reach carol's filter over MQTT."""
+def _team_online(make_mosquitto_broker, nodes) -> dict[str, PeerExchange]:
+    """One PeerExchange per node on a fresh broker (team-a), returned once each sees every other online."""
     broker = make_mosquitto_broker(users={"team-a": "token-a"})
-    nodes = ("alice", "bob", "carol")
     exchanges = {
         n: PeerExchange.connect(broker.url, "team-a", n, RelativeLocalizer(n, seed=i), token="token-a")
         for i, n in enumerate(nodes)
     }
+    deadline = time.monotonic() + 15
+    while not all(exchanges[a].peers().get(b) is True for a in nodes for b in nodes if a != b):
+        if time.monotonic() > deadline:
+            for exchange in exchanges.values():
+                exchange.close()
+            raise AssertionError("the devices never saw each other online")
+        time.sleep(0.02)
+    return exchanges
+
+
+def test_a_teammates_ranges_reach_a_third_device(make_mosquitto_broker):
+    """carol never ranges bob, but alice's ranges to bob reach carol's filter over MQTT."""
+    nodes = ("alice", "bob", "carol")
+    exchanges = _team_online(make_mosquitto_broker, nodes)
     try:
-        deadline = time.monotonic() + 15
-        while not all(exchanges[a].peers().get(b) is True for a in nodes for b in nodes if a != b):
-            assert time.monotonic() < deadline, "the devices never saw each other online"
-            time.sleep(0.02)
         hz = 60.0
         for k in range(int(3.0 * hz)):
             t = 100.0 + k / hz
@@ -166,22 +175,19 @@ def test_a_teammates_ranges_reach_a_third_device(make_mosquitto_broker):
 def test_an_exchange_both_boards_report_is_used_once(make_mosquitto_broker):
     """Each board reports every exchange it takes part in (docs/driver.md): alice's filter keeps her
     board's report and drops bob's shared copy, so every exchange is applied once."""
-    broker = make_mosquitto_broker(users={"team-a": "token-a"})
     nodes = ("alice", "bob")
-    exchanges = {
-        n: PeerExchange.connect(broker.url, "team-a", n, RelativeLocalizer(n, seed=i), token="token-a")
-        for i, n in enumerate(nodes)
-    }
+    exchanges = _team_online(make_mosquitto_broker, nodes)
     try:
-        deadline = time.monotonic() + 15
-        while not all(exchanges[a].peers().get(b) is True for a in nodes for b in nodes if a != b):
-            assert time.monotonic() < deadline, "the devices never saw each other online"
-            time.sleep(0.02)
         hz, sent = 60.0, 0
         for k in range(int(3.0 * hz)):
             t = 100.0 + k / hz
             for i, n in enumerate(nodes):
                 exchanges[n].add_own_vio(t, walk(i, t), (0.0, 0.0, 0.0, 1.0))
+            if k == 0:  # a range to a peer whose VIO has not arrived is refused: range once both have
+                deadline = time.monotonic() + 10
+                while any(exchanges[n].stats()["peer_vio"] == 0 for n in nodes):
+                    assert time.monotonic() < deadline, "no VIO arrived"
+                    time.sleep(0.01)
             if k % 6 == 3:
                 d = float(np.linalg.norm(walk(0, t) - walk(1, t)))
                 exchanges["alice"].add_own_range("bob", t, d)
