@@ -45,7 +45,7 @@ from grpc_health.v1.health import aio as health_aio
 from grpc_reflection.v1alpha import reflection
 
 from locar.errors import LocarInputError, TransportError
-from locar.transport.validate import check_node_id, check_range, check_vio
+from locar.transport.validate import check_node_id, check_published_range, check_published_vio, check_range, check_vio
 from locar.v1 import envelope_pb2, localization_service_pb2 as svc_pb2, localization_service_pb2_grpc as svc_grpc
 from locar.v1 import types_pb2
 from locar_server import localization_convert as convert
@@ -690,14 +690,10 @@ class MqttBridge:
         envelope = message.envelope
         try:
             if message.kind == "vio":
-                check_vio(envelope.vio)
-                if envelope.vio.node_id != message.node:
-                    raise LocarInputError("vio.node_id", f"{envelope.vio.node_id!r} published on {message.node!r}'s topic")
+                check_published_vio(envelope.vio, message.node)
                 event: VioEvent | RangeEvent = convert.vio_event(envelope.vio)
             elif message.kind == "range":
-                check_range(envelope.range)
-                if message.node not in (envelope.range.initiator_id, envelope.range.responder_id):
-                    raise LocarInputError("range", f"range {envelope.range.initiator_id}-{envelope.range.responder_id} published on {message.node!r}'s topic")
+                check_published_range(envelope.range, message.node)
                 event = convert.range_event(envelope.range)
             else:
                 return

@@ -5,7 +5,7 @@ import math
 import pytest
 
 from locar.errors import LocarInputError
-from locar.transport.validate import check_range, check_vio
+from locar.transport.validate import check_published_range, check_published_vio, check_range, check_vio
 from locar.v1 import types_pb2
 
 
@@ -66,3 +66,19 @@ def test_bad_range_names_the_field(kwargs, field):
     with pytest.raises(LocarInputError) as info:
         check_range(types_pb2.RangeSample(**base))
     assert info.value.field == field
+
+
+def test_a_node_publishes_only_its_own_samples():
+    check_published_vio(good_vio(), "p1")
+    with pytest.raises(LocarInputError) as err:
+        check_published_vio(good_vio(), "p2")  # p2's topic carrying p1's VIO: a spoof
+    assert err.value.field == "vio.node_id"
+    rng = types_pb2.RangeSample(initiator_id="a", responder_id="b", time_s=2.0, distance_m=3.5)
+    check_published_range(rng, "a")
+    check_published_range(rng, "b")  # the responder's board reports the exchange too
+    with pytest.raises(LocarInputError) as err:
+        check_published_range(rng, "c")
+    assert err.value.field == "range"
+    with pytest.raises(LocarInputError) as err:  # the sample itself is still checked first
+        check_published_range(types_pb2.RangeSample(initiator_id="a", responder_id="b", time_s=2.0, distance_m=-1.0), "a")
+    assert err.value.field == "range.distance_m"

@@ -26,7 +26,7 @@ from typing import Any
 from locar.errors import LocarInputError
 from locar.transport.mqtt import MqttMessage, MqttTransport
 from locar.transport.topics import check_topic_level, subscription
-from locar.transport.validate import check_range, check_vio
+from locar.transport.validate import check_published_range, check_published_vio
 from locar.v1 import envelope_pb2, types_pb2
 
 log = logging.getLogger(__name__)
@@ -151,9 +151,7 @@ class PeerExchange:
         envelope = message.envelope
         try:
             if message.kind == "vio":
-                check_vio(envelope.vio)
-                if envelope.vio.node_id != message.node:
-                    raise LocarInputError("vio.node_id", f"{envelope.vio.node_id!r} published on {message.node!r}'s topic")
+                check_published_vio(envelope.vio, message.node)
                 v = envelope.vio
                 extra = {"relocalized": True} if v.tracking_state == types_pb2.TRACKING_STATE_RELOCALIZED else {}
                 with self._lock:
@@ -165,9 +163,7 @@ class PeerExchange:
                     self._counts["peer_vio"] += 1
             elif message.kind == "range":
                 r = envelope.range
-                check_range(r)
-                if message.node not in (r.initiator_id, r.responder_id):
-                    raise LocarInputError("range", f"{r.initiator_id}-{r.responder_id} published on {message.node!r}'s topic")
+                check_published_range(r, message.node)
                 quality = {k: getattr(r, k) for k in ("rssi_dbm", "quality") if r.HasField(k)}
                 with self._lock:
                     # Ranges between two teammates are used too (FilterConfig.peer_ranges); the localizer

@@ -83,3 +83,17 @@ def check_range(msg, prefix: str = "range") -> None:
         q = _finite(msg.quality, f"{prefix}.quality", bound=100.0)
         if q < 0.0:
             raise LocarInputError(f"{prefix}.quality", f"must be in 0..100, got {q!r}")
+
+
+def check_published_vio(msg, node: str) -> None:
+    """:func:`check_vio`, and the sample is ``node``'s own: a node publishes only its own VIO, on its topic."""
+    check_vio(msg)
+    if msg.node_id != node:
+        raise LocarInputError("vio.node_id", f"{msg.node_id!r} published on {node!r}'s topic")
+
+
+def check_published_range(msg, node: str) -> None:
+    """:func:`check_range`, and ``node`` is one end of it: a node publishes only its own board's ranges."""
+    check_range(msg)
+    if node not in (msg.initiator_id, msg.responder_id):
+        raise LocarInputError("range", f"range {msg.initiator_id}-{msg.responder_id} published on {node!r}'s topic")
