@@ -19,23 +19,6 @@ _S = np.sqrt(0.5)
 Q_ZUP_TO_YUP = np.array([-_S, 0.0, 0.0, _S])
 
 
-def quat_multiply(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Hamilton product ``a * b`` of quaternions (..., 4) as (qx, qy, qz, qw); broadcasts."""
-    a = np.asarray(a, dtype=float)
-    b = np.asarray(b, dtype=float)
-    ax, ay, az, aw = np.moveaxis(a, -1, 0)
-    bx, by, bz, bw = np.moveaxis(b, -1, 0)
-    return np.stack(
-        [
-            aw * bx + ax * bw + ay * bz - az * by,
-            aw * by - ax * bz + ay * bw + az * bx,
-            aw * bz + ax * by - ay * bx + az * bw,
-            aw * bw - ax * bx - ay * by - az * bz,
-        ],
-        axis=-1,
-    )
-
-
 def normalize_quats(q: np.ndarray) -> np.ndarray:
     """Unit quaternions (N,4) with qw >= 0 (sign fixed so equal rotations compare equal)."""
     q = np.asarray(q, dtype=float)
