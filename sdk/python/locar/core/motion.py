@@ -159,8 +159,7 @@ class NodeTrack:
         self.extrapolation_max_s = extrapolation_max_s
         self.anchor_yaw: float | None = None
         self.t_last = -math.inf
-        self.p_last = np.zeros(3)
-        self._p_last_xyz = (0.0, 0.0, 0.0)
+        self._p_last_xyz = (0.0, 0.0, 0.0)  # Python floats: numpy scalars would cost more than the arithmetic
         self.yaw_last = 0.0
         self.q_last = (0.0, 0.0, 0.0, 1.0)
         self.velocity = np.zeros(3)
@@ -200,16 +199,15 @@ class NodeTrack:
         if not self.started:
             self.anchor_yaw = yaw
             self.t_last, self.yaw_last, self.q_last = t, yaw, (qx, qy, qz, qw)
-            self.p_last = np.array([px, py, pz])
             self._p_last_xyz = (px, py, pz)
-            self.p_consumed = self.p_last.copy()
+            self.p_consumed = self.p_last
             self.t_consumed = t
             self.tracking = True
             return
         dt = t - self.t_last if t > self.t_last else 0.0
         # A silent gap (no samples at all, e.g. a tracking loss the tracker did not report) counts as a loss.
         regained_silently = dt > self.gap_s
-        lx, ly, lz = self._p_last_xyz  # Python floats: numpy scalars would cost more than the arithmetic
+        lx, ly, lz = self._p_last_xyz
         sx, sy, sz = px - lx, py - ly, pz - lz
         step_len = math.sqrt(sx * sx + sy * sy + sz * sz)
         dyaw = wrap_angle(yaw - self.yaw_last)
@@ -219,8 +217,8 @@ class NodeTrack:
         implausible = (
             relocalized or step_len > max(self.min_jump, self.max_speed * dt) or abs(dyaw) > 0.35 + 8.0 * dt
         )
-        p = np.array([px, py, pz])
         if implausible:
+            p = np.array([px, py, pz])
             # The frame jumped: new = R(dyaw) old + offset, with the node itself (almost) still.
             expected = self.velocity * min(dt, self.extrapolation_max_s)
             r = rot_y(dyaw)
@@ -244,8 +242,13 @@ class NodeTrack:
             else:
                 self.velocity = np.zeros(3)
         self.tracking = True
-        self.t_last, self.p_last, self.yaw_last, self.q_last = t, p, yaw, (qx, qy, qz, qw)
+        self.t_last, self.yaw_last, self.q_last = t, yaw, (qx, qy, qz, qw)
         self._p_last_xyz = (px, py, pz)
+
+    @property
+    def p_last(self) -> np.ndarray:
+        """(3,) VIO position (m) of the last good sample."""
+        return np.array(self._p_last_xyz)
 
     @property
     def rotation_last(self) -> np.ndarray:
@@ -298,7 +301,7 @@ class NodeTrack:
 
     def snapshot(self) -> tuple:
         return (
-            self.anchor_yaw, self.t_last, self.p_last.copy(), self.yaw_last, self.q_last,
+            self.anchor_yaw, self.t_last, self.p_last, self.yaw_last, self.q_last,
             self.velocity.copy(), self.p_consumed.copy(), self.t_consumed, self.path_since,
             self.extrapolated_len, self.extra_pos_var, self.extra_yaw_var, self.reset_pending,
             self.tracking, self.resets, self.tracking_losses, self.samples,

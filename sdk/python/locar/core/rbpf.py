@@ -260,6 +260,8 @@ def set_moments_kernel(parts, logw, out):
         s_x = s_y = s_z = 0.0
         s_xx = s_xy = s_xz = s_yy = s_yz = s_zz = 0.0
         s_b = 0.0
+        s_c = s_s = wc = 0.0
+        next_circular = 0  # the subsample's next k: a counter, not a modulo per particle
         for k in range(k_count):
             w = math.exp(logw[m, k])
             x = parts[m, k, 0]
@@ -275,13 +277,12 @@ def set_moments_kernel(parts, logw, out):
             s_yz += w * y * z
             s_zz += w * z * z
             s_b += w * parts[m, k, 4]
-        s_c = s_s = wc = 0.0
-        for k in range(0, k_count, stride):
-            w = math.exp(logw[m, k])
-            th = parts[m, k, 3]
-            s_c += w * math.cos(th)
-            s_s += w * math.sin(th)
-            wc += w
+            if k == next_circular:
+                th = parts[m, k, 3]
+                s_c += w * math.cos(th)
+                s_s += w * math.sin(th)
+                wc += w
+                next_circular += stride
         out[m, 0] = s_x
         out[m, 1] = s_y
         out[m, 2] = s_z
