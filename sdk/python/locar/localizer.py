@@ -30,7 +30,7 @@ from locar.core.config import FilterConfig
 from locar.core.estimate import PeerEstimate, display_frame_kernel
 from locar.core.frames import wrap_angle
 from locar.core.motion import NodeTrack
-from locar.core.rbpf import CollaborativeRBPF
+from locar.core.rbpf import CollaborativeRBPF, TargetSet, mixture_of_moments
 from locar.errors import ConfigError, LocarInputError
 
 log = logging.getLogger(__name__)
@@ -132,19 +132,11 @@ class RelativeLocalizer:
         self.config = config
         self.method = method
         rng = seed if isinstance(seed, np.random.Generator) else np.random.default_rng(seed)
-        if method == "locar":
-            self.filter = CollaborativeRBPF(
-                config, rng, display_particles=config.display_particles, target_particles=config.target_particles,
-                target_particles_min=config.target_particles_min, display_noise=True,
-            )
-        else:
-            # Same particle budget per target as the RBPF (M * K), shrinking in the same proportion.
-            budget = config.independent_particles or config.display_particles * config.target_particles
-            ratio = config.target_particles_min / config.target_particles
-            self.filter = CollaborativeRBPF(
-                config, rng, display_particles=1, target_particles=budget,
-                target_particles_min=max(1, int(round(budget * ratio))), display_noise=False,
-            )
+        # An ensemble's extra members get their own streams spawned from the seed (spawning draws nothing,
+        # so member 0 is exactly the single filter a one-member configuration runs).
+        rngs = [rng, *rng.spawn(config.ensemble_members - 1)] if config.ensemble_members > 1 else [rng]
+        self.members = [self._build_filter(config, method, member_rng) for member_rng in rngs]
+        self.filter = self.members[0]
         self._tracks: dict[str, NodeTrack] = {}
         self._mobile: set[str] = set()  # nodes that sent VIO (queued or processed)
         self._static: set[str] = set()
@@ -162,6 +154,31 @@ class RelativeLocalizer:
         self._recent_direct: dict[str, list[tuple[float, float, str]]] = {}
         self._peer_tokens = config.peer_range_budget_hz
         self._peer_budget_t = -math.inf
+
+    @staticmethod
+    def _build_filter(config: FilterConfig, method: str, rng: np.random.Generator) -> CollaborativeRBPF:
+        if method == "locar":
+            return CollaborativeRBPF(
+                config, rng, display_particles=config.display_particles, target_particles=config.target_particles,
+                target_particles_min=config.target_particles_min, display_noise=True,
+            )
+        # Same particle budget per target as the RBPF (M * K), shrinking in the same proportion.
+        budget = config.independent_particles or config.display_particles * config.target_particles
+        ratio = config.target_particles_min / config.target_particles
+        return CollaborativeRBPF(
+            config, rng, display_particles=1, target_particles=budget,
+            target_particles_min=max(1, int(round(budget * ratio))), display_noise=False,
+        )
+
+    def _target_ids(self) -> set[str]:
+        # Members can differ in which targets they hold: a target first placed from a teammate's range
+        # waits until that teammate's set is tight, which is each member's own state.
+        if len(self.members) == 1:
+            return set(self.filter.targets)
+        return set().union(*(f.targets for f in self.members))
+
+    def _sets_of(self, peer: str) -> list[tuple[CollaborativeRBPF, TargetSet]]:
+        return [(f, f.targets[peer]) for f in self.members if peer in f.targets]
 
     # -- input ----------------------------------------------------------------------------------------
 
@@ -334,11 +351,13 @@ class RelativeLocalizer:
         display_path = 0.0
         if display_track is not None and display_track.started:
             disp = display_track.take(t)
-            self.filter.move_display(disp)
+            for member in self.members:
+                member.move_display(disp)
             display_path = disp.path_m
             self._update_baseline()
         target_disp = None if static else target_track.take(t)
-        self.filter.update(peer, t, distance, target_disp, display_path)
+        for member in self.members:
+            member.update(peer, t, distance, target_disp, display_path)
 
     def _process_peer_range(self, a: str, b: str, t: float, distance: float) -> None:
         # Cost cap: a token bucket over event time (deterministic), refilled at peer_range_budget_hz.
@@ -361,12 +380,14 @@ class RelativeLocalizer:
                 self._counts["peer_ranges_unused"] += 1
                 return
             tracks.append(track)
-        if a not in self.filter.targets and b not in self.filter.targets:
+        known = self._target_ids()
+        if a not in known and b not in known:
             self._counts["peer_ranges_unused"] += 1
             return
         self._peer_tokens -= 1.0
         disp_a, disp_b = (None if tr is None else tr.take(t) for tr in tracks)
-        if not self.filter.update_between(a, b, t, distance, disp_a, disp_b):
+        used = [member.update_between(a, b, t, distance, disp_a, disp_b) for member in self.members]
+        if not any(used):
             self._counts["peer_ranges_unused"] += 1
 
     # -- output ---------------------------------------------------------------------------------------
@@ -376,16 +397,17 @@ class RelativeLocalizer:
 
     def estimate(self, peer: str) -> PeerEstimate | None:
         """The current estimate of ``peer`` (None before its first processed range)."""
-        ts = self.filter.targets.get(peer)
-        if ts is None:
+        sets = self._sets_of(peer)
+        if not sets:
             return None
+        ts = sets[0][1]
         t = self._estimate_time()
         display_track = self._tracks.get(self.self_id)
         display_started = display_track is not None and display_track.started
         d_display = display_track.peek(t) if display_started else np.zeros(3)
         target_track = self._tracks.get(peer)
         d_target = target_track.peek(t) if (target_track is not None and not ts.static) else np.zeros(3)
-        moments = self.filter.moments(ts, d_target, d_display)
+        moments = mixture_of_moments([member.moments(member_set, d_target, d_display) for member, member_set in sets])
         c = self.config
         if display_started:
             anchor = display_track.anchor_yaw
@@ -400,11 +422,12 @@ class RelativeLocalizer:
         else:
             yaw_offset = wrap_angle(anchor + moments.theta - target_track.anchor_yaw)
         converged = (
-            ts.updates + ts.peer_updates >= MIN_UPDATES_FOR_CONVERGED
+            len(sets) == len(self.members)
+            and all(s.updates + s.peer_updates >= MIN_UPDATES_FOR_CONVERGED for _, s in sets)
             and self._display_baseline >= c.min_display_baseline_m
             and moments.spread < c.converged_position_m
             and (ts.static or moments.yaw_spread < c.converged_yaw_rad)
-            and not (c.reseed_interval > 0 and ts.ambiguous)
+            and not (c.reseed_interval > 0 and any(s.ambiguous for _, s in sets))
         )
         return PeerEstimate(
             target=peer,
@@ -421,7 +444,7 @@ class RelativeLocalizer:
     def estimates(self) -> dict[str, PeerEstimate]:
         """Estimates of every peer that has one, by id."""
         out = {}
-        for peer in sorted(self.filter.targets):
+        for peer in sorted(self._target_ids()):
             est = self.estimate(peer)
             if est is not None:
                 out[peer] = est
@@ -433,7 +456,11 @@ class RelativeLocalizer:
         return None if est is None else est.position_camera
 
     def stats(self) -> dict[str, Any]:
-        """Counters (events, drops, resamples, resets) and the filter's memory."""
+        """Counters (events, drops, resamples, resets) and the filter's memory.
+
+        With an ensemble (``ensemble_members`` > 1) the filter's counters are those of its first member,
+        except the work and the memory (``particle_updates``, ``particles_per_target``, ``memory_bytes``),
+        which add up every member's."""
         f = self.filter.counters
         out: dict[str, Any] = dict(self._counts)
         out.update(
@@ -443,11 +470,11 @@ class RelativeLocalizer:
             ranges_applied=f.ranges_applied,
             peer_ranges_applied=f.peer_ranges_applied,
             targets_initialized_from_peers=f.targets_initialized_from_peers,
-            targets=len(self.filter.targets),
+            targets=len(self._target_ids()),
             display_resamples=f.display_resamples,
             target_resamples=f.target_resamples,
             particles_injected=f.particles_injected,
-            particle_updates=f.particle_updates,
+            particle_updates=sum(member.counters.particle_updates for member in self.members),
             adaptive_shrinks=f.shrinks,
             adaptive_grows=f.grows,
             window_reseeds=f.reseeds,
@@ -455,8 +482,12 @@ class RelativeLocalizer:
             vio_resets=sum(tr.resets for tr in self._tracks.values()),
             tracking_losses=sum(tr.tracking_losses for tr in self._tracks.values()),
             display_baseline_m=self._display_baseline,
-            particles_per_target={k: ts.particles_per_set * self.filter.m_count for k, ts in self.filter.targets.items()},
-            memory_bytes=self.filter.nbytes,
+            particles_per_target={
+                peer: sum(ts.particles_per_set * member.m_count for member, ts in self._sets_of(peer))
+                for peer in sorted(self._target_ids())
+            },
+            memory_bytes=sum(member.nbytes for member in self.members),
+            ensemble_members=len(self.members),
         )
         return out
 
@@ -464,8 +495,9 @@ class RelativeLocalizer:
         """A digest of the whole mutable state (filter arrays, tracks, queue, counters); equal digests mean
         equal states. For tests that check bad input leaves the state untouched."""
         h = hashlib.sha256()
-        for arr in self.filter.state_arrays():
-            h.update(np.ascontiguousarray(arr).tobytes())
+        for member in self.members:
+            for arr in member.state_arrays():
+                h.update(np.ascontiguousarray(arr).tobytes())
         for node in sorted(self._tracks):
             h.update(node.encode())
             h.update(repr(self._tracks[node].snapshot()).encode())
@@ -474,5 +506,6 @@ class RelativeLocalizer:
         h.update(repr([(e[0], e[1], e[2], e[3]) for e in sorted(self._queue, key=lambda e: e[:4])]).encode())
         h.update(repr((self._seq, self._newest, self._processed_until, sorted(self._counts.items()))).encode())
         h.update(repr((self._peer_tokens, self._peer_budget_t, sorted(self._recent_direct.items()))).encode())
-        h.update(repr(self.filter.rng.bit_generator.state).encode())
+        for member in self.members:
+            h.update(repr(member.rng.bit_generator.state).encode())
         return h.hexdigest()

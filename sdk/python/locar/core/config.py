@@ -18,6 +18,7 @@ from locar.errors import ConfigError
 RANGE_MODELS: tuple[str, ...] = ("mixture", "paper", "gaussian")
 RESAMPLING_SCHEMES: tuple[str, ...] = ("systematic", "stratified", "residual")
 HEIGHT_PRIORS: tuple[str, ...] = ("multi_floor", "single_floor", "none")
+MAX_ENSEMBLE_MEMBERS = 8
 
 
 @dataclass(frozen=True)
@@ -30,6 +31,9 @@ class FilterConfig:
         target_particles_min: K used once a target has converged (adaptive_particles).
         independent_particles: particles per target of the ``independent`` baseline; 0 means M*K, the
             same budget per target as the RBPF.
+        ensemble_members: how many independently seeded filters the localizer runs on the same events,
+            reporting their equal-weight mixture (1: one filter). Compute and memory grow with it; see
+            docs/estimator.md section 9 for what it buys.
     Range likelihood (``range_model``: "mixture" default, "paper", "gaussian")
         range_sigma_m: LOS noise std. range_band_m: half-width of the flat top of the mixture's LOS core.
         range_bias_m: constant bias subtracted from every range (calibration offset).
@@ -94,6 +98,7 @@ class FilterConfig:
     target_particles_min: int = 96
     adaptive_particles: bool = True
     independent_particles: int = 0
+    ensemble_members: int = 1
 
     range_model: str = "mixture"
     range_sigma_m: float = 0.3
@@ -195,9 +200,12 @@ class FilterConfig:
         self._check_choice("range_model", RANGE_MODELS)
         self._check_choice("resampling", RESAMPLING_SCHEMES)
         self._check_choice("height_prior", HEIGHT_PRIORS)
-        for name in ("display_particles", "target_particles", "target_particles_min", "peer_range_samples"):
+        for name in ("display_particles", "target_particles", "target_particles_min", "peer_range_samples",
+                     "ensemble_members"):
             if getattr(self, name) < 1:
                 raise ConfigError(name, "must be at least 1")
+        if self.ensemble_members > MAX_ENSEMBLE_MEMBERS:
+            raise ConfigError("ensemble_members", f"must be at most {MAX_ENSEMBLE_MEMBERS} (each member costs a filter)")
         if self.target_particles_min > self.target_particles:
             raise ConfigError("target_particles_min", "must not exceed target_particles")
         if self.independent_particles < 0:

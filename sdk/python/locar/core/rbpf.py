@@ -428,6 +428,32 @@ class TargetMoments:
     spread: float
 
 
+def mixture_of_moments(members: list[TargetMoments]) -> TargetMoments:
+    """The equal-weight mixture of several filters' estimates of one target (an ensemble's output).
+
+    Mean and covariance are the mixture's (the members' covariances plus the spread of their means); the
+    yaw is the circular mean of the members' mean resultant vectors, each of length exp(-spread^2 / 2) (the
+    wrapped-normal relation that ``yaw_spread`` was derived from), so a member that is unsure of the yaw
+    counts for less of the direction and widens the spread."""
+    if len(members) == 1:
+        return members[0]
+    n = len(members)
+    means = np.stack([m.mean for m in members])
+    mean = means.mean(axis=0)
+    dev = means - mean
+    covariance = sum(m.covariance for m in members) / n + dev.T @ dev / n
+    cos_sum = sin_sum = 0.0
+    for m in members:
+        length = math.exp(-0.5 * m.yaw_spread * m.yaw_spread)
+        cos_sum += length * math.cos(m.theta)
+        sin_sum += length * math.sin(m.theta)
+    resultant = math.hypot(cos_sum, sin_sum) / n
+    yaw_spread = math.sqrt(-2.0 * math.log(min(max(resultant, 1e-12), 1.0)))
+    trace = float(np.trace(covariance))
+    return TargetMoments(mean=mean, covariance=covariance, theta=math.atan2(sin_sum, cos_sum), yaw_spread=yaw_spread,
+                         bias=sum(m.bias for m in members) / n, spread=math.sqrt(max(trace, 0.0)))
+
+
 @dataclass
 class FilterCounters:
     ranges_applied: int = 0
