@@ -2,6 +2,8 @@
 
 import json
 
+import pytest
+
 from locar.bench import synthetic_stream
 from locar.cli.main import main
 
@@ -27,6 +29,25 @@ def test_bench_cli_writes_rows_with_stable_keys(tmp_path, capsys):
             assert key in r
         assert r["cpu_percent"] > 0 and r["memory_mb"] > 0 and r["realtime_factor"] > 1
     assert "users" in capsys.readouterr().out
+
+
+def test_bench_cli_takes_filter_overrides_from_a_file_and_the_command_line(tmp_path, capsys):
+    fragment = tmp_path / "filter.toml"
+    fragment.write_text("[filter]\nensemble_members = 3\ndisplay_particles = 8\n")
+    runs = {}
+    for name, extra in (("file", ["--config", str(fragment)]),
+                        ("file+set", ["--config", str(fragment), "--set", "ensemble_members=2"]),
+                        ("set", ["--set", "display_particles=8"])):
+        out = tmp_path / f"{name}.json"
+        assert main(["bench", "--users", "2", "--duration", "4", "--no-heap", "--json", str(out), *extra]) == 0
+        runs[name] = json.loads(out.read_text())["rows"][0]["memory_mb"]
+    # Memory is the members' arrays: 3 members, then 2 (--set wins over the file), then 1, of 8 x 256 (each
+    # member's sets shrink on their own once converged, hence approx).
+    assert runs["file"] > runs["file+set"] > runs["set"]
+    assert runs["file"] == pytest.approx(1.5 * runs["file+set"], rel=0.1)
+    assert runs["file+set"] == pytest.approx(2 * runs["set"], rel=0.1)
+    assert main(["bench", "--users", "2", "--set", "ensemble_members=0"]) == 1
+    assert "ensemble_members" in capsys.readouterr().err
 
 
 def test_bench_cli_rejects_bad_user_lists(capsys):

@@ -14,6 +14,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--method", default="locar", choices=("locar", "independent"))
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--config", type=Path, help="TOML/JSON file of FilterConfig overrides")
+    parser.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
+                        help="one FilterConfig override on top of --config, TOML value syntax (repeatable), "
+                             "as in locar eval, e.g. --set ensemble_members=3")
     parser.add_argument("--no-heap", action="store_true", help="skip the tracemalloc pass")
     parser.add_argument("--scenario", type=Path, metavar="TOML",
                         help="replay display u1 of this simulated scenario (its user count set per row) instead of "
@@ -25,6 +28,7 @@ def run(args: argparse.Namespace) -> int:
     # Single-threaded, as the targets are stated for one core; set before numba is imported.
     os.environ.setdefault("NUMBA_NUM_THREADS", "1")
     from locar.bench import run_bench
+    from locar.cli.eval import filter_overrides
     from locar.core.config import FilterConfig
     from locar.errors import ConfigError
 
@@ -36,9 +40,9 @@ def run(args: argparse.Namespace) -> int:
         raise ConfigError("--users", "every user count must be >= 2 (a display and at least one peer)")
     if args.duration <= 1.0:
         raise ConfigError("--duration", "must be > 1 s")
-    config = FilterConfig()
-    if args.config is not None:
-        config = FilterConfig.from_dict(_load_fragment(args.config))
+    settings = _load_fragment(args.config) if args.config is not None else {}
+    settings = {**settings, **(filter_overrides(None, args.overrides) or {})}
+    config = FilterConfig.from_dict(settings)
     if args.scenario is not None and not args.scenario.is_file():
         raise ConfigError("--scenario", f"{args.scenario}: no such scenario file")
     rows = run_bench(users, args.duration, config=config, method=args.method, seed=args.seed,
