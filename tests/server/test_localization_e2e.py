@@ -200,6 +200,19 @@ def test_filters_in_worker_processes_give_the_same_estimates():
 
 @pytest.mark.slow
 @pytest.mark.parametrize("filter_processes", [0, 1])
+def test_a_servers_filter_table_can_ask_for_ensembles(filter_processes):
+    # [filter] ensemble_members = 2: every phone gets two filters, mixed, in this process or a filter
+    # process alike; the offline reference with the same FilterConfig matches bit for bit.
+    duration = 4.0
+    stream = team_streams(NODES, duration, seed=9)
+    last_tick = math.floor((100.0 + duration - 0.1) * RATE_HZ) / RATE_HZ - 0.2
+    settings = {"ensemble_members": 2, "display_particles": 8}
+    assert run_and_compare(stream, NODES, last_tick=last_tick, filter=settings,
+                           reference_config=FilterConfig(**settings), filter_processes=filter_processes) > 3 * 2 * 20
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("filter_processes", [0, 1])
 def test_a_join_that_says_its_site_has_one_floor_gets_a_one_floor_filter(filter_processes):
     # The simulated office has one floor; phones that say so get filters told the same (in this process
     # and in a filter process alike). The 3-floor default gives other estimates, so a server that ignored
