@@ -48,6 +48,11 @@ def test_bench_cli_takes_filter_overrides_from_a_file_and_the_command_line(tmp_p
     assert runs["file+set"] == pytest.approx(2 * runs["set"], rel=0.1)
     assert main(["bench", "--users", "2", "--set", "ensemble_members=0"]) == 1
     assert "ensemble_members" in capsys.readouterr().err
+    for text, suffix in (("[1, 2]", ".json"), ("{not json", ".json"), ("ensemble_members = ", ".toml")):
+        bad = tmp_path / f"bad{suffix}"
+        bad.write_text(text)
+        assert main(["bench", "--users", "2", "--config", str(bad)]) == 1
+        assert "--config" in capsys.readouterr().err
 
 
 def test_bench_cli_rejects_bad_user_lists(capsys):

@@ -63,10 +63,13 @@ def _load_fragment(path: Path) -> dict:
         text = path.read_text()
     except OSError as err:
         raise ConfigError("--config", f"cannot read {path}: {err}") from err
-    if path.suffix == ".json":
-        data = json.loads(text)
-    else:
-        import tomllib
+    import tomllib
 
-        data = tomllib.loads(text)
-    return data.get("filter", data) if isinstance(data, dict) else data
+    try:
+        data = json.loads(text) if path.suffix == ".json" else tomllib.loads(text)
+    except (json.JSONDecodeError, tomllib.TOMLDecodeError) as err:
+        raise ConfigError("--config", f"{path} is not valid {'JSON' if path.suffix == '.json' else 'TOML'}: {err}") from err
+    fragment = data.get("filter", data) if isinstance(data, dict) else data
+    if not isinstance(fragment, dict):
+        raise ConfigError("--config", f"{path}: expected a table of FilterConfig settings, got {type(fragment).__name__}")
+    return fragment
