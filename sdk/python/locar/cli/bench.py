@@ -57,14 +57,14 @@ def run(args: argparse.Namespace) -> int:
 
 
 def _load_fragment(path: Path) -> dict:
+    import tomllib
+
     from locar.errors import ConfigError
 
     try:
         text = path.read_text()
     except OSError as err:
         raise ConfigError("--config", f"cannot read {path}: {err}") from err
-    import tomllib
-
     try:
         data = json.loads(text) if path.suffix == ".json" else tomllib.loads(text)
     except (json.JSONDecodeError, tomllib.TOMLDecodeError) as err:
