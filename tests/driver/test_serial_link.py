@@ -100,6 +100,40 @@ def test_a_late_reply_is_not_taken_for_the_next_commands(fake_board, link_to):
     assert link.late_replies == 2
 
 
+def test_a_late_bare_ok_does_not_acknowledge_the_next_command(fake_board, link_to):
+    # A setting's whole reply is "OK": nothing in it names its command. Before resynchronisation the late
+    # OK of AT+STOPUWB was taken for the unknown command's reply, and every later reply came one behind.
+    board = fake_board(board_id=7)
+    link = link_to(board)
+    board.reply_delay_s = 0.4
+    with pytest.raises(CommandError, match="no complete reply") as info:
+        link.command("AT+STOPUWB", timeout_s=0.2)
+    assert info.value.timed_out
+    with pytest.raises(CommandError, match="unknown command AT\\+BOGUS") as info:
+        link.command("AT+BOGUS", timeout_s=3.0)
+    assert not info.value.timed_out
+    assert link.late_replies == 1
+    board.reply_delay_s = 0.0
+    link.set_rate(100)
+    assert board.rate_ms == 100 and link.get_id() == 7
+    assert board.commands[-5:] == ["AT+STOPUWB", "AT+VERSION", "AT+BOGUS", "AT+RATE 100", "AT+ID"]  # one resync only
+
+
+def test_an_unanswered_resync_keeps_the_command_unsent(fake_board, link_to):
+    board = fake_board(board_id=7)
+    link = link_to(board)
+    board.mute = True
+    with pytest.raises(CommandError, match="no complete reply"):
+        link.command("AT+RATE 100", timeout_s=0.2)
+    with pytest.raises(CommandError, match="out of step .* did not answer AT\\+VERSION") as info:
+        link.set_rate(200)
+    assert info.value.timed_out
+    assert "AT+RATE 200" not in board.commands  # a board that does not answer is not sent more settings
+    board.mute = False
+    link.set_rate(300)
+    assert board.rate_ms == 300 and link.get_id() == 7
+
+
 def test_settings_are_validated_before_anything_is_sent(fake_board, link_to):
     board = fake_board()
     link = link_to(board)

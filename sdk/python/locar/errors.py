@@ -110,12 +110,14 @@ class DeviceNotFoundError(DeviceError):
 
 
 class CommandError(DeviceError):
-    """The board answered an AT command with an error reply."""
+    """The board answered an AT command with an error reply, or no complete reply came in time
+    (``timed_out``)."""
 
-    def __init__(self, command: str, reply: str) -> None:
+    def __init__(self, command: str, reply: str, *, timed_out: bool = False) -> None:
         super().__init__(f"{command!r} failed: {reply}")
         self.command = command
         self.reply = reply
+        self.timed_out = timed_out
 
 
 class TransportError(LocarError):

@@ -86,6 +86,11 @@ def _reply_names(line: str) -> set[str] | None:
     return {name, "NEIGHBOR"} if name == "NEIGHBORS" else {name}
 
 
+# A read-only query with a named reply, answered by every LocAR firmware build: the marker _resync waits for.
+_RESYNC_COMMAND = "AT+VERSION"
+_RESYNC_NAME = "VERSION"
+
+
 def _check_int(name: str, value, low: int, high: int) -> int:
     if isinstance(value, bool) or not isinstance(value, int) or not low <= value <= high:
         raise LocarInputError(name, f"expected an integer in {low}..{high}, got {value!r}")
@@ -140,6 +145,7 @@ class SerialLink(PortLink):
         self._last_report_ms: dict[tuple[int, bool], int] = {}
         self.repeated_reports = 0
         self.late_replies = 0  # replies that came after their command had timed out (dropped)
+        self._out_of_step = False  # a command timed out: its reply may still come (see _resync)
 
     # -- lifecycle ---------------------------------------------------------------------------------
     def open(self, timeout_s: float = 5.0) -> None:
@@ -278,7 +284,9 @@ class SerialLink(PortLink):
 
         Raises :class:`CommandError` with the board's error text on an ``ERROR`` reply or when no
         complete reply arrives within ``timeout_s`` (default ``command_timeout_s``), and
-        :class:`DeviceError` when the port stays disconnected that long.
+        :class:`DeviceError` when the port stays disconnected that long. After a command timed out,
+        the next one first brings the link back in step with the board (:meth:`_resync`: one more
+        exchange, with a ``timeout_s`` of its own).
         """
         if "\r" in line or "\n" in line or not line.isprintable():
             raise LocarInputError("line", f"one printable command line without line breaks, got {line!r}")
@@ -289,33 +297,79 @@ class SerialLink(PortLink):
                 raise DeviceError(f"serial port {self.port!r} is not connected; cannot send {line!r}")
             while True:  # replies that arrived after an earlier command timed out
                 try:
-                    self._replies.get_nowait()
+                    stale = self._replies.get_nowait()
                 except queue.Empty:
                     break
+                self.late_replies += stale.is_final
+            if self._out_of_step:
+                self._resync(line, time.monotonic() + timeout, timeout)
+                deadline = time.monotonic() + timeout
             self.write(f"{line}\r\n".encode("ascii"))
-            names = _reply_names(line)
-            lines: list[str] = []
-            foreign = False  # collecting the late reply of an earlier, timed-out command
-            while True:
-                left = deadline - time.monotonic()
-                try:
-                    reply = self._replies.get(timeout=max(left, 0.0)) if left > 0 else self._replies.get_nowait()
-                except queue.Empty:
-                    got = f" (got {' | '.join(lines)})" if lines else ""
-                    raise CommandError(line, f"no complete reply within {timeout:g} s{got}") from None
-                name = _line_name(reply.text)
-                if name is not None and names is not None and name not in names:
-                    foreign = True  # AT has no sequence numbers: the command name tells replies apart
-                if reply.is_final and foreign:
+            try:
+                return self._collect_reply(line, deadline, timeout)
+            except CommandError as err:
+                if err.timed_out:
+                    self._out_of_step = True
+                raise
+
+    def _next_reply(self, line: str, deadline: float, timeout: float, lines: list[str]) -> ReplyLine:
+        left = deadline - time.monotonic()
+        try:
+            return self._replies.get(timeout=left) if left > 0 else self._replies.get_nowait()
+        except queue.Empty:
+            got = f" (got {' | '.join(lines)})" if lines else ""
+            raise CommandError(line, f"no complete reply within {timeout:g} s{got}", timed_out=True) from None
+
+    def _collect_reply(self, line: str, deadline: float, timeout: float) -> list[str]:
+        names = _reply_names(line)
+        lines: list[str] = []
+        foreign = False  # collecting the late reply of an earlier, timed-out command
+        while True:
+            reply = self._next_reply(line, deadline, timeout, lines)
+            name = _line_name(reply.text)
+            if name is not None and names is not None and name not in names:
+                foreign = True  # AT has no sequence numbers: the command name tells replies apart
+            if reply.is_final and foreign:
+                self.late_replies += 1
+                log.debug("dropping a late reply (%s) while waiting for %r", " | ".join(lines + [reply.text]), line)
+                lines, foreign = [], False
+                continue
+            if reply.text == "OK":
+                return lines
+            if reply.is_error:
+                raise CommandError(line, reply.text)
+            lines.append(reply.text)
+
+    def _resync(self, line: str, deadline: float, timeout: float) -> None:
+        """Drain the late replies of timed-out commands before ``line`` is sent.
+
+        A late reply that names its command is told apart by the name, but a bare ``OK`` (the whole
+        reply of a setting or an action) is not: taken for the next command's, it would acknowledge a
+        command the board has not executed yet, and every later reply would be one behind. The board
+        answers in order, so everything before the reply to a named query (``AT+VERSION``) belongs to
+        earlier commands and is dropped. If that query goes unanswered too, ``line`` is not sent and
+        the link stays out of step.
+        """
+        self.write(f"{_RESYNC_COMMAND}\r\n".encode("ascii"))
+        lines: list[str] = []
+        seen_answer = False
+        while True:
+            try:
+                reply = self._next_reply(line, deadline, timeout, lines)
+            except CommandError:
+                raise CommandError(line, f"not sent: the board is out of step after an earlier timeout and did not "
+                                         f"answer {_RESYNC_COMMAND} within {timeout:g} s", timed_out=True) from None
+            seen_answer = seen_answer or _line_name(reply.text) == _RESYNC_NAME
+            if not seen_answer:
+                if reply.is_final:
                     self.late_replies += 1
-                    log.debug("dropping a late reply (%s) while waiting for %r", " | ".join(lines + [reply.text]), line)
-                    lines, foreign = [], False
-                    continue
-                if reply.text == "OK":
-                    return lines
-                if reply.is_error:
-                    raise CommandError(line, reply.text)
-                lines.append(reply.text)
+                    log.debug("resync: dropping a late reply (%s)", " | ".join(lines + [reply.text]))
+                    lines = []
+                else:
+                    lines.append(reply.text)
+            elif reply.is_final:
+                self._out_of_step = False
+                return
 
     def _value(self, line: str, name: str) -> str:
         prefix = f"+{name}:"
