@@ -7,13 +7,11 @@ import math
 import numpy as np
 import pytest
 
+from locar.core.quaternions import quat_about_axis, quat_multiply, quat_rotate
 from locar.errors import BadValueError, LocarInputError, NonUnitQuaternionError, TimeOrderError
 from locar.io.model import PoseTable
 from locar.io.tum import (
     Trajectory,
-    quat_about_y,
-    quat_multiply,
-    quat_rotate,
     read_tum,
     relative_trajectory,
     target_poses_from_estimates,
@@ -63,12 +61,12 @@ def test_tum_defects_name_the_line(tmp_path, row, error, fragment):
 
 def test_target_ahead_of_a_turned_display_is_at_minus_z():
     # Display yawed +90 degrees about +y: its camera (-z) looks along world -x.
-    q_display = quat_about_y(np.array([math.pi / 2]))
+    q_display = quat_about_axis(np.array([math.pi / 2]), 1)
     display = _table([0.0], [[1.0, 0.0, 0.0]], q_display)
     target = _table([0.0], [[-1.0, 0.5, 0.0]], [[0, 0, 0, 1.0]])
     rel = relative_trajectory(display, target)
     assert np.allclose(rel.position, [[0.0, 0.5, -2.0]])
-    assert np.allclose(np.abs(rel.orientation), np.abs(quat_about_y(np.array([-math.pi / 2]))))
+    assert np.allclose(np.abs(rel.orientation), np.abs(quat_about_axis(np.array([-math.pi / 2]), 1)))
 
 
 def test_relative_pose_composes_back_to_the_target():
@@ -104,7 +102,7 @@ def test_perfect_estimates_give_the_true_relative_trajectory():
     display = _table(t, rng.normal(size=(n, 3)), _random_quats(rng, n), "d")
     p_vio, q_vio = rng.normal(size=(n, 3)), _random_quats(rng, n)
     target_vio = _table(t, p_vio, q_vio, "x")
-    q_yaw = quat_about_y(np.full(n, theta))
+    q_yaw = quat_about_axis(np.full(n, theta), 1)
     truth = _table(t, quat_rotate(q_yaw, p_vio) + c, quat_multiply(q_yaw, q_vio), "x")
     estimated = target_poses_from_estimates(t, truth.position, np.full(n, theta), target_vio, target="x")
     est_rel = relative_trajectory(display, estimated)

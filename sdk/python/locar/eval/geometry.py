@@ -11,6 +11,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from locar.core.quaternions import quat_slerp
+
 
 def quat_to_matrix(q: np.ndarray) -> np.ndarray:
     """Rotation matrices of unit quaternions. ``q`` (..., 4) as (qx, qy, qz, qw) -> (..., 3, 3)."""
@@ -74,24 +76,6 @@ def yaw_of_matrix(m: np.ndarray) -> np.ndarray:
     return np.arctan2(-m[..., 2, 0], m[..., 0, 0])
 
 
-def slerp(q0: np.ndarray, q1: np.ndarray, alpha: np.ndarray) -> np.ndarray:
-    """Spherical interpolation between quaternions q0, q1 (N, 4) at fractions ``alpha`` (N,) -> (N, 4)."""
-    q0 = np.asarray(q0, dtype=float)
-    q1 = np.array(q1, dtype=float)
-    alpha = np.asarray(alpha, dtype=float)[:, None]
-    dot = np.sum(q0 * q1, axis=1, keepdims=True)
-    q1 = np.where(dot < 0, -q1, q1)
-    dot = np.abs(dot)
-    omega = np.arccos(np.clip(dot, -1.0, 1.0))
-    sin_omega = np.sin(omega)
-    near = sin_omega < 1e-6
-    safe = np.where(near, 1.0, sin_omega)
-    w0 = np.where(near, 1.0 - alpha, np.sin((1.0 - alpha) * omega) / safe)
-    w1 = np.where(near, alpha, np.sin(alpha * omega) / safe)
-    out = w0 * q0 + w1 * q1
-    return out / np.linalg.norm(out, axis=1, keepdims=True)
-
-
 @dataclass(frozen=True)
 class Trajectory:
     """One node's time-sorted poses: ``t`` (N,) s, ``position`` (N, 3) m, ``orientation`` (N, 4) quaternions.
@@ -152,7 +136,7 @@ class Trajectory:
         alpha = (ti - self.t[lo]) / (self.t[hi] - self.t[lo])
         alpha = np.clip(alpha, 0.0, 1.0)
         pos[inside] = self.position[lo] + alpha[:, None] * (self.position[hi] - self.position[lo])
-        quat[inside] = slerp(self.orientation[lo], self.orientation[hi], alpha)
+        quat[inside] = quat_slerp(self.orientation[lo], self.orientation[hi], alpha)
         return pos, quat
 
 

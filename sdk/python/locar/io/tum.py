@@ -18,6 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
+from locar.core.quaternions import quat_about_axis, quat_conjugate, quat_multiply, quat_rotate, quat_slerp
 from locar.errors import BadValueError, LocarInputError, NonUnitQuaternionError, RecordingError, TimeOrderError
 from locar.io.model import PoseTable
 
@@ -34,60 +35,6 @@ class Trajectory:
 
     def __len__(self) -> int:
         return int(self.t.shape[0])
-
-
-# ----------------------------------------------------------------------------- quaternion helpers
-
-
-def quat_multiply(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Hamilton product a ⊗ b of (..., 4) quaternions (x, y, z, w)."""
-    ax, ay, az, aw = np.moveaxis(np.asarray(a, float), -1, 0)
-    bx, by, bz, bw = np.moveaxis(np.asarray(b, float), -1, 0)
-    return np.stack([
-        aw * bx + ax * bw + ay * bz - az * by,
-        aw * by - ax * bz + ay * bw + az * bx,
-        aw * bz + ax * by - ay * bx + az * bw,
-        aw * bw - ax * bx - ay * by - az * bz,
-    ], axis=-1)
-
-
-def quat_conjugate(q: np.ndarray) -> np.ndarray:
-    q = np.asarray(q, float)
-    return np.concatenate([-q[..., :3], q[..., 3:]], axis=-1)
-
-
-def quat_rotate(q: np.ndarray, v: np.ndarray) -> np.ndarray:
-    """Rotates (..., 3) vectors by (..., 4) unit quaternions: R(q) v."""
-    q = np.asarray(q, float)
-    v = np.asarray(v, float)
-    u, w = q[..., :3], q[..., 3:4]
-    t = 2.0 * np.cross(u, v)
-    return v + w * t + np.cross(u, t)
-
-
-def quat_about_y(angle_rad: np.ndarray) -> np.ndarray:
-    """(N,4) quaternions of rotations by ``angle_rad`` (N,) about +y (yaw in the y-up convention)."""
-    half = 0.5 * np.asarray(angle_rad, float)
-    zero = np.zeros_like(half)
-    return np.stack([zero, np.sin(half), zero, np.cos(half)], axis=-1)
-
-
-def quat_slerp(q0: np.ndarray, q1: np.ndarray, u: np.ndarray) -> np.ndarray:
-    """Spherical interpolation between (N,4) unit quaternions at fractions ``u`` (N,) in [0, 1]."""
-    q0 = np.asarray(q0, float)
-    q1 = np.array(q1, float)
-    u = np.asarray(u, float)[:, None]
-    dot = np.sum(q0 * q1, axis=-1, keepdims=True)
-    q1 = np.where(dot < 0, -q1, q1)  # shortest arc
-    dot = np.abs(dot)
-    theta = np.arccos(np.clip(dot, -1.0, 1.0))
-    sin_theta = np.sin(theta)
-    small = sin_theta < 1e-9
-    safe = np.where(small, 1.0, sin_theta)
-    w0 = np.where(small, 1.0 - u, np.sin((1.0 - u) * theta) / safe)
-    w1 = np.where(small, u, np.sin(u * theta) / safe)
-    out = w0 * q0 + w1 * q1
-    return out / np.linalg.norm(out, axis=-1, keepdims=True)
 
 
 # ----------------------------------------------------------------------------- TUM files
@@ -233,6 +180,6 @@ def target_poses_from_estimates(
     """
     t = np.asarray(t, float)
     ok, _, q_vio = interpolate_poses(target_vio, t, max_gap_s=max_gap_s)
-    q = quat_multiply(quat_about_y(np.asarray(yaw_offset_rad, float)[ok]), q_vio[ok])
+    q = quat_multiply(quat_about_axis(np.asarray(yaw_offset_rad, float)[ok], 1), q_vio[ok])
     q /= np.linalg.norm(q, axis=1, keepdims=True)
     return PoseTable(t[ok], np.full(int(ok.sum()), target, dtype=object), np.asarray(position_display_vio, float)[ok], q)
