@@ -50,6 +50,16 @@ def test_seeds_share_the_simulation_and_the_statistics_pool_their_samples(two_se
     assert loc["floor_off_share"] == pytest.approx(np.mean(vertical[np.isfinite(vertical)] > 2.0), abs=1e-6)
 
 
+def test_the_simulation_seed_is_the_scenarios_not_the_first_filter_seed(tmp_path):
+    # Filter seed 1 on a seed-1 scenario hid this: the JSON and the table named the first filter seed.
+    scenario = SCENARIO.parent / "mobility-random.toml"  # scenario seed 2
+    kwargs = {"duration_s": 5.0, "filter_config": SMALL}
+    assert evaluate_seeds(scenario, "independent", [7], **kwargs).to_json()["simulation_seed"] == 2
+    assert evaluate_seeds(scenario, "independent", [7], 3, **kwargs).to_json()["simulation_seed"] == 3
+    recording = evaluate(scenario, "independent", **kwargs).recording
+    assert evaluate_seeds(recording, "independent", [7], **kwargs).to_json()["simulation_seed"] is None
+
+
 def test_repeated_or_missing_seeds_are_refused():
     with pytest.raises(ConfigError, match="repeat"):
         evaluate_seeds(SCENARIO, "independent", [2, 2], duration_s=5.0)

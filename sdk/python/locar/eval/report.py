@@ -252,8 +252,9 @@ def format_seeds_table(result: SeedsResult) -> str:
             _fmt(m["median_mean"], 3), _fmt(m["median_spread"], 3),
         ])
     scored = f", scored from {js['warmup_s']:g} s on" if js["warmup_s"] else ""
-    lines = [f"{result.source}: filter seeds {','.join(map(str, result.filter_seeds))} on one simulation "
-             f"(seed {js['simulation_seed']}){scored}; statistics pool every seed's samples", ""]
+    on = "one recording" if js["simulation_seed"] is None else f"one simulation (seed {js['simulation_seed']})"
+    lines = [f"{result.source}: filter seeds {','.join(map(str, result.filter_seeds))} on {on}{scored}; "
+             "statistics pool every seed's samples", ""]
     lines += _aligned(rows)
     for name, reason in js["skipped"].items():
         lines.append(f"{name}: skipped ({reason})")

@@ -267,10 +267,12 @@ def pooled_json(metrics: list[MethodMetrics]) -> dict[str, Any]:
 @dataclass(frozen=True)
 class SeedsResult:
     """The same source evaluated with several filter seeds: ``results`` (one :class:`EvalResult` per seed,
-    all on one simulation or recording), ``filter_seeds`` in that order."""
+    all on one simulation or recording), ``filter_seeds`` in that order, ``simulation_seed`` the seed the
+    scenario was simulated with (None for a recording)."""
 
     filter_seeds: tuple[int, ...]
     results: tuple[EvalResult, ...]
+    simulation_seed: int | None = None
 
     @property
     def source(self) -> str:
@@ -301,7 +303,7 @@ class SeedsResult:
                 "median_spread": json_number(float(medians.max() - medians.min())) if medians.size else None,
             }
         return {"source": first["source"], "duration_s": first["duration_s"], "nodes": first["nodes"],
-                "methods": methods, "simulation_seed": first["seed"], "filter_seeds": list(self.filter_seeds),
+                "methods": methods, "simulation_seed": self.simulation_seed, "filter_seeds": list(self.filter_seeds),
                 "warmup_s": first["warmup_s"], "skipped": first["skipped"]}
 
 
@@ -333,4 +335,5 @@ def evaluate_seeds(
             step = (lambda m, f, k=k: progress(m, (k + f) / len(seeds)))
         res = evaluate(loaded.recording, methods, s, network=loaded.network, progress=step, **kwargs)
         results.append(replace(res, source=loaded.name))
-    return SeedsResult(seeds, tuple(results))
+    simulated = not isinstance(source, Recording) and Path(source).suffix == ".toml"
+    return SeedsResult(seeds, tuple(results), loaded.seed if simulated else None)
