@@ -19,7 +19,9 @@ def test_collab_sweep_writes_plot_and_tables(tmp_path):
                  "--duration", "20", "--methods", "locar,independent", "--set", "display_particles=8", "--set", "target_particles=64",
                  "--set", "target_particles_min=32"])
     assert code == 0
-    rows = json.loads((tmp_path / "out" / "collab.json").read_text())["rows"]
+    written = json.loads((tmp_path / "out" / "collab.json").read_text())
+    assert written["machine"]["numpy"] and "cpu" in written["machine"]
+    rows = written["rows"]
     assert [r["static_tags"] for r in rows] == [1, 3]  # sorted by tag count
     assert set(rows[0]["methods"]) == {"locar", "independent"}
     assert (tmp_path / "out" / "collab.png").read_bytes()[:4] == b"\x89PNG"

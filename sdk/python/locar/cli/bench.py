@@ -31,6 +31,7 @@ def run(args: argparse.Namespace) -> int:
     from locar.cli.eval import filter_overrides
     from locar.core.config import FilterConfig
     from locar.errors import ConfigError
+    from locar.machine import machine_info
 
     try:
         users = [int(u) for u in args.users.split(",") if u.strip()]
@@ -52,7 +53,8 @@ def run(args: argparse.Namespace) -> int:
         print(f"{r.users:>5} {r.cpu_percent:>7.2f} {r.memory_mb:>10.2f} {r.realtime_factor:>11.1f} "
               f"{r.particle_updates_per_s:>15.3g} {r.ranges_per_s:>9.1f} {r.tracemalloc_peak_mb:>8.2f}")
     if args.json is not None:
-        args.json.write_text(json.dumps({"rows": [r.to_dict() for r in rows]}, indent=2) + "\n")
+        args.json.write_text(json.dumps({"rows": [r.to_dict() for r in rows], "machine": machine_info()}, indent=2)
+                             + "\n")
     return 0
 
 

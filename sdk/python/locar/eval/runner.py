@@ -19,6 +19,7 @@ from locar.eval.methods import EvalContext, MethodRun, get_method, parse_methods
 from locar.eval.metrics import DEFAULT_FLOOR_HEIGHT_M, CameraModel, ErrorStats, MethodMetrics, floor_off_share, score
 from locar.eval.plan import DEFAULT_INTERVAL_S, EvalPlan, build_plan
 from locar.io.model import PoseTable, RangeTable, Recording
+from locar.machine import machine_info
 
 log = logging.getLogger(__name__)
 
@@ -82,6 +83,7 @@ class EvalResult:
             "beacons": kinds.count("beacon"),
             "pairs": len({(d, g) for d, g in zip(self.plan.display.tolist(), self.plan.target.tolist())}),
             "skipped": dict(self.skipped),
+            "machine": machine_info(),
         }
 
 
@@ -304,7 +306,7 @@ class SeedsResult:
             }
         return {"source": first["source"], "duration_s": first["duration_s"], "nodes": first["nodes"],
                 "methods": methods, "simulation_seed": self.simulation_seed, "filter_seeds": list(self.filter_seeds),
-                "warmup_s": first["warmup_s"], "skipped": first["skipped"]}
+                "warmup_s": first["warmup_s"], "skipped": first["skipped"], "machine": first["machine"]}
 
 
 def evaluate_seeds(

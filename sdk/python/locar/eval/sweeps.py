@@ -27,6 +27,7 @@ import numpy as np
 
 from locar.errors import ConfigError
 from locar.eval.plan import DEFAULT_INTERVAL_S
+from locar.machine import machine_info
 
 log = logging.getLogger(__name__)
 
@@ -138,7 +139,7 @@ def run_family(family: Family, scenarios_dir: Path, out_dir: Path, *, seed=None,
                                      filter_config=filter_config, workers=workers, progress=progress) for path in files]
     out_dir.mkdir(parents=True, exist_ok=True)
     js = out_dir / f"{family.name}.json"
-    js.write_text(json.dumps({"family": family.name, "rows": rows}, indent=2) + "\n")
+    js.write_text(json.dumps({"family": family.name, "rows": rows, "machine": machine_info()}, indent=2) + "\n")
     md = out_dir / f"{family.name}.md"
     md.write_text(_markdown(family, rows, duration_s, seeds, interval_s))
     png = out_dir / f"{family.name}.png"

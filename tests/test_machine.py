@@ -1,0 +1,53 @@
+"""The ``machine`` key of result JSON: which CPU and numeric libraries computed a result."""
+
+import json
+from pathlib import Path
+
+import numpy as np
+
+from locar.cli.main import main
+from locar.machine import cpu_model, machine_info
+
+REFERENCE = Path(__file__).resolve().parents[1] / "scenarios" / "paper-3floor-5users.toml"
+
+
+def test_cpu_model_is_read_from_cpuinfo(tmp_path):
+    cpuinfo = tmp_path / "cpuinfo"
+    cpuinfo.write_text("processor\t: 0\nvendor_id\t: AuthenticAMD\nmodel name\t: AMD EPYC 9R14\nflags\t\t: fpu\n"
+                       "processor\t: 1\nmodel name\t: AMD EPYC 9R14\n")
+    assert cpu_model(cpuinfo) == "AMD EPYC 9R14"
+
+
+def test_cpu_model_without_cpuinfo_falls_back_to_the_platform(tmp_path):
+    name = cpu_model(tmp_path / "missing")
+    assert isinstance(name, str)
+
+
+def test_machine_info_names_the_numeric_libraries_and_is_a_fresh_dict_each_time():
+    info = machine_info()
+    assert info["numpy"] == np.__version__
+    assert info["cores"] is None or info["cores"] >= 1
+    assert info["numpy_simd"] is None or all(isinstance(f, str) for f in info["numpy_simd"])
+    json.dumps(info)  # serializable as it is
+    info["cpu"] = "changed"
+    if info["numpy_simd"] is not None:
+        info["numpy_simd"].append("changed")
+    again = machine_info()
+    assert again["cpu"] != "changed" and "changed" not in (again["numpy_simd"] or [])
+
+
+def test_eval_and_filter_seed_json_say_which_machine(tmp_path, capsys):
+    single, seeds = tmp_path / "single.json", tmp_path / "seeds.json"
+    assert main(["eval", str(REFERENCE), "--methods", "vio-only", "--duration", "10", "--json", str(single)]) == 0
+    assert main(["eval", str(REFERENCE), "--methods", "vio-only", "--duration", "10", "--filter-seeds", "1,2",
+                 "--json", str(seeds)]) == 0
+    capsys.readouterr()
+    for path in (single, seeds):
+        assert json.loads(path.read_text())["machine"] == machine_info()
+
+
+def test_bench_json_says_which_machine(tmp_path, capsys):
+    out = tmp_path / "bench.json"
+    assert main(["bench", "--users", "2", "--duration", "4", "--no-heap", "--json", str(out)]) == 0
+    capsys.readouterr()
+    assert json.loads(out.read_text())["machine"] == machine_info()
