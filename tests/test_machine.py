@@ -1,6 +1,7 @@
 """The ``machine`` key of result JSON: which CPU and numeric libraries computed a result."""
 
 import json
+import platform
 from pathlib import Path
 
 import numpy as np
@@ -19,8 +20,10 @@ def test_cpu_model_is_read_from_cpuinfo(tmp_path):
 
 
 def test_cpu_model_without_cpuinfo_falls_back_to_the_platform(tmp_path):
-    name = cpu_model(tmp_path / "missing")
-    assert isinstance(name, str)
+    no_model = tmp_path / "cpuinfo"
+    no_model.write_text("processor\t: 0\nHardware\t: some board\n")  # an ARM board's cpuinfo has no model name
+    for path in (tmp_path / "missing", no_model):
+        assert cpu_model(path) == (platform.processor() or platform.machine())
 
 
 def test_machine_info_names_the_numeric_libraries_and_is_a_fresh_dict_each_time():

@@ -19,7 +19,8 @@ import numpy as np
 
 
 def cpu_model(cpuinfo: Path = Path("/proc/cpuinfo")) -> str:
-    """The CPU's model name (Linux: ``/proc/cpuinfo``; elsewhere what :mod:`platform` says), or ``""``."""
+    """The CPU's model name (Linux: ``/proc/cpuinfo``); without one, what :mod:`platform` says (the
+    processor, else the architecture)."""
     try:
         for line in cpuinfo.read_text(errors="replace").splitlines():
             key, sep, value = line.partition(":")
@@ -50,8 +51,8 @@ def numpy_simd_in_use() -> list[str] | None:
 
 def machine_info() -> dict[str, Any]:
     """CPU model, logical cores, numpy's SIMD targets in use, the C library and the numeric libraries'
-    versions: everything that can move the last bit of a result without a change of LocAR's code. A
-    fresh dict on every call (the reading itself is taken once per process)."""
+    versions: what can move the last bit of a result without a change of LocAR's code. A fresh dict on
+    every call (the reading itself is taken once per process)."""
     info = _machine_info()
     return {**info, "numpy_simd": None if info["numpy_simd"] is None else list(info["numpy_simd"])}
 
