@@ -7,7 +7,7 @@ from pathlib import Path
 import numpy as np
 
 from locar.cli.main import main
-from locar.machine import cpu_model, machine_info
+from locar.machine import cpu_model, describe_machine, machine_info
 
 REFERENCE = Path(__file__).resolve().parents[1] / "scenarios" / "paper-3floor-5users.toml"
 
@@ -54,3 +54,13 @@ def test_bench_json_says_which_machine(tmp_path, capsys):
     assert main(["bench", "--users", "2", "--duration", "4", "--no-heap", "--json", str(out)]) == 0
     capsys.readouterr()
     assert json.loads(out.read_text())["machine"] == machine_info()
+
+
+def test_describe_machine_is_one_line_and_leaves_out_what_is_unknown():
+    info = {"cpu": "", "arch": "aarch64", "cores": 4, "numpy": "2.1.0", "numpy_simd": None, "numba": None,
+            "libc": None, "python": "3.12.1"}
+    assert describe_machine(info) == "unknown CPU (aarch64, 4 cores); numpy 2.1.0; Python 3.12.1"
+    info.update(cpu="AMD EPYC", arch="x86_64", numpy_simd=["X86_V3", "X86_V4"], numba="0.60.0", libc="glibc 2.36")
+    assert describe_machine(info) == ("AMD EPYC (x86_64, 4 cores); numpy 2.1.0 with X86_V3, X86_V4; numba 0.60.0; "
+                                      "glibc 2.36; Python 3.12.1")
+    assert "\n" not in describe_machine()

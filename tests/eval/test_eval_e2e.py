@@ -6,6 +6,7 @@ from pathlib import Path
 import pytest
 
 from locar.cli.main import main
+from locar.machine import describe_machine
 
 REFERENCE = Path(__file__).resolve().parents[2] / "scenarios" / "paper-3floor-5users.toml"
 STABLE_METHOD_KEYS = {"error_3d_m", "dpe", "samples", "cpu_s_per_s"}
@@ -38,7 +39,9 @@ def test_locar_eval_short_reference_run_all_methods(tmp_path):
     for f in ("cdf_error_3d.png", "cdf_dpe.png", "error_vs_distance.png", "error_over_time.png",
               "results.json", "summary.md"):
         assert (report / f).stat().st_size > 0, f
-    assert "--set display_particles=8" in (report / "summary.md").read_text()
+    summary = (report / "summary.md").read_text()
+    assert "--set display_particles=8" in summary
+    assert f"Computed on {describe_machine()}." in summary
     full = json.loads((report / "results.json").read_text())
     per_display = full["methods"]["locar"]["run"]["per_display"]
     assert set(per_display) == {"u1", "u2", "u3", "u4", "u5"}

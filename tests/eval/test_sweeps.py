@@ -5,6 +5,7 @@ from pathlib import Path
 import pytest
 
 from locar.cli.main import main
+from locar.machine import describe_machine
 
 SCENARIOS = Path(__file__).resolve().parents[2] / "scenarios"
 
@@ -27,6 +28,7 @@ def test_collab_sweep_writes_plot_and_tables(tmp_path):
     assert (tmp_path / "out" / "collab.png").read_bytes()[:4] == b"\x89PNG"
     md = (tmp_path / "out" / "collab.md").read_text()
     assert "collab-1user-3tags" in md and "locar eval --sweep collab" in md
+    assert f"Computed on {describe_machine()}." in md
 
 
 def test_sweep_needs_report_dir_and_existing_scenarios(tmp_path, capsys):

@@ -76,3 +76,16 @@ def _machine_info() -> dict[str, Any]:
         "libc": f"{libc} {libc_version}".strip() or None,
         "python": platform.python_version(),
     }
+
+
+def describe_machine(info: dict[str, Any] | None = None) -> str:
+    """One line for a report: ``"AMD EPYC (x86_64, 2 cores); numpy 2.4.6 with X86_V3, X86_V4; numba
+    0.68.1; glibc 2.36; Python 3.11.7"``."""
+    m = machine_info() if info is None else info
+    simd = m.get("numpy_simd")
+    numpy_part = f"numpy {m.get('numpy')}" + (f" with {', '.join(simd)}" if simd else "")
+    parts = [f"{m.get('cpu') or 'unknown CPU'} ({m.get('arch')}, {m.get('cores')} cores)", numpy_part]
+    parts += [f"numba {m['numba']}"] if m.get("numba") else []
+    parts += [m["libc"]] if m.get("libc") else []
+    parts.append(f"Python {m.get('python')}")
+    return "; ".join(parts)

@@ -16,6 +16,7 @@ import numpy as np
 
 from locar.eval.metrics import BinnedErrors
 from locar.eval.runner import EvalResult, SeedsResult
+from locar.machine import describe_machine
 
 log = logging.getLogger(__name__)
 
@@ -306,6 +307,9 @@ def summary_markdown(result: EvalResult, command: str | None = None) -> str:
     if notes:
         lines += ["", "Notes:", ""] + [f"- `{n}`: {note}" for n, note in notes]
     lines += ["", "Plots: " + ", ".join(f"[{p}]({p})" for p in PLOTS), ""]
+    lines += [f"Computed on {describe_machine(js['machine'])}. A run is deterministic on one machine; another "
+              "CPU changes the last bit of some results and so gives another draw of the same statistics "
+              "(docs/evaluation.md, \"Which machine\").", ""]
     return "\n".join(lines)
 
 

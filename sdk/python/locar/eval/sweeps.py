@@ -27,7 +27,7 @@ import numpy as np
 
 from locar.errors import ConfigError
 from locar.eval.plan import DEFAULT_INTERVAL_S
-from locar.machine import machine_info
+from locar.machine import describe_machine, machine_info
 
 log = logging.getLogger(__name__)
 
@@ -253,7 +253,7 @@ def _markdown(family: Family, rows: list[dict], duration_s, sim_seeds=None, inte
            + (f" --duration {duration_s:g}" if duration_s else "")
            + (f" --sim-seeds {','.join(map(str, sim_seeds))}" if sim_seeds else "")
            + (f" --interval {interval_s:g}" if interval_s != DEFAULT_INTERVAL_S else ""))
-    lines += ["", f"Command: `{cmd}`", ""]
+    lines += ["", f"Command: `{cmd}`", "", f"Computed on {describe_machine()}.", ""]
     if sim_seeds:
         lines += [f"Each row pools the samples of simulation seeds {', '.join(map(str, sim_seeds))} (`seed_medians` or "
                   "`subset_medians` in the JSON).", ""]
