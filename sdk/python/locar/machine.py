@@ -9,6 +9,7 @@ a machine's draw from a change of the code."""
 
 from __future__ import annotations
 
+import copy
 import functools
 import os
 import platform
@@ -53,8 +54,7 @@ def machine_info() -> dict[str, Any]:
     """CPU model, logical cores, numpy's SIMD targets in use, the C library and the numeric libraries'
     versions: what can move the last bit of a result without a change of LocAR's code. A fresh dict on
     every call (the reading itself is taken once per process)."""
-    info = _machine_info()
-    return {**info, "numpy_simd": None if info["numpy_simd"] is None else list(info["numpy_simd"])}
+    return copy.deepcopy(_machine_info())
 
 
 @functools.cache
