@@ -16,10 +16,11 @@ from locar.localizer import RelativeLocalizer
 sys.path.insert(0, str(Path(__file__).parent / "core"))
 from synthetic_world import World, feed, mobile_loop, rot_y, static_node  # noqa: E402
 
-# LOS ranges with 0.1 m noise in these worlds: the range model is configured to match (defaults are tuned
-# for the NLOS-heavy reference scenario).
+# LOS ranges with 0.1 m noise and VIO without drift in these worlds: the range model and the display
+# particles' noise are configured to match (the defaults are tuned for the NLOS-heavy reference scenario,
+# whose phones' VIO drifts; tests/core/test_rbpf.py measures the display noise in a drifting world).
 SMALL = FilterConfig(display_particles=12, target_particles=128, target_particles_min=64, range_sigma_m=0.1,
-                     nlos_prob=0.1, nlos_bias_mean_m=0.8)
+                     nlos_prob=0.1, nlos_bias_mean_m=0.8, display_noise_scale=1.0)
 UNIT_Q = [0.0, 0.0, 0.0, 1.0]
 
 

@@ -15,7 +15,11 @@ from synthetic_world import World, feed, mobile_loop, random_walk_drift, static_
 # The synthetic worlds range in line of sight with 0.1 m noise: configure the range model to match, as a
 # user would with a fitted model (the defaults are tuned for the NLOS-heavy 3-floor reference scenario).
 LOS = dict(range_sigma_m=0.1, nlos_prob=0.1, nlos_bias_mean_m=0.8)
-SMALL = dict(display_particles=8, target_particles=128, target_particles_min=64, **LOS)
+# Their VIO does not drift either (unless a test adds drift): the display particles get the plain motion
+# noise, as for VIO that barely drifts. The default, twice that, is for phones' drifting VIO; the
+# drifting-display test below measures both.
+NO_DRIFT = dict(display_noise_scale=1.0)
+SMALL = dict(display_particles=8, target_particles=128, target_particles_min=64, **LOS, **NO_DRIFT)
 
 
 def _camera_error(loc, world, peer):
@@ -46,7 +50,8 @@ def test_unknown_yaw_offset_of_a_moving_target_converges():
         display = mobile_loop("D", t, (0.0, 0.0), 3.0, 25.0, wobble=0.1)
         target = mobile_loop("B", t, (5.0, 3.0), 2.5, 20.0, phase=1.0, frame_yaw=2.0 + seed, frame_offset=(3, 0, -7))
         world = World("D", {"D": display, "B": target}, duration=60.0)
-        loc = RelativeLocalizer("D", FilterConfig(display_particles=16, target_particles=128, target_particles_min=64, **LOS), seed=seed)
+        loc = RelativeLocalizer("D", FilterConfig(display_particles=16, target_particles=128, target_particles_min=64, **LOS,
+                                                  **NO_DRIFT), seed=seed)
         feed(loc, world.events(np.random.default_rng(200 + seed), vio_every=6))  # peer VIO shared at 10 Hz
         loc.flush()
         est = loc.estimate("B")
@@ -60,7 +65,8 @@ def test_unknown_yaw_offset_of_a_moving_target_converges():
 def test_collaborative_beats_independent_with_drifting_display_vio_and_four_tags():
     duration = 90.0
     t = np.arange(0.0, duration, 1 / 60)
-    mean_error = {"locar": [], "independent": []}
+    # "plain": locar with the plain motion noise on its display particles (display_noise_scale 1).
+    mean_error = {"locar": [], "independent": [], "plain": []}
     for seed in range(3):
         rng = np.random.default_rng(100 + seed)
         display = mobile_loop("D", t, (0.0, 0.0), 4.0, 40.0, wobble=0.2)
@@ -71,9 +77,10 @@ def test_collaborative_beats_independent_with_drifting_display_vio_and_four_tags
         }
         world = World("D", {"D": display, **tags}, duration=duration, range_rate_hz=2.5)
         events = world.events(rng)
-        for method in mean_error:
-            loc = RelativeLocalizer("D", FilterConfig(display_particles=16, target_particles=128, target_particles_min=64, **LOS),
-                                    seed=seed, method=method)
+        for arm in mean_error:
+            cfg = FilterConfig(display_particles=16, target_particles=128, target_particles_min=64, **LOS,
+                               **(NO_DRIFT if arm == "plain" else {}))
+            loc = RelativeLocalizer("D", cfg, seed=seed, method="locar" if arm == "plain" else arm)
             for tag in tags:
                 loc.add_static_peer(tag)
             errors = []
@@ -81,8 +88,11 @@ def test_collaborative_beats_independent_with_drifting_display_vio_and_four_tags
                 feed(loc, [event])
                 if event[0] == "range" and event[1] > 30.0 and k % 37 == 0:
                     errors.append(_camera_error(loc, world, event[2]))
-            mean_error[method].append(float(np.mean(errors)))
+            mean_error[arm].append(float(np.mean(errors)))
     assert np.mean(mean_error["locar"]) < 0.8 * np.mean(mean_error["independent"]), mean_error
+    # The default display noise (twice the motion noise) follows the display's drift better, on every seed.
+    assert all(a < b for a, b in zip(mean_error["locar"], mean_error["plain"])), mean_error
+    assert np.mean(mean_error["locar"]) < 0.9 * np.mean(mean_error["plain"]), mean_error
 
 
 def test_a_tag_one_floor_up_is_placed_better_with_the_slab_model():
@@ -99,7 +109,7 @@ def test_a_tag_one_floor_up_is_placed_better_with_the_slab_model():
         events = [(e[0], e[1], e[2], e[3] + rng.exponential(1.2)) if e[0] == "range" else e for e in world.events(rng)]
         for slab_model in errors:
             cfg = FilterConfig(display_particles=8, target_particles=128, target_particles_min=64, floor_height_m=4.0,
-                               floor_levels=2, slab_nlos_prob=0.9 if slab_model else 0.0)
+                               floor_levels=2, slab_nlos_prob=0.9 if slab_model else 0.0, **NO_DRIFT)
             loc = RelativeLocalizer("D", cfg, seed=seed)
             loc.add_static_peer("T")
             horizontal = []
@@ -174,7 +184,7 @@ def test_range_bias_self_calibration_recovers_an_uncalibrated_antenna_delay():
                   for e in world.events(np.random.default_rng(seed), vio_every=6)]
         for estimate_bias in (False, True):
             cfg = FilterConfig(display_particles=16, target_particles=128, target_particles_min=64,
-                               estimate_range_bias=estimate_bias, **LOS)
+                               estimate_range_bias=estimate_bias, **LOS, **NO_DRIFT)
             loc = RelativeLocalizer("D", cfg, seed=seed)
             loc.add_static_peer("T")
             feed(loc, events)
@@ -204,7 +214,7 @@ def test_range_bias_self_calibration_costs_little_with_calibrated_boards():
         events = world.events(np.random.default_rng(seed), vio_every=6)
         for estimate_bias in (False, True):
             cfg = FilterConfig(display_particles=16, target_particles=128, target_particles_min=64,
-                               estimate_range_bias=estimate_bias, **LOS)
+                               estimate_range_bias=estimate_bias, **LOS, **NO_DRIFT)
             loc = RelativeLocalizer("D", cfg, seed=seed)
             loc.add_static_peer("T")
             feed(loc, events)

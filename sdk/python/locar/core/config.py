@@ -59,7 +59,9 @@ class FilterConfig:
         extrapolation_max_s: how far a node's last VIO pose is extrapolated to a range's timestamp.
     Resampling: resampling scheme, resample_threshold (ESS/K of a target set), display_resample_threshold
         (ESS/M of the display particles), roughening coefficient and floors.
-    display_noise_scale multiplies the motion noise of the display particles (``locar`` only).
+    display_noise_scale multiplies the motion noise of the display particles (``locar`` only): 2 for VIO
+        that drifts as phones' does (the reference scenario's), 1 for VIO that barely drifts
+        (docs/estimator.md section 12 measures both).
     Height prior (design.md 3.3): height_prior, floor_height_m, floor_levels (levels above and below),
         height_sigma_m (device height spread), height_prior_weight (exponent applied per range update);
         single_level_prior_weight replaces it when the prior has one level (single_floor, or floor_levels 0).
@@ -130,7 +132,7 @@ class FilterConfig:
     resampling: str = "systematic"
     resample_threshold: float = 0.5
     display_resample_threshold: float = 0.2
-    display_noise_scale: float = 1.0
+    display_noise_scale: float = 2.0
     drift_sigma_per_sqrt_s: float = 0.0003
     roughening: float = 0.5
     roughening_min_m: float = 0.005
