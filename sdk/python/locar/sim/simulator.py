@@ -9,6 +9,7 @@ from functools import lru_cache
 
 import numpy as np
 
+from locar.core.quaternions import quat_about_axis
 from locar.io.model import NodeInfo, PoseTable, RangeTable, Recording
 from locar.sim.building import Building, Crossings
 from locar.sim.mac import Exchanges, ble_neighbour_lists, ble_rssi_dbm, simulate_mac
@@ -118,11 +119,11 @@ def simulate_detailed(scenario: Scenario, *, seed: int | None = None, duration_s
         p = building.random_point(region, rng_tags)
         p[1] += rng_tags.uniform(scenario.static_tags.height_min_m, scenario.static_tags.height_max_m)
         static_pos.append(p)
-        static_quat.append(_yaw_quat(rng_tags.uniform(-np.pi, np.pi)))
+        static_quat.append(quat_about_axis(rng_tags.uniform(-np.pi, np.pi), 1))
     beacon_pos = building.beacon_positions(n_beacons, scenario.beacons.height_m, floors)
     for p in beacon_pos:
         static_pos.append(p)
-        static_quat.append(_yaw_quat(0.0))
+        static_quat.append(quat_about_axis(0.0, 1))
     world_pos = np.zeros((n, t.size, 3))
     world_quat = np.zeros((n, t.size, 4))
     world_pos[:n_users] = traj.position
@@ -221,10 +222,6 @@ def simulate_detailed(scenario: Scenario, *, seed: int | None = None, duration_s
     log.info("simulated %s: %.0f s, %d nodes, %d VIO rows, %d ranges in %.1f s", scenario.name, duration, n, len(vio),
              len(ranges), time.perf_counter() - started)
     return SimulationDetail(rec, building, tuple(ids), tuple(kinds), t, world_pos, world_quat, vio_tracks, exchanges, draw, rc, antenna)
-
-
-def _yaw_quat(yaw: float) -> np.ndarray:
-    return np.array([0.0, np.sin(0.5 * yaw), 0.0, np.cos(0.5 * yaw)])
 
 
 def _pose_table(ts, ns, ps, qs) -> PoseTable:
