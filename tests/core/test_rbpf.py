@@ -61,23 +61,25 @@ def test_unknown_yaw_offset_of_a_moving_target_converges():
         assert _camera_error(loc, world, "B") < 0.3
 
 
-@pytest.mark.slow
-def test_collaborative_beats_independent_with_drifting_display_vio_and_four_tags():
+def _four_tag_errors(drift_sigma_per_sqrt_s: float, seeds, arms) -> dict[str, list[float]]:
+    """Mean camera-frame error after 30 s, per arm and seed, in a world of 4 static tags around a display
+    walking a 4 m loop whose VIO drifts as a position random walk (drift_sigma_per_sqrt_s, m per sqrt(s)).
+    Arms: "locar" and "independent" with their defaults, "plain": locar with the plain motion noise on its
+    display particles (display_noise_scale 1). The world's random draws do not depend on the drift."""
     duration = 90.0
     t = np.arange(0.0, duration, 1 / 60)
-    # "plain": locar with the plain motion noise on its display particles (display_noise_scale 1).
-    mean_error = {"locar": [], "independent": [], "plain": []}
-    for seed in range(3):
+    mean_error = {arm: [] for arm in arms}
+    for seed in seeds:
         rng = np.random.default_rng(100 + seed)
         display = mobile_loop("D", t, (0.0, 0.0), 4.0, 40.0, wobble=0.2)
-        display.drift_pos = random_walk_drift(rng, len(t), 1 / 60, 0.08)
+        display.drift_pos = random_walk_drift(rng, len(t), 1 / 60, drift_sigma_per_sqrt_s)
         tags = {
             f"T{j}": static_node(f"T{j}", t, (6 * math.cos(1.6 * j + 0.3), 1.0 + 0.2 * j, 6 * math.sin(1.6 * j + 0.3)))
             for j in range(4)
         }
         world = World("D", {"D": display, **tags}, duration=duration, range_rate_hz=2.5)
         events = world.events(rng)
-        for arm in mean_error:
+        for arm in arms:
             cfg = FilterConfig(display_particles=16, target_particles=128, target_particles_min=64, **LOS,
                                **(NO_DRIFT if arm == "plain" else {}))
             loc = RelativeLocalizer("D", cfg, seed=seed, method="locar" if arm == "plain" else arm)
@@ -89,10 +91,25 @@ def test_collaborative_beats_independent_with_drifting_display_vio_and_four_tags
                 if event[0] == "range" and event[1] > 30.0 and k % 37 == 0:
                     errors.append(_camera_error(loc, world, event[2]))
             mean_error[arm].append(float(np.mean(errors)))
+    return mean_error
+
+
+@pytest.mark.slow
+def test_collaborative_beats_independent_with_drifting_display_vio_and_four_tags():
+    mean_error = _four_tag_errors(0.08, range(3), ("locar", "independent", "plain"))
     assert np.mean(mean_error["locar"]) < 0.8 * np.mean(mean_error["independent"]), mean_error
     # The default display noise (twice the motion noise) follows the display's drift better, on every seed.
     assert all(a < b for a, b in zip(mean_error["locar"], mean_error["plain"])), mean_error
     assert np.mean(mean_error["locar"]) < 0.9 * np.mean(mean_error["plain"]), mean_error
+
+
+@pytest.mark.slow
+def test_the_default_display_noise_costs_little_where_the_display_does_not_drift():
+    # The other side of the trade-off: the same world without drift, where the plain noise is the matched
+    # setting (measured 0.249 against 0.211 m over these seeds: 18 % more).
+    mean_error = _four_tag_errors(0.0, range(6), ("locar", "plain"))
+    assert np.mean(mean_error["locar"]) < 1.35 * np.mean(mean_error["plain"]), mean_error
+    assert np.mean(mean_error["locar"]) < 0.3, mean_error
 
 
 def test_a_tag_one_floor_up_is_placed_better_with_the_slab_model():
