@@ -139,9 +139,10 @@ def run_family(family: Family, scenarios_dir: Path, out_dir: Path, *, seed=None,
                                      filter_config=filter_config, workers=workers, progress=progress) for path in files]
     out_dir.mkdir(parents=True, exist_ok=True)
     js = out_dir / f"{family.name}.json"
-    js.write_text(json.dumps({"family": family.name, "rows": rows, "machine": machine_info()}, indent=2) + "\n")
+    machine = machine_info()
+    js.write_text(json.dumps({"family": family.name, "rows": rows, "machine": machine}, indent=2) + "\n")
     md = out_dir / f"{family.name}.md"
-    md.write_text(_markdown(family, rows, duration_s, seeds, interval_s))
+    md.write_text(_markdown(family, rows, duration_s, seeds, interval_s, machine))
     png = out_dir / f"{family.name}.png"
     _plot(family, rows, png)
     return [js, md, png]
@@ -235,7 +236,9 @@ def _f(x, digits: int = 2) -> str:
     return "-" if x is None else f"{float(x):.{digits}f}"
 
 
-def _markdown(family: Family, rows: list[dict], duration_s, sim_seeds=None, interval_s: float = DEFAULT_INTERVAL_S) -> str:
+def _markdown(family: Family, rows: list[dict], duration_s, sim_seeds=None, interval_s: float = DEFAULT_INTERVAL_S,
+              machine: dict | None = None) -> str:
+    """The family's table; ``machine``: the reading written to the JSON beside it (None: read it now)."""
     head = ["scenario", "duration s"] + [f"{m} median m (p90)" for m in family.methods]
     head.append("locar DPE median (p99)")
     lines = [f"# {family.title}", "", "| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
@@ -253,7 +256,7 @@ def _markdown(family: Family, rows: list[dict], duration_s, sim_seeds=None, inte
            + (f" --duration {duration_s:g}" if duration_s else "")
            + (f" --sim-seeds {','.join(map(str, sim_seeds))}" if sim_seeds else "")
            + (f" --interval {interval_s:g}" if interval_s != DEFAULT_INTERVAL_S else ""))
-    lines += ["", f"Command: `{cmd}`", "", f"Computed on {describe_machine()}.", ""]
+    lines += ["", f"Command: `{cmd}`", "", f"Computed on {describe_machine(machine)}.", ""]
     if sim_seeds:
         lines += [f"Each row pools the samples of simulation seeds {', '.join(map(str, sim_seeds))} (`seed_medians` or "
                   "`subset_medians` in the JSON).", ""]
