@@ -10,6 +10,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from locar.core.config import FilterConfig
+from locar.core.estimate import PeerEstimate
 from locar.errors import ConfigError, LocarInputError
 from locar.localizer import RelativeLocalizer
 
@@ -379,3 +380,103 @@ def test_teammate_ranges_beyond_the_budget_are_counted_and_dropped():
     used = s["peer_ranges_received"] - before["peer_ranges_received"] - (s["peer_ranges_over_budget"] - before["peer_ranges_over_budget"])
     assert s["peer_ranges_received"] - before["peer_ranges_received"] == 100
     assert used == 5, s
+
+
+# -- team fusion: a teammate's published estimates --------------------------------------------------
+
+
+def _fusion_world(seed: int):
+    """Display D hears tag T only in its first 3 s; teammate B ranges D and T throughout. Both VIO frames
+    are turned and shifted from the world, so the alignment between them is not the identity."""
+    t = np.arange(0.0, 60.0, 1 / 60)
+    display = mobile_loop("D", t, (0.0, 0.0), 3.0, 20.0, wobble=0.1, frame_yaw=0.7, frame_offset=(1.0, 0.0, -2.0))
+    mate = mobile_loop("B", t, (9.0, 1.0), 2.5, 14.0, phase=1.0, frame_yaw=-2.0, frame_offset=(3.0, 0.2, 1.0))
+    nodes = {"D": display, "B": mate, "T": static_node("T", t, (6.0, 1.0, 7.0))}
+    rng = np.random.default_rng(seed)
+    d_events = [e for e in World("D", nodes, duration=60.0).events(rng, vio_every=2)
+                if not (e[0] == "range" and e[2] == "T" and e[1] > 3.0)]
+    b_events = World("B", nodes, duration=60.0).events(rng, vio_every=2)
+    return World("D", nodes, duration=60.0), d_events, b_events
+
+
+def _teammate(events, seed):
+    mate = RelativeLocalizer("B", config=SMALL, seed=seed)
+    mate.add_static_peer("T")
+    feed(mate, events)
+    mate.flush()
+    return mate
+
+
+def test_a_teammates_published_estimates_place_a_target_the_display_rarely_hears():
+    # Without teammates' ranges or team re-seeding the display keeps the tag on its 3 s shell; B's own
+    # filter, which ranges the tag, places it, and B's estimates of D and of T say where T is from D.
+    alone = SMALL.replace(peer_ranges=False, team_reseed=False)
+    for seed in range(2):
+        world, d_events, b_events = _fusion_world(seed)
+        published = list(_teammate(b_events, seed).own_estimates().values())
+        assert {e.target for e in published} == {"D", "T"} and all(e.sources == 1 for e in published)
+        loc = _run(d_events, seed=seed, config=alone)
+        own = loc.estimate("T")
+        before = loc.state_fingerprint()
+        loc.add_teammate_estimates("B", published)
+        assert loc.state_fingerprint() != before and loc.stats()["teammate_estimates_received"] == 2
+        fused = loc.estimate("T")
+        own_error = np.linalg.norm(own.position_camera - world.truth_camera("T", own.t))
+        fused_error = np.linalg.norm(fused.position_camera - world.truth_camera("T", fused.t))
+        assert own_error > 1.5 and fused_error < 0.5 * own_error, (seed, own_error, fused_error)
+        assert fused.sources == 2 and loc.estimates()["T"].sources == 2
+        # What the display publishes stays its filter's own
+        np.testing.assert_array_equal(loc.own_estimate("T").position, own.position)
+        assert loc.own_estimates()["T"].sources == 1
+        # B's estimate of D also gives a second view of B itself
+        assert loc.estimate("B").sources == 2
+        for off in (_run(d_events, seed=seed, config=alone.replace(team_fusion=False)),
+                    _run(d_events, seed=seed, config=alone, method="independent")):
+            off.add_teammate_estimates("B", published)
+            assert off.estimate("T").sources == 1
+
+
+def test_teammate_estimates_older_than_the_held_ones_are_counted_and_unusable_ones_skipped():
+    _, d_events, b_events = _fusion_world(0)
+    mate = _teammate(b_events, 0)
+    published = mate.own_estimates()
+    loc = _run(d_events, config=SMALL)
+    loc.add_teammate_estimates("B", published.values())
+    older = PeerEstimate(**{**published["D"].__dict__, "t": published["D"].t - 1.0})
+    without_vio = PeerEstimate(**{**published["D"].__dict__, "t": published["D"].t + 1.0, "target_vio_position": None})
+    itself = PeerEstimate(**{**published["D"].__dict__, "target": "B"})
+    before = loc.estimate("B").position
+    loc.add_teammate_estimates("B", [older, without_vio, itself])
+    s = loc.stats()
+    assert s["teammate_estimates_stale"] == 1 and s["teammate_estimates_unusable"] == 2
+    np.testing.assert_array_equal(loc.estimate("B").position, before)
+
+
+def _bad_estimates():
+    good = PeerEstimate("D", 5.0, np.zeros(3), 0.1, np.eye(3), 0.05, False, None, target_vio_position=np.zeros(3))
+    nan = np.array([0.0, np.nan, 0.0])
+    return [
+        ("B", [{"target": "D"}], "estimates"),
+        ("B", 7, "estimates"),
+        ("B", [PeerEstimate(**{**good.__dict__, "position": nan})], "estimates.position"),
+        ("B", [PeerEstimate(**{**good.__dict__, "covariance": np.eye(2)})], "estimates.covariance"),
+        ("B", [PeerEstimate(**{**good.__dict__, "covariance": "wide"})], "estimates.covariance"),
+        ("B", [PeerEstimate(**{**good.__dict__, "t": math.inf})], "t"),
+        ("B", [PeerEstimate(**{**good.__dict__, "yaw_offset": math.nan})], "estimates.yaw_offset"),
+        ("B", [PeerEstimate(**{**good.__dict__, "yaw_spread": -0.1})], "estimates.yaw_offset"),
+        ("B", [PeerEstimate(**{**good.__dict__, "target_vio_position": [1.0, 2.0]})], "estimates.target_vio_position"),
+        ("B", [PeerEstimate(**{**good.__dict__, "target": ""})], "estimates.target"),
+        ("D", [good], "teammate"),
+        ("", [good], "teammate"),
+        # one bad entry refuses the whole call: the good one before it is not stored either
+        ("B", [good, PeerEstimate(**{**good.__dict__, "position": nan})], "estimates.position"),
+    ]
+
+
+@pytest.mark.parametrize("teammate,estimates,field", _bad_estimates())
+def test_bad_teammate_estimates_raise_naming_the_field_and_leave_state_untouched(primed, teammate, estimates, field):
+    before = primed.state_fingerprint()
+    with pytest.raises(LocarInputError) as err:
+        primed.add_teammate_estimates(teammate, estimates)
+    assert err.value.field == field
+    assert primed.state_fingerprint() == before

@@ -9,6 +9,8 @@ teammates' shared ranges; ask it where each peer is relative to the display::
     loc.add_range("bob", t, 4.2)                        # a range between alice and bob
     loc.add_range_between("bob", "carol", t, 6.1, reported_by="bob")  # bob's range to carol, shared by bob
     est = loc.estimate("bob")                           # PeerEstimate | None
+    loc.add_teammate_estimates("bob", bob_own_estimates)  # what bob's filter publishes (team fusion)
+    publish(loc.own_estimates())                        # this filter's own estimates, for the teammates
 
 Events may arrive out of order: they wait in a reorder buffer and are processed in timestamp order once
 older than (newest time seen - reorder_window_s). An event older than what was already processed is
@@ -31,6 +33,7 @@ from locar.core.estimate import PeerEstimate, display_frame_kernel
 from locar.core.frames import wrap_angle
 from locar.core.motion import NodeTrack
 from locar.core.rbpf import CollaborativeRBPF, TargetSet, mixture_of_moments
+from locar.core.team_fusion import TeamViews, alignment_of, fuse_estimate
 from locar.errors import ConfigError, LocarInputError
 
 log = logging.getLogger(__name__)
@@ -48,6 +51,10 @@ PEER_BURST_S = 2.0  # the teammates' range budget absorbs bursts of this many se
 DUPLICATE_WINDOW_S = 0.05
 DUPLICATE_DISTANCE_M = 0.3
 _RECENT_DIRECT = 8  # direct ranges remembered per peer for the duplicate check
+# Team fusion keeps the newest published estimate per (teammate, target); these bound what a misbehaving
+# or oversized team can make it hold.
+MAX_TEAMMATES = 256
+MAX_TEAMMATE_TARGETS = 256
 
 _VIO, _RANGE, _PEER_RANGE = 0, 1, 2  # processing order for equal timestamps: VIO first, then ranges
 
@@ -149,7 +156,10 @@ class RelativeLocalizer:
             "vio_received": 0, "ranges_received": 0, "events_processed": 0, "late_dropped": 0,
             "ranges_before_vio": 0, "ranges_ignored": 0, "peer_ranges_received": 0, "peer_ranges_unused": 0,
             "peer_ranges_over_budget": 0, "duplicate_ranges": 0,
+            "teammate_estimates_received": 0, "teammate_estimates_stale": 0, "teammate_estimates_unusable": 0,
         }
+        # teammate -> target -> the frame alignment its newest published estimate implies (team fusion)
+        self._teammate_views = TeamViews()
         # peer -> the last direct ranges queued, (t, distance, reporter), for the duplicate check
         self._recent_direct: dict[str, list[tuple[float, float, str]]] = {}
         self._peer_tokens = config.peer_range_budget_hz
@@ -289,6 +299,62 @@ class RelativeLocalizer:
             raise LocarInputError("node", f"{node!r} already sent VIO; a static peer has none")
         self._static.add(node)
 
+    def add_teammate_estimates(self, teammate: str, estimates: Any) -> None:
+        """What ``teammate``'s filter published: an iterable of its own :class:`PeerEstimate` (from its
+        ``own_estimates()``, positions in its VIO frame), for team fusion (``locar.core.team_fusion``).
+
+        The newest estimate per target is kept; an older one than that is dropped and counted
+        (``teammate_estimates_stale``), as is one that cannot give a frame alignment, such as a mobile
+        target's estimate without ``target_vio_position`` (``teammate_estimates_unusable``). A malformed
+        entry (not a PeerEstimate, a non-finite or wrongly shaped value) raises LocarInputError and
+        nothing of the call is stored. The filter itself never sees these estimates.
+        """
+        _check_node("teammate", teammate)
+        if teammate == self.self_id:
+            raise LocarInputError("teammate", "the display's own estimates are not a teammate's")
+        if isinstance(estimates, PeerEstimate):
+            estimates = [estimates]
+        try:
+            entries = list(estimates)
+        except TypeError:
+            raise LocarInputError("estimates", f"expected an iterable of PeerEstimate, got {type(estimates).__name__}") from None
+        checked = []
+        for est in entries:
+            if not isinstance(est, PeerEstimate):
+                raise LocarInputError("estimates", f"expected PeerEstimate entries, got {type(est).__name__}")
+            _check_node("estimates.target", est.target)
+            t = _check_time(est.t)
+            _check_vector("estimates.position", est.position, 3)
+            try:
+                covariance = np.asarray(est.covariance, dtype=np.float64).reshape(-1)
+            except (TypeError, ValueError, OverflowError):
+                raise LocarInputError("estimates.covariance", f"expected a 3x3 matrix, got {est.covariance!r}") from None
+            _check_vector("estimates.covariance", covariance, 9)
+            yaw = _number("estimates.yaw_offset", est.yaw_offset, "an angle in radians")
+            spread = _number("estimates.yaw_spread", est.yaw_spread, "an angle in radians")
+            if not (math.isfinite(yaw) and math.isfinite(spread) and spread >= 0.0):
+                raise LocarInputError("estimates.yaw_offset", f"yaw offset and spread must be finite, spread >= 0; got {yaw}, {spread}")
+            if est.target_vio_position is not None:
+                _check_vector("estimates.target_vio_position", est.target_vio_position, 3)
+            checked.append((est, t))
+        views = self._teammate_views
+        if teammate not in views and len(views) >= MAX_TEAMMATES:
+            raise LocarInputError("teammate", f"more than {MAX_TEAMMATES} teammates publish estimates")
+        for est, t in checked:
+            self._counts["teammate_estimates_received"] += 1
+            if est.target == teammate:
+                self._counts["teammate_estimates_unusable"] += 1
+                continue
+            previous = views.newest(teammate, est.target)
+            if previous is not None and t <= previous.t:
+                self._counts["teammate_estimates_stale"] += 1
+                continue
+            alignment = alignment_of(est, static=est.target in self._static)
+            if alignment is None or (previous is None and views.targets_of(teammate) >= MAX_TEAMMATE_TARGETS):
+                self._counts["teammate_estimates_unusable"] += 1
+                continue
+            views.offer(teammate, est.target, alignment)
+
     def flush(self, until_t: float | None = None) -> None:
         """Process every queued event with time <= until_t (all of them when None), ignoring the window."""
         limit = math.inf if until_t is None else _check_time(until_t)
@@ -396,7 +462,27 @@ class RelativeLocalizer:
         return self._processed_until
 
     def estimate(self, peer: str) -> PeerEstimate | None:
-        """The current estimate of ``peer`` (None before its first processed range)."""
+        """The current estimate of ``peer`` (None before its first processed range): the filter's own,
+        fused with the teammates' published estimates when there are any (``locar`` with team_fusion;
+        ``sources`` says how many went in). This is what a display draws."""
+        own = self.own_estimate(peer)
+        if own is None or not self._teammate_views or self.method != "locar" or not self.config.team_fusion:
+            return own
+        return self._fused(own)
+
+    def _fused(self, own: PeerEstimate) -> PeerEstimate:
+        """``own`` combined with the teammates' views of the display and of its target (team fusion)."""
+        display_track = self._tracks.get(self.self_id)
+        if display_track is None or not display_track.started:
+            return own
+        c = self.config
+        return fuse_estimate(own, self.self_id, display_track.position_at(own.t), display_track.rotation_last,
+                             own.target in self._static, self._teammate_views, c.team_fusion_max_age_s,
+                             c.team_fusion_floor_m2)
+
+    def own_estimate(self, peer: str) -> PeerEstimate | None:
+        """This display's filter's estimate of ``peer``, without team fusion (None before its first
+        processed range): what a display publishes to its teammates."""
         sets = self._sets_of(peer)
         if not sets:
             return None
@@ -439,13 +525,24 @@ class RelativeLocalizer:
             converged=bool(converged),
             position_camera=camera,
             range_bias=moments.bias + c.range_bias_m if c.estimate_range_bias else None,
+            target_vio_position=None if ts.static else target_track.position_at(t),
         )
 
     def estimates(self) -> dict[str, PeerEstimate]:
-        """Estimates of every peer that has one, by id."""
+        """Estimates of every peer that has one, by id (fused with the teammates', see :meth:`estimate`)."""
         out = {}
         for peer in sorted(self._target_ids()):
             est = self.estimate(peer)
+            if est is not None:
+                out[peer] = est
+        return out
+
+    def own_estimates(self) -> dict[str, PeerEstimate]:
+        """This filter's own estimates of every peer that has one, by id: what to publish to teammates
+        (never the fused ones, which would count a teammate's estimate twice when it fuses them back)."""
+        out = {}
+        for peer in sorted(self._target_ids()):
+            est = self.own_estimate(peer)
             if est is not None:
                 out[peer] = est
         return out
@@ -508,4 +605,5 @@ class RelativeLocalizer:
         h.update(repr((self._peer_tokens, self._peer_budget_t, sorted(self._recent_direct.items()))).encode())
         for member in self.members:
             h.update(repr(member.rng.bit_generator.state).encode())
+        h.update(self._teammate_views.digest().encode())
         return h.hexdigest()

@@ -93,6 +93,11 @@ class FilterConfig:
         bucket that starts with one second's worth and holds at most two), so the cost stays bounded
         however large the team; the rest are counted and dropped.
     Events: reorder_window_s.
+    Team fusion (``locar`` only; locar.core.team_fusion): with team_fusion, a display's estimate of a target
+        is averaged with the ones its teammates' published estimates imply (given with
+        ``RelativeLocalizer.add_teammate_estimates``), each weighted by 1 / (trace of its covariance +
+        team_fusion_floor_m2); estimates older than team_fusion_max_age_s are not used. Output only: the
+        filter never sees them.
     """
 
     display_particles: int = 24
@@ -180,6 +185,10 @@ class FilterConfig:
 
     reorder_window_s: float = 0.25
 
+    team_fusion: bool = True
+    team_fusion_max_age_s: float = 5.0
+    team_fusion_floor_m2: float = 0.3
+
     def __post_init__(self) -> None:
         for f in fields(self):
             value = getattr(self, f.name)
@@ -216,6 +225,7 @@ class FilterConfig:
             "range_sigma_m", "nlos_bias_mean_m", "slab_nlos_mean_m", "outlier_range_m", "range_correlation_s",
             "range_decorrelation_m", "vio_max_speed_mps", "floor_height_m", "height_sigma_m",
             "converged_position_m", "converged_yaw_rad", "range_bias_prior_max_m", "reseed_window_s",
+            "team_fusion_max_age_s",
         )
         for name in positive:
             if getattr(self, name) <= 0.0:
@@ -226,6 +236,7 @@ class FilterConfig:
             "extrapolation_max_s", "roughening", "roughening_min_m", "roughening_min_rad",
             "height_prior_weight", "single_level_prior_weight", "min_display_baseline_m", "range_bias_sigma_per_sqrt_s",
             "reorder_window_s", "reseed_period_s", "team_reseed_period_s", "reseed_margin_nats", "reseed_ambiguity_nats", "floor_constraint_penalty",
+            "team_fusion_floor_m2",
         )
         for name in non_negative:
             if getattr(self, name) < 0.0:

@@ -24,6 +24,11 @@ class PeerEstimate:
     position_camera: (3,) m, the target in the display's camera frame (x right, y up, camera looks
         along -z), or None when the display has no VIO orientation yet.
     range_bias: m, estimated constant range bias of this pair (only with estimate_range_bias), else None.
+    target_vio_position: (3,) m, the target's own VIO position the estimate was made at (None for a static
+        peer): with ``position`` and ``yaw_offset`` it gives the alignment of the two VIO frames, which is
+        what a teammate needs to use this estimate (``locar.core.team_fusion``).
+    sources: how many displays' estimates went into this one (1: the display's filter alone; more when
+        teammates' published estimates were fused in, ``locar.core.team_fusion``).
     """
 
     target: str
@@ -35,6 +40,8 @@ class PeerEstimate:
     converged: bool
     position_camera: np.ndarray | None
     range_bias: float | None = None
+    target_vio_position: np.ndarray | None = None
+    sources: int = 1
 
 
 @njit(cache=True, nogil=True)

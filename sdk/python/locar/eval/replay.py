@@ -22,7 +22,7 @@ from __future__ import annotations
 import logging
 import os
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -144,13 +144,26 @@ def build_streams(recording: Recording, display: str, network, rng: np.random.Ge
 
 @dataclass(frozen=True)
 class DisplayReplay:
-    """Result of one display's replay: ``rows`` (M,) plan rows, ``est_cam`` (M, 3), ``cpu_s``, stats."""
+    """Result of one display's replay: ``rows`` (M,) plan rows, ``est_cam`` (M, 3) the filter's own
+    camera-frame estimates, ``cpu_s``, stats; for team fusion, per row the filter's own estimate
+    (``own``, None where it had none), the display's VIO position ``display_vio`` (M, 3) and orientation
+    ``display_rotation`` (M, 3, 3) at the row's instant, and ``publications``: what the display published,
+    ``(send time, {target: FrameAlignment})`` once per ``PUBLISH_PERIOD_S``."""
 
     display: str
     rows: np.ndarray
     est_cam: np.ndarray
     cpu_s: float
     stats: dict
+    own: tuple = ()
+    display_vio: np.ndarray | None = None
+    display_rotation: np.ndarray | None = None
+    publications: tuple = ()
+
+
+# How often a display publishes its filter's own estimates to its teammates (team fusion): the
+# alignments they carry drift as slowly as VIO does, so once a second is plenty.
+PUBLISH_PERIOD_S = 1.0
 
 
 def replay_display(
@@ -161,8 +174,11 @@ def replay_display(
     method: str,
     context: EvalContext,
     progress=None,
+    publish: bool = False,
 ) -> DisplayReplay:
-    """Run one display's localizer over the recording and read its estimates at the plan's instants."""
+    """Run one display's localizer over the recording and read its estimates at the plan's instants
+    (with ``publish``, also what it publishes to its teammates every ``PUBLISH_PERIOD_S``)."""
+    from locar.core.team_fusion import alignment_of
     from locar.localizer import RelativeLocalizer
 
     net_rng = np.random.default_rng(stream_seed(context.seed, display_index, 1))
@@ -174,9 +190,19 @@ def replay_display(
     q_times = plan.t[rows]
     q_targets = plan.target[rows].tolist()
     est = np.full((rows.size, 3), np.nan)
+    own: list = [None] * rows.size
+    display_vio = np.full((rows.size, 3), np.nan)
+    display_rotation = np.full((rows.size, 3, 3), np.nan)
+    publications = []
     # Query instants, each with the slice of rows it covers.
     uniq_t, first = np.unique(q_times, return_index=True)
     bounds = list(first) + [rows.size]
+    # Checkpoints in time order: (t, 0, query index) flushes and reads the estimates; (t, 1, -1) publishes
+    # without a flush (reading estimates changes no state, so the filter runs exactly as without it).
+    checkpoints = [(float(tq), 0, qi) for qi, tq in enumerate(uniq_t)]
+    if publish and uniq_t.size:
+        checkpoints += [(float(tp), 1, -1) for tp in np.arange(plan.start_time + PUBLISH_PERIOD_S, uniq_t[-1], PUBLISH_PERIOD_S)]
+        checkpoints.sort()
 
     arrival, kind, node, ts, a, q = streams.arrival, streams.kind, streams.node, streams.t, streams.a, streams.q
     other = streams.other
@@ -192,7 +218,7 @@ def replay_display(
     early_ranges = 0
     rejected = 0
     i = 0
-    for qi, tq in enumerate(uniq_t):
+    for tq, what, qi in checkpoints:
         stop = int(np.searchsorted(arrival, tq, side="right"))
         while i < stop:
             try:
@@ -212,11 +238,25 @@ def replay_display(
                 if rejected <= 3:
                     log.info("display %s: rejected input: %s", display, err)
             i += 1
-        loc.flush(float(tq))
+        if what == 1:
+            aligned = {}
+            for target, e in loc.own_estimates().items():
+                alignment = alignment_of(e, static=kinds.get(target) == "static")
+                if alignment is not None:
+                    aligned[target] = alignment
+            if aligned:
+                publications.append((tq, aligned))
+            continue
+        loc.flush(tq)
+        track = loc._tracks.get(display) if publish else None
         for j in range(bounds[qi], bounds[qi + 1]):
-            rel = loc.relative_to_display(q_targets[j])
-            if rel is not None:
-                est[j] = rel
+            e = loc.own_estimate(q_targets[j])
+            if e is not None and e.position_camera is not None:
+                est[j] = e.position_camera
+            if track is not None and track.started:
+                own[j] = e
+                display_vio[j] = track.position_at(e.t if e is not None else tq)
+                display_rotation[j] = track.rotation_last
         if progress is not None:
             progress(i / max(n_events, 1))
     cpu = time.process_time() - started
@@ -227,7 +267,56 @@ def replay_display(
         stats.update({k: v for k, v in dict(loc.stats()).items() if isinstance(v, (int, float, str, bool))})
     except Exception:  # stats() is diagnostic only; never let it break an evaluation
         log.debug("localizer.stats() failed", exc_info=True)
-    return DisplayReplay(display, rows, est, cpu, stats)
+    return DisplayReplay(display, rows, est, cpu, stats, tuple(own), display_vio, display_rotation,
+                         tuple(publications))
+
+
+def fuse_team(recording: Recording, plan: EvalPlan, context: EvalContext, results: list[DisplayReplay]
+              ) -> dict[str, np.ndarray]:
+    """Team fusion of every display's rows (``locar.core.team_fusion``): each display's own estimates
+    combined with what its teammates published, as delivered to it by the network model (latency,
+    jitter, loss; one stream per publisher and receiver). Returns display -> fused camera-frame estimates
+    (M, 3) for its rows. The same ``TeamViews`` rule and ``fuse_estimate`` as ``RelativeLocalizer``."""
+    from locar.core.team_fusion import TeamViews, fuse_estimate
+    from locar.eval.network import default_network
+    from locar.sim import deliver
+
+    network = context.network if context.network is not None else default_network()
+    config = context.filter_config
+    kinds = {n.id: n.kind for n in recording.nodes}
+    index = {res.display: k for k, res in enumerate(results)}
+    out = {}
+    for res in results:
+        inbox = []  # (arrival, teammate, {target: alignment})
+        for other in results:
+            if other is res or not other.publications:
+                continue
+            sent = np.array([p[0] for p in other.publications])
+            rng = np.random.default_rng(stream_seed(context.seed, index[other.display], index[res.display], 3))
+            arrival, keep = deliver(network, sent, rng)
+            inbox += [(float(arrival[n]), other.display, other.publications[n][1]) for n in np.flatnonzero(keep)]
+        inbox.sort(key=lambda m: m[0])
+        views = TeamViews()
+        fused = res.est_cam.copy()
+        nxt = 0
+        order = np.argsort(plan.t[res.rows], kind="stable")
+        for j in order:
+            e = res.own[j]
+            if e is None or e.position_camera is None:
+                continue
+            t_query = float(plan.t[res.rows[j]])
+            while nxt < len(inbox) and inbox[nxt][0] <= t_query:
+                _, teammate, aligned = inbox[nxt]
+                for target, alignment in aligned.items():
+                    if target != teammate:
+                        views.offer(teammate, target, alignment)
+                nxt += 1
+            f = fuse_estimate(e, res.display, res.display_vio[j], res.display_rotation[j],
+                              kinds.get(e.target) == "static", views, config.team_fusion_max_age_s,
+                              config.team_fusion_floor_m2)
+            fused[j] = f.position_camera
+        out[res.display] = fused
+    return out
 
 
 # Shared state for forked workers: set right before the pool starts, read by _worker (fork inherits it,
@@ -235,17 +324,24 @@ def replay_display(
 _FORK_STATE: dict = {}
 
 
-def _worker(job: tuple[str, int, str]) -> DisplayReplay:
-    display, index, method = job
+def _worker(job: tuple[str, int, str, bool]) -> DisplayReplay:
+    display, index, method, publish = job
     s = _FORK_STATE
-    return replay_display(s["recording"], s["plan"], display, index, method, s["context"])
+    return replay_display(s["recording"], s["plan"], display, index, method, s["context"], publish=publish)
 
 
 def run_localizer(recording: Recording, plan: EvalPlan, context: EvalContext, method: str) -> MethodRun:
     """Replay every display of ``plan`` through a RelativeLocalizer(method=...) and gather the estimates."""
     displays = plan.displays
     est = np.full((len(plan), 3), np.nan)
-    jobs = [(d, i, method) for i, d in enumerate(displays)]
+    config = context.filter_config
+    publish = (method == "locar" and len(displays) > 1
+               and (config is None or config.team_fusion))
+    if publish and config is None:
+        from locar.core.config import FilterConfig
+
+        context = replace(context, filter_config=FilterConfig())
+    jobs = [(d, i, method, publish) for i, d in enumerate(displays)]
     workers = max(1, min(int(context.workers), len(jobs)))
     results: list[DisplayReplay] = []
     if workers > 1 and "fork" in _start_methods():
@@ -263,16 +359,17 @@ def run_localizer(recording: Recording, plan: EvalPlan, context: EvalContext, me
         finally:
             _FORK_STATE.clear()
     else:
-        for k, (d, i, m) in enumerate(jobs):
+        for k, (d, i, m, p) in enumerate(jobs):
             def step(frac: float, k: int = k) -> None:
                 if context.progress is not None:
                     context.progress(method, (k + frac) / len(jobs))
 
-            results.append(replay_display(recording, plan, d, i, m, context, step))
+            results.append(replay_display(recording, plan, d, i, m, context, step, publish=p))
+    fused = fuse_team(recording, plan, context, results) if publish else {}
     cpu = 0.0
     per_display = {}
     for res in results:
-        est[res.rows] = res.est_cam
+        est[res.rows] = fused.get(res.display, res.est_cam)
         cpu += res.cpu_s
         per_display[res.display] = dict(res.stats, cpu_s=res.cpu_s)
     session = recording.duration_s * max(len(displays), 1)

@@ -1,0 +1,154 @@
+"""Team fusion (locar.core.team_fusion): frame alignments from published estimates, the teammates'
+candidate vectors, and their weighted fusion."""
+
+import math
+
+import numpy as np
+import pytest
+
+from locar.core.estimate import PeerEstimate
+from locar.core.team_fusion import (
+    FrameAlignment,
+    TeamViews,
+    alignment_of,
+    fuse_estimate,
+    fuse_vectors,
+    team_candidates,
+)
+
+
+def rot_y(yaw):
+    c, s = math.cos(yaw), math.sin(yaw)
+    return np.array(((c, 0.0, s), (0.0, 1.0, 0.0), (-s, 0.0, c)))
+
+
+# A world of three phones (a, b, c) and a tag: each phone's VIO frame is the world turned by a yaw and
+# shifted; x_world = R(yaw) x_vio + origin.
+FRAMES = {"a": (0.4, np.array([1.0, 0.0, -2.0])), "b": (-1.9, np.array([-3.0, 0.5, 4.0])),
+          "c": (2.8, np.array([6.0, -0.3, 1.0]))}
+WORLD = {"a": np.array([0.0, 1.3, 0.0]), "b": np.array([5.0, 1.4, 3.0]), "c": np.array([-4.0, 5.3, 7.0]),
+         "tag": np.array([2.0, 0.8, -6.0])}
+
+
+def vio_position(node):
+    yaw, origin = FRAMES[node]
+    return rot_y(yaw).T @ (WORLD[node] - origin)
+
+
+def exact_estimate(display, target, t=10.0, cov=0.01, yaw_spread=0.0):
+    """What a perfect filter on ``display`` publishes about ``target``."""
+    yaw_d, origin_d = FRAMES[display]
+    position = rot_y(yaw_d).T @ (WORLD[target] - origin_d)
+    if target == "tag":
+        return PeerEstimate(target, t, position, 0.0, np.eye(3) * cov, 0.0, True, None)
+    yaw_t, _ = FRAMES[target]
+    return PeerEstimate(target, t, position, yaw_t - yaw_d, np.eye(3) * cov, yaw_spread, True, None,
+                        target_vio_position=vio_position(target))
+
+
+def true_vector(display, target):
+    """The display-to-target vector in the display's VIO frame."""
+    return rot_y(FRAMES[display][0]).T @ (WORLD[target] - WORLD[display])
+
+
+def test_an_exact_estimate_gives_the_frames_alignment():
+    alignment = alignment_of(exact_estimate("a", "b"), static=False)
+    x_b = np.array([0.3, -1.0, 2.5])  # any point of b's frame lands where the world says
+    expected = rot_y(FRAMES["a"][0]).T @ (rot_y(FRAMES["b"][0]) @ x_b + FRAMES["b"][1] - FRAMES["a"][1])
+    np.testing.assert_allclose(alignment.apply(x_b), expected, atol=1e-12)
+    np.testing.assert_allclose(alignment.invert_point(alignment.apply(x_b)), x_b, atol=1e-12)
+    tag = alignment_of(exact_estimate("a", "tag"), static=True)
+    assert tag.static and tag.yaw == 0.0
+    np.testing.assert_allclose(tag.translation, exact_estimate("a", "tag").position)
+
+
+def test_an_estimate_that_cannot_give_an_alignment_is_refused():
+    mobile_without_vio = PeerEstimate("b", 1.0, np.zeros(3), 0.2, np.eye(3), 0.1, False, None)
+    assert alignment_of(mobile_without_vio, static=False) is None
+    nan = PeerEstimate("b", 1.0, np.array([np.nan, 0.0, 0.0]), 0.2, np.eye(3), 0.1, False, None,
+                       target_vio_position=np.zeros(3))
+    assert alignment_of(nan, static=False) is None
+
+
+@pytest.mark.parametrize("target", ["b", "tag"])
+def test_every_teammate_candidate_is_the_true_vector_when_the_teammates_are_exact(target):
+    of_display = {j: alignment_of(exact_estimate(j, "a"), static=False) for j in ("b", "c")}
+    of_target = {"c": alignment_of(exact_estimate("c", target), static=target == "tag")}
+    if target == "tag":
+        of_target["b"] = alignment_of(exact_estimate("b", "tag"), static=True)
+    candidates = team_candidates(vio_position("a"), None if target == "tag" else vio_position(target),
+                                 of_display, of_target, target)
+    # b = the target itself (reverse) or a teammate that sees the tag; c composes its two estimates
+    assert len(candidates) == 2
+    for vector, covariance, yaw in candidates:
+        np.testing.assert_allclose(vector, true_vector("a", target), atol=1e-9)
+        assert np.all(np.linalg.eigvalsh(covariance) > 0)
+        if target == "tag":
+            assert yaw is None
+        else:
+            assert math.isclose(math.remainder(yaw - (FRAMES[target][0] - FRAMES["a"][0]), 2 * math.pi), 0.0,
+                                abs_tol=1e-12)
+
+
+def test_a_yaw_spread_widens_a_candidate_across_its_line_of_sight():
+    of_display = {"b": alignment_of(exact_estimate("b", "a", yaw_spread=0.1), static=False)}
+    (vector, covariance, _), = team_candidates(vio_position("a"), vio_position("b"), of_display, {}, "b")
+    horizontal = np.array([vector[0], 0.0, vector[2]])
+    across = np.array([vector[2], 0.0, -vector[0]]) / np.linalg.norm(horizontal)
+    along = horizontal / np.linalg.norm(horizontal)
+    assert across @ covariance @ across == pytest.approx(0.01 + (0.1 * np.linalg.norm(horizontal)) ** 2)
+    assert along @ covariance @ along == pytest.approx(0.01)
+
+
+def test_fusion_weights_candidates_by_their_covariance():
+    sharp = (np.array([1.0, 0.0, 0.0]), np.eye(3) * 0.01, 0.0)
+    broad = (np.array([5.0, 0.0, 0.0]), np.eye(3) * 100.0, 0.0)
+    fused = fuse_vectors([sharp, broad], floor_m2=0.0)
+    assert 1.0 < fused.vector[0] < 1.01 and fused.sources == 2
+    equal = fuse_vectors([(np.array([0.0, 0.0, 0.0]), np.eye(3), 0.1), (np.array([2.0, 0.0, 0.0]), np.eye(3), 0.3)], 0.3)
+    np.testing.assert_allclose(equal.vector, [1.0, 0.0, 0.0])
+    assert equal.yaw_offset == pytest.approx(0.2)
+    # the mixture's covariance holds the candidates' disagreement, not only their own covariances
+    assert equal.covariance[0, 0] == pytest.approx(1.0 + 1.0)
+    wrapped = fuse_vectors([(np.zeros(3), np.eye(3), math.pi - 0.1), (np.zeros(3), np.eye(3), -math.pi + 0.1)], 0.0)
+    assert abs(abs(wrapped.yaw_offset) - math.pi) < 1e-9  # the circular mean, not 0
+
+
+def test_team_views_keep_the_newest_alignment_and_forget_stale_ones():
+    views = TeamViews()
+    new = alignment_of(exact_estimate("b", "a", t=10.0), static=False)
+    old = alignment_of(exact_estimate("b", "a", t=9.0), static=False)
+    assert views.offer("b", "a", new)
+    assert not views.offer("b", "a", old) and views.newest("b", "a") is new
+    of_display, _ = views.toward("a", "c", t=14.0, max_age_s=5.0)
+    assert set(of_display) == {"b"}
+    of_display, _ = views.toward("a", "c", t=15.5, max_age_s=5.0)
+    assert of_display == {}
+
+
+def test_fuse_estimate_moves_an_own_estimate_towards_exact_teammates_and_returns_it_alone_otherwise():
+    truth = true_vector("a", "b")
+    own = PeerEstimate("b", 10.0, vio_position("a") + truth + np.array([2.0, 0.0, 0.0]), FRAMES["b"][0] - FRAMES["a"][0],
+                       np.eye(3) * 1.0, 0.05, True, np.zeros(3), target_vio_position=vio_position("b"))
+    views = TeamViews()
+    alone = fuse_estimate(own, "a", vio_position("a"), np.eye(3), False, views, 5.0, 0.3)
+    assert alone is own
+    for j in ("b", "c"):
+        views.offer(j, "a", alignment_of(exact_estimate(j, "a"), static=False))
+    views.offer("c", "b", alignment_of(exact_estimate("c", "b"), static=False))
+    fused = fuse_estimate(own, "a", vio_position("a"), np.eye(3), False, views, 5.0, 0.3)
+    assert fused.sources == 3
+    error_own = np.linalg.norm(own.position - vio_position("a") - truth)
+    error_fused = np.linalg.norm(fused.position - vio_position("a") - truth)
+    assert error_fused < 0.5 * error_own
+    np.testing.assert_allclose(fused.position_camera, fused.position - vio_position("a"))  # identity rotation
+    # the teammates' estimates expire: at 16 s they are 6 s old
+    later = fuse_estimate(PeerEstimate(**{**own.__dict__, "t": 16.0}), "a", vio_position("a"), np.eye(3), False,
+                          views, 5.0, 0.3)
+    assert later.sources == 1
+
+
+def test_frame_alignment_is_immutable():
+    alignment = FrameAlignment(0.0, 0.1, np.zeros(3), np.eye(3), 0.0, False)
+    with pytest.raises(AttributeError):
+        alignment.yaw = 0.2
