@@ -25,6 +25,13 @@ def test_estimate_round_trip():
     assert back.yaw_offset == pytest.approx(math.pi) and back.converged
     no_cam = from_proto(to_proto(PeerEstimate("b", 0.0, np.zeros(3), 0.0, np.eye(3), 0.0, False, None), display_id="a"))
     assert no_cam.position_camera is None
+    assert no_cam.target_vio_position is None and no_cam.sources == 1
+    fused = PeerEstimate("b", 1.0, np.zeros(3), 0.3, np.eye(3), 0.1, True, None,
+                         target_vio_position=np.array([4.0, 1.3, -2.0]), sources=3)
+    back = from_proto(types_pb2.PeerEstimate.FromString(to_proto(fused, display_id="a").SerializeToString()))
+    np.testing.assert_array_equal(back.target_vio_position, fused.target_vio_position)
+    assert back.sources == 3
+    assert from_proto(types_pb2.PeerEstimate(target_id="b")).sources == 1  # a sender that predates the field
 
 
 def test_samples_round_trip_and_tracking_states():

@@ -62,6 +62,11 @@ def test_two_devices_exchange_vio_and_ranges(make_mosquitto_broker):
                 rogue.publish("team-a", "mallory", "vio", envelope_pb2.Envelope(vio=spoof))
                 # Another team cannot inject: the broker's ACL refuses the publish.
                 outsider.publish("team-a", "bob", "vio", envelope_pb2.Envelope(vio=spoof))
+                # Estimates on bob's topic that claim to be alice's: refused (alice; bob ignores his own topic)
+                forged = types_pb2.EstimateBatch(display_id="alice", estimates=[types_pb2.PeerEstimate(
+                    display_id="alice", target_id="bob", time_s=t, position_m=types_pb2.Vec3(x=1.0),
+                    position_covariance_m2=[1.0, 0, 0, 0, 1.0, 0, 0, 0, 1.0])])
+                rogue.publish("team-a", "bob", "estimate", envelope_pb2.Envelope(estimate_batch=forged))
         # Let the last QoS 0 messages land: wait until both counters stop moving (loopback: milliseconds).
         deadline = time.monotonic() + 10
         previous = None
@@ -88,7 +93,10 @@ def test_two_devices_exchange_vio_and_ranges(make_mosquitto_broker):
         assert s["peer_vio"] >= stats[other]["vio_published"] - 1
         assert s["peer_ranges"] >= stats[other]["ranges_published"] - 1 > 0
         assert other in estimates[n]
-    assert stats["alice"]["invalid"] == 2  # the NaN on bob's topic and mallory's spoof of alice
+        # Team fusion: each published its filter's own estimate once a second, and the other fused it
+        assert s["estimates_published"] == pytest.approx(duration, abs=1)
+        assert s["teammate_estimates"] >= 2 and estimates[n][other].sources == 2
+    assert stats["alice"]["invalid"] == 3  # the NaN and the forged estimates on bob's topic, mallory's spoof of alice
     assert stats["bob"]["invalid"] == 1  # the spoof (bob ignores samples on his own topic)
     assert stats["alice"]["malformed"] == 1 and stats["bob"]["malformed"] == 1  # undecodable, on both
     # One neighbour link (alice -> bob: VIO at 10 Hz + alice's ranges), payload bytes per second.

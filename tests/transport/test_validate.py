@@ -5,7 +5,14 @@ import math
 import pytest
 
 from locar.errors import LocarInputError
-from locar.transport.validate import check_published_range, check_published_vio, check_range, check_vio
+from locar.transport.validate import (
+    check_estimate,
+    check_published_estimate,
+    check_published_range,
+    check_published_vio,
+    check_range,
+    check_vio,
+)
 from locar.v1 import types_pb2
 
 
@@ -82,3 +89,39 @@ def test_a_node_publishes_only_its_own_samples():
     with pytest.raises(LocarInputError) as err:  # the sample itself is still checked first
         check_published_range(types_pb2.RangeSample(initiator_id="a", responder_id="b", time_s=2.0, distance_m=-1.0), "a")
     assert err.value.field == "range.distance_m"
+
+
+def good_estimate(**kwargs):
+    base = dict(display_id="a", target_id="b", time_s=2.0, position_m=types_pb2.Vec3(x=1, y=0, z=-2),
+                position_covariance_m2=[0.5, 0, 0, 0, 0.5, 0, 0, 0, 0.5], yaw_offset_rad=0.3, yaw_spread_rad=0.1,
+                target_vio_position_m=types_pb2.Vec3(x=3, y=1, z=0))
+    base.update(kwargs)
+    return types_pb2.PeerEstimate(**base)
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "field"),
+    [
+        ({"target_id": "a"}, "estimate.target_id"),
+        ({"display_id": "x/y"}, "estimate.display_id"),
+        ({"time_s": math.nan}, "estimate.time_s"),
+        ({"position_m": None}, "estimate.position_m"),
+        ({"position_m": types_pb2.Vec3(y=math.inf)}, "estimate.position_m.y"),
+        ({"position_covariance_m2": [1.0] * 4}, "estimate.position_covariance_m2"),
+        ({"position_covariance_m2": [math.nan] * 9}, "estimate.position_covariance_m2"),
+        ({"yaw_offset_rad": math.inf}, "estimate.yaw_offset_rad"),
+        ({"yaw_spread_rad": -0.2}, "estimate.yaw_spread_rad"),
+        ({"target_vio_position_m": types_pb2.Vec3(x=math.nan)}, "estimate.target_vio_position_m.x"),
+    ],
+)
+def test_bad_estimate_names_the_field(kwargs, field):
+    with pytest.raises(LocarInputError) as info:
+        check_estimate(good_estimate(**kwargs))
+    assert info.value.field == field
+
+
+def test_a_node_publishes_only_its_own_estimates():
+    check_published_estimate(good_estimate(), "a")
+    with pytest.raises(LocarInputError) as err:
+        check_published_estimate(good_estimate(), "b")
+    assert err.value.field == "estimate.display_id"

@@ -55,6 +55,9 @@ def estimate_to_proto(estimate: PeerEstimate, display_id: str) -> types_pb2.Peer
     )
     if estimate.position_camera is not None:
         msg.position_in_camera_m.CopyFrom(_vec3(estimate.position_camera))
+    if estimate.target_vio_position is not None:
+        msg.target_vio_position_m.CopyFrom(_vec3(estimate.target_vio_position))
+    msg.sources = int(estimate.sources)
     return msg
 
 
@@ -71,6 +74,8 @@ def estimate_from_proto(msg: types_pb2.PeerEstimate) -> PeerEstimate:
         yaw_spread=float(msg.yaw_spread_rad),
         converged=bool(msg.converged),
         position_camera=_array3(msg.position_in_camera_m) if msg.HasField("position_in_camera_m") else None,
+        target_vio_position=_array3(msg.target_vio_position_m) if msg.HasField("target_vio_position_m") else None,
+        sources=max(int(msg.sources), 1),
     )
 
 

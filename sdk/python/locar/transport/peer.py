@@ -8,7 +8,12 @@
 - the ranges its board measures go into the localizer and are published on ``.../{node}/range``;
 - neighbours' VIO and ranges (those between two neighbours too: the filter uses teammates' ranges, see
   ``FilterConfig.peer_ranges``) come back from the same topics and are fed into the localizer; a retained
-  ``status`` tells who is online.
+  ``status`` tells who is online;
+- team fusion: once per ``1 / estimate_rate_hz`` of its own VIO time the device publishes its filter's own
+  estimates (``own_estimates()``, one ``EstimateBatch`` on ``.../{node}/estimate``), and neighbours'
+  batches go into ``add_teammate_estimates``, so ``estimates()`` are fused with the team's
+  (``locar.core.team_fusion``). Fused estimates (``sources`` > 1) are never published, and ignored when
+  received: fusing them back would count a teammate twice.
 
 Malformed or invalid messages (bad payloads, NaN, a node publishing samples of another node) are dropped
 and counted in ``stats()``. Callbacks arrive on paho's thread; a lock serialises every localizer call, so
@@ -23,10 +28,11 @@ import math
 import threading
 from typing import Any
 
+from locar.convert import estimate_from_proto, estimate_to_proto
 from locar.errors import LocarInputError
 from locar.transport.mqtt import MqttMessage, MqttTransport
 from locar.transport.topics import check_topic_level, subscription
-from locar.transport.validate import check_published_range, check_published_vio
+from locar.transport.validate import check_published_estimate, check_published_range, check_published_vio
 from locar.v1 import envelope_pb2, types_pb2
 
 log = logging.getLogger(__name__)
@@ -41,11 +47,16 @@ class PeerExchange:
     ``status_identity`` is ``(team, node)``.
     """
 
-    def __init__(self, transport: MqttTransport, team: str, node: str, localizer: Any, *, vio_rate_hz: float = 10.0) -> None:
+    def __init__(self, transport: MqttTransport, team: str, node: str, localizer: Any, *, vio_rate_hz: float = 10.0,
+                 estimate_rate_hz: float = 1.0) -> None:
         check_topic_level(team, "team")
         check_topic_level(node, "node")
         if not (math.isfinite(vio_rate_hz) and vio_rate_hz > 0):
             raise LocarInputError("vio_rate_hz", f"must be a positive rate, got {vio_rate_hz!r}")
+        if not (math.isfinite(estimate_rate_hz) and estimate_rate_hz >= 0):
+            raise LocarInputError("estimate_rate_hz", f"must be a rate >= 0 (0: publish none), got {estimate_rate_hz!r}")
+        self.estimate_period_s = 1.0 / estimate_rate_hz if estimate_rate_hz > 0 else math.inf
+        self._last_published_estimates_t = -math.inf
         self.transport = transport
         self.team = team
         self.node = node
@@ -58,21 +69,23 @@ class PeerExchange:
         self._counts = {
             "own_vio": 0, "own_ranges": 0, "vio_published": 0, "ranges_published": 0,
             "peer_vio": 0, "peer_ranges": 0, "teammate_ranges": 0, "invalid": 0, "refused": 0,
+            "estimates_published": 0, "teammate_estimates": 0, "fused_estimates_ignored": 0,
         }
         transport.set_message_handler(self._on_message)
 
     @classmethod
     def connect(cls, url: str, team: str, node: str, localizer: Any, *, token: str | None = None,
-                ca_file: str | None = None, vio_rate_hz: float = 10.0, timeout_s: float = 10.0) -> "PeerExchange":
+                ca_file: str | None = None, vio_rate_hz: float = 10.0, estimate_rate_hz: float = 1.0,
+                timeout_s: float = 10.0) -> "PeerExchange":
         """Connect to the team broker (username = team id, password = team token) and start exchanging."""
         transport = MqttTransport(url, client_id=f"locar-{team}-{node}", username=team if token else None,
                                   password=token, ca_file=ca_file, status_identity=(team, node))
-        exchange = cls(transport, team, node, localizer, vio_rate_hz=vio_rate_hz)
+        exchange = cls(transport, team, node, localizer, vio_rate_hz=vio_rate_hz, estimate_rate_hz=estimate_rate_hz)
         exchange.start(timeout_s=timeout_s)
         return exchange
 
     def start(self, timeout_s: float = 10.0) -> "PeerExchange":
-        for kind, qos in (("vio", 0), ("range", 0), ("status", 1)):
+        for kind, qos in (("vio", 0), ("range", 0), ("estimate", 0), ("status", 1)):
             self.transport.subscribe(subscription(self.team, kind), qos)
         if not self.transport.connected:
             self.transport.connect(timeout_s=timeout_s)
@@ -110,6 +123,13 @@ class PeerExchange:
             publish = relocalized or t - self._last_published_vio_t >= self.vio_period_s - 1e-9
             if publish:
                 self._last_published_vio_t = t
+            batch = None
+            if t - self._last_published_estimates_t >= self.estimate_period_s - 1e-9:
+                self._last_published_estimates_t = t
+                batch = self._own_estimate_batch(t)
+        if batch is not None and batch.estimates:
+            if self.transport.publish(self.team, self.node, "estimate", self._envelope(estimate_batch=batch)):
+                self._count("estimates_published")
         if publish:
             p, q = [float(v) for v in position], [float(v) for v in orientation]
             sample = types_pb2.VioSample(
@@ -138,6 +158,19 @@ class PeerExchange:
                 setattr(sample, key, float(quality[key]))
         if self.transport.publish(self.team, self.node, "range", self._envelope(range=sample)):
             self._count("ranges_published")
+
+    def _own_estimate_batch(self, t: float) -> types_pb2.EstimateBatch | None:
+        """The localizer's own estimates as one batch (without the camera-frame positions, which only the
+        display itself can use: every byte counts on the neighbour link). Call under the lock."""
+        own = getattr(self.localizer, "own_estimates", None)
+        if own is None:
+            return None
+        batch = types_pb2.EstimateBatch(display_id=self.node, time_s=float(t))
+        for estimate in own().values():
+            msg = estimate_to_proto(estimate, display_id=self.node)
+            msg.ClearField("position_in_camera_m")
+            batch.estimates.append(msg)
+        return batch
 
     # -- neighbours ----------------------------------------------------------------------------------
 
@@ -173,6 +206,18 @@ class PeerExchange:
                                                         reported_by=message.node, **quality):
                         key = "peer_ranges" if self.node in (r.initiator_id, r.responder_id) else "teammate_ranges"
                         self._counts[key] += 1
+            elif message.kind == "estimate":
+                case = envelope.WhichOneof("payload")
+                received = [envelope.estimate] if case == "estimate" else list(envelope.estimate_batch.estimates)
+                for msg in received:
+                    check_published_estimate(msg, message.node)
+                own = [msg for msg in received if msg.sources <= 1]
+                if len(own) < len(received):
+                    self._count("fused_estimates_ignored")
+                if own and hasattr(self.localizer, "add_teammate_estimates"):
+                    with self._lock:
+                        self.localizer.add_teammate_estimates(message.node, [estimate_from_proto(m) for m in own])
+                        self._counts["teammate_estimates"] += len(own)
             elif message.kind == "status":
                 from locar.transport.codec import is_online
 
@@ -187,7 +232,8 @@ class PeerExchange:
     # -- outputs -------------------------------------------------------------------------------------
 
     def estimates(self) -> dict[str, Any]:
-        """The localizer's current estimates (target -> PeerEstimate), taken under the lock."""
+        """The localizer's current estimates (target -> PeerEstimate, fused with the teammates' published
+        ones), taken under the lock."""
         with self._lock:
             return dict(self.localizer.estimates())
 

@@ -97,3 +97,33 @@ def check_published_range(msg, node: str) -> None:
     check_range(msg)
     if node not in (msg.initiator_id, msg.responder_id):
         raise LocarInputError("range", f"range {msg.initiator_id}-{msg.responder_id} published on {node!r}'s topic")
+
+
+def check_estimate(msg, prefix: str = "estimate") -> None:
+    """Validate a ``locar.v1.PeerEstimate`` as far as a receiver uses it: ids, time, finite position and
+    covariance (9 values), finite yaw offset and spread (>= 0), finite target VIO position when present."""
+    check_node_id(msg.display_id, f"{prefix}.display_id")
+    check_node_id(msg.target_id, f"{prefix}.target_id")
+    if msg.display_id == msg.target_id:
+        raise LocarInputError(f"{prefix}.target_id", "equals display_id; a display does not estimate itself")
+    check_time(msg.time_s, f"{prefix}.time_s")
+    if not msg.HasField("position_m"):
+        raise LocarInputError(f"{prefix}.position_m", "is required")
+    check_vec3(msg.position_m, f"{prefix}.position_m")
+    if len(msg.position_covariance_m2) != 9:
+        raise LocarInputError(f"{prefix}.position_covariance_m2", f"needs 9 values, got {len(msg.position_covariance_m2)}")
+    for value in msg.position_covariance_m2:
+        _finite(value, f"{prefix}.position_covariance_m2", bound=MAX_ABS_POSITION_M**2)
+    _finite(msg.yaw_offset_rad, f"{prefix}.yaw_offset_rad", bound=4.0 * math.pi)
+    if _finite(msg.yaw_spread_rad, f"{prefix}.yaw_spread_rad", bound=4.0 * math.pi) < 0.0:
+        raise LocarInputError(f"{prefix}.yaw_spread_rad", f"must be >= 0, got {msg.yaw_spread_rad!r}")
+    if msg.HasField("target_vio_position_m"):
+        check_vec3(msg.target_vio_position_m, f"{prefix}.target_vio_position_m")
+
+
+def check_published_estimate(msg, node: str) -> None:
+    """:func:`check_estimate`, and the estimate is ``node``'s own: a node publishes only what its filter
+    estimates, on its topic."""
+    check_estimate(msg)
+    if msg.display_id != node:
+        raise LocarInputError("estimate.display_id", f"{msg.display_id!r} published on {node!r}'s topic")

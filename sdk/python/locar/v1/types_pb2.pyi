@@ -157,7 +157,7 @@ class RangeSample(_message.Message):
     def __init__(self, initiator_id: _Optional[str] = ..., responder_id: _Optional[str] = ..., time_s: _Optional[float] = ..., distance_m: _Optional[float] = ..., rssi_dbm: _Optional[float] = ..., quality: _Optional[float] = ..., nlos_hint: _Optional[_Union[NlosHint, str]] = ..., extras: _Optional[_Mapping[str, float]] = ...) -> None: ...
 
 class PeerEstimate(_message.Message):
-    __slots__ = ("display_id", "target_id", "time_s", "position_m", "yaw_offset_rad", "position_covariance_m2", "yaw_spread_rad", "converged", "position_in_camera_m")
+    __slots__ = ("display_id", "target_id", "time_s", "position_m", "yaw_offset_rad", "position_covariance_m2", "yaw_spread_rad", "converged", "position_in_camera_m", "target_vio_position_m", "sources")
     DISPLAY_ID_FIELD_NUMBER: _ClassVar[int]
     TARGET_ID_FIELD_NUMBER: _ClassVar[int]
     TIME_S_FIELD_NUMBER: _ClassVar[int]
@@ -167,6 +167,8 @@ class PeerEstimate(_message.Message):
     YAW_SPREAD_RAD_FIELD_NUMBER: _ClassVar[int]
     CONVERGED_FIELD_NUMBER: _ClassVar[int]
     POSITION_IN_CAMERA_M_FIELD_NUMBER: _ClassVar[int]
+    TARGET_VIO_POSITION_M_FIELD_NUMBER: _ClassVar[int]
+    SOURCES_FIELD_NUMBER: _ClassVar[int]
     display_id: str
     target_id: str
     time_s: float
@@ -176,7 +178,9 @@ class PeerEstimate(_message.Message):
     yaw_spread_rad: float
     converged: bool
     position_in_camera_m: Vec3
-    def __init__(self, display_id: _Optional[str] = ..., target_id: _Optional[str] = ..., time_s: _Optional[float] = ..., position_m: _Optional[_Union[Vec3, _Mapping]] = ..., yaw_offset_rad: _Optional[float] = ..., position_covariance_m2: _Optional[_Iterable[float]] = ..., yaw_spread_rad: _Optional[float] = ..., converged: _Optional[bool] = ..., position_in_camera_m: _Optional[_Union[Vec3, _Mapping]] = ...) -> None: ...
+    target_vio_position_m: Vec3
+    sources: int
+    def __init__(self, display_id: _Optional[str] = ..., target_id: _Optional[str] = ..., time_s: _Optional[float] = ..., position_m: _Optional[_Union[Vec3, _Mapping]] = ..., yaw_offset_rad: _Optional[float] = ..., position_covariance_m2: _Optional[_Iterable[float]] = ..., yaw_spread_rad: _Optional[float] = ..., converged: _Optional[bool] = ..., position_in_camera_m: _Optional[_Union[Vec3, _Mapping]] = ..., target_vio_position_m: _Optional[_Union[Vec3, _Mapping]] = ..., sources: _Optional[int] = ...) -> None: ...
 
 class NodeAnnouncement(_message.Message):
     __slots__ = ("node_id", "kind", "position_m", "scored", "uwb_address", "display_name", "time_s")
