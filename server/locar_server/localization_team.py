@@ -101,11 +101,54 @@ class Source:
 
 @dataclass
 class TickOutput:
-    """Estimates of one phone's filter at one tick: ``estimates`` maps target -> PeerEstimate."""
+    """Estimates of one phone's filter at one tick: ``estimates`` maps target -> PeerEstimate (fused with
+    the teammates' by :func:`fuse_team_ticks`). ``own``: the filter's own estimates, and ``frame`` the
+    display's VIO position and orientation they were drawn in (``RelativeLocalizer.display_frame``);
+    None for a localizer without them."""
 
     display: str
     t: float
     estimates: dict[str, Any]
+    own: dict[str, Any] | None = None
+    frame: tuple | None = None
+
+
+def fuse_team_ticks(ticks: list[TickOutput], views: Any, static_nodes: set[str], configs: dict[str, Any]
+                    ) -> list[TickOutput]:
+    """Team fusion of one batch of ticks of a team's phones (``locar.core.team_fusion``), in time order.
+
+    At each tick time every phone's own estimates of that time are offered to ``views`` (a ``TeamViews``
+    kept across batches) first, then each phone's estimates are fused with them, using its filter's
+    ``configs[display]`` (a ``FilterConfig``; fusion off, or no config, leaves its estimates as they are).
+    Every phone's ticks before a batch's end are in the batch, so the result depends on the data and the
+    estimate grid only, as the filters' estimates do. Returns the ticks sorted by (time, display)."""
+    from locar.core.team_fusion import alignment_of, fuse_estimate
+
+    ordered = sorted(ticks, key=lambda tick: (tick.t, tick.display))
+    out: list[TickOutput] = []
+    start = 0
+    while start < len(ordered):
+        end = start
+        while end < len(ordered) and ordered[end].t == ordered[start].t:
+            end += 1
+        group = ordered[start:end]
+        for tick in group:
+            for target, estimate in (tick.own or {}).items():
+                alignment = alignment_of(estimate, static=target in static_nodes)
+                if alignment is not None and target != tick.display:
+                    views.offer(tick.display, target, alignment)
+        for tick in group:
+            config = configs.get(tick.display)
+            if tick.own is None or tick.frame is None or config is None or not config.team_fusion:
+                out.append(tick)
+                continue
+            position, rotation = tick.frame
+            fused = {target: fuse_estimate(est, tick.display, position, rotation, target in static_nodes, views,
+                                           config.team_fusion_max_age_s, config.team_fusion_floor_m2)
+                     for target, est in tick.own.items()}
+            out.append(replace(tick, estimates=fused))
+        start = end
+    return out
 
 
 class PhoneFilter:
@@ -156,7 +199,13 @@ class PhoneFilter:
         assert self.next_tick is not None
         t_k = self.next_tick / self.rate_hz
         self.localizer.flush(until_t=t_k)
-        out.append(TickOutput(self.node, t_k, dict(self.localizer.estimates())))
+        own_estimates = getattr(self.localizer, "own_estimates", None)
+        if own_estimates is None:
+            out.append(TickOutput(self.node, t_k, dict(self.localizer.estimates())))
+        else:
+            # The team's fusion stage (TeamState.process) fuses these with the teammates' of the same tick.
+            own = dict(own_estimates())
+            out.append(TickOutput(self.node, t_k, own, own=own, frame=self.localizer.display_frame()))
         self.ticks += 1
         self.next_tick += 1
 
@@ -189,6 +238,15 @@ class PhoneFilter:
         if self.next_tick is not None and math.isfinite(until_t):
             self._catch_up_to(until_t, out)
         return out
+
+
+def fusion_config(localizer: Any) -> Any:
+    """The localizer's FilterConfig when it fuses its teammates' estimates (method ``locar``,
+    ``team_fusion`` on), else None."""
+    config = getattr(localizer, "config", None)
+    if getattr(localizer, "method", None) != "locar" or not getattr(config, "team_fusion", False):
+        return None
+    return config
 
 
 def add_event(localizer: Any, display: str, event: Event) -> bool:
@@ -266,6 +324,10 @@ class TeamState:
         self.stats = ReleaseStats()
         self.filter_cpu_s = 0.0
         self.created_wall = time.time()
+        from locar.core.team_fusion import TeamViews
+
+        # The newest own estimate of every local phone per target: what each phone's estimates are fused with.
+        self.team_views = TeamViews()
 
     # -- membership ------------------------------------------------------------------------------
 
@@ -397,5 +459,8 @@ class TeamState:
         out: list[TickOutput] = []
         for phone in list(self.phones.values()):
             out.extend(phone.feed(events, until_t))
+        configs = {node: fusion_config(phone.localizer) for node, phone in self.phones.items()}
+        if any(c is not None for c in configs.values()):
+            out = fuse_team_ticks(out, self.team_views, self.static_nodes, configs)
         self.filter_cpu_s += time.thread_time() - start
         return out

@@ -1,5 +1,6 @@
-"""End to end: phones stream to a real ``locar serve`` over gRPC; what they receive equals an offline
-RelativeLocalizer run on the same events (same seed, same order, same estimate grid), bit for bit."""
+"""End to end: phones stream to a real ``locar serve`` over gRPC; what they receive equals offline
+RelativeLocalizers run on the same events (same seed, same order, same estimate grid), their estimates
+fused across the team the way the server does (``fuse_team_ticks``), bit for bit."""
 
 from __future__ import annotations
 
@@ -17,7 +18,8 @@ from phones import PhoneClient, team_streams  # noqa: E402
 from locar.core.config import FilterConfig  # noqa: E402
 from locar.localizer import RelativeLocalizer  # noqa: E402
 from locar_server.localization import create_server  # noqa: E402
-from locar_server.localization_team import phone_seed  # noqa: E402
+from locar.core.team_fusion import TeamViews  # noqa: E402
+from locar_server.localization_team import TickOutput, fuse_team_ticks, phone_seed  # noqa: E402
 
 TEAM, TOKEN = "team-a", "token-a"
 NODES = ["alice", "bob", "carol"]
@@ -26,9 +28,10 @@ PEER_VIO_HZ = 10.0
 
 
 def offline_ticks(display: str, stream, *, seed_base: int, rate_hz: float,
-                  config: FilterConfig | None = None) -> dict[float, dict]:
+                  config: FilterConfig | None = None, outputs: list | None = None) -> dict[float, dict]:
     """The reference: one RelativeLocalizer fed the team's events sorted by (time, source, send order),
-    flushed on the grid k / rate_hz; returns tick time -> {target: PeerEstimate}."""
+    flushed on the grid k / rate_hz; returns tick time -> {target: PeerEstimate} (its own estimates).
+    ``outputs``: also gets each tick as a TickOutput with the display's frame, for team fusion."""
     sequence: dict[str, int] = {}
     keyed = []
     for node, request in stream:
@@ -54,7 +57,10 @@ def offline_ticks(display: str, stream, *, seed_base: int, rate_hz: float,
             k = math.ceil(t * rate_hz)
         while k / rate_hz < t:
             loc.flush(until_t=k / rate_hz)
-            ticks[k / rate_hz] = loc.estimates()
+            ticks[k / rate_hz] = loc.own_estimates()
+            if outputs is not None:
+                outputs.append(TickOutput(display, k / rate_hz, ticks[k / rate_hz], own=ticks[k / rate_hz],
+                                          frame=loc.display_frame()))
             k += 1
         if request.HasField("vio"):
             v = request.vio
@@ -114,8 +120,14 @@ def run_and_compare(stream, nodes, *, last_tick: float, seed: int = 7, broker_ur
 
     received = asyncio.run(main())
     compared = 0
+    config = reference_config or FilterConfig()
+    outputs: list[TickOutput] = []
     for display in nodes:
-        reference = offline_ticks(display, stream, seed_base=seed, rate_hz=RATE_HZ, config=reference_config)
+        offline_ticks(display, stream, seed_base=seed, rate_hz=RATE_HZ, config=config, outputs=outputs)
+    fused = fuse_team_ticks(outputs, TeamViews(), set(), {display: config for display in nodes})
+    assert any(e.sources > 1 for tick in fused for e in tick.estimates.values())  # the team's estimates went in
+    for display in nodes:
+        reference = {tick.t: tick.estimates for tick in fused if tick.display == display}
         batches = received[display]
         assert batches, display
         times = [b.time_s for b in batches]
@@ -132,6 +144,7 @@ def run_and_compare(stream, nodes, *, last_tick: float, seed: int = 7, broker_ur
                 assert est.yaw_spread_rad == float(ref.yaw_spread)
                 assert est.converged == ref.converged
                 assert list(est.position_covariance_m2) == [float(v) for v in ref.covariance.reshape(-1)]
+                assert est.yaw_offset_rad == pytest.approx(float(ref.yaw_offset), abs=1e-15) and est.sources == ref.sources
                 if ref.position_camera is not None:
                     cam = est.position_in_camera_m
                     assert (cam.x, cam.y, cam.z) == tuple(float(v) for v in ref.position_camera)

@@ -472,13 +472,21 @@ class RelativeLocalizer:
 
     def _fused(self, own: PeerEstimate) -> PeerEstimate:
         """``own`` combined with the teammates' views of the display and of its target (team fusion)."""
-        display_track = self._tracks.get(self.self_id)
-        if display_track is None or not display_track.started:
+        frame = self.display_frame()
+        if frame is None:
             return own
         c = self.config
-        return fuse_estimate(own, self.self_id, display_track.position_at(own.t), display_track.rotation_last,
-                             own.target in self._static, self._teammate_views, c.team_fusion_max_age_s,
-                             c.team_fusion_floor_m2)
+        return fuse_estimate(own, self.self_id, frame[0], frame[1], own.target in self._static,
+                             self._teammate_views, c.team_fusion_max_age_s, c.team_fusion_floor_m2)
+
+    def display_frame(self) -> tuple[np.ndarray, np.ndarray] | None:
+        """The display's VIO position (3,) at the estimates' time and its last orientation (3, 3, device
+        to VIO frame), the frame ``own_estimates()`` are drawn in; None before its first VIO sample. What
+        an outside fusion stage (``locar.core.team_fusion.fuse_estimate``) needs besides the estimates."""
+        track = self._tracks.get(self.self_id)
+        if track is None or not track.started:
+            return None
+        return track.position_at(self._estimate_time()), track.rotation_last
 
     def own_estimate(self, peer: str) -> PeerEstimate | None:
         """This display's filter's estimate of ``peer``, without team fusion (None before its first
