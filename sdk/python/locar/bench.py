@@ -63,13 +63,16 @@ def synthetic_stream(users: int, duration_s: float, seed: int = 0) -> list[tuple
 
     Walkers: smooth random headings at 1.2 m/s inside a 30 x 30 m floor (reflecting at the walls); each
     VIO frame has its own random yaw and origin. Ranges: N(0, 0.1) noise plus a positive NLOS excess on
-    a third of them.
+    a third of them. Team fusion: ("estimates", arrival, teammate, [PeerEstimate]) once a second per
+    teammate, 100 ms late: its filter's estimates of every other node (the truth plus 0.5 m of noise per
+    axis), which the display fuses into every estimate it reads.
     """
     rng = np.random.default_rng(seed)
     n = int(duration_s * VIO_HZ)
     t = np.arange(n) / VIO_HZ
     nodes = [f"u{i}" for i in range(users)]
     world = np.empty((users, n, 3))
+    frames: list[tuple[float, np.ndarray]] = []  # per node: (frame yaw, world origin) of its VIO frame
     events: list[tuple] = []
     for k, node in enumerate(nodes):
         heading = rng.uniform(-math.pi, math.pi) + np.cumsum(rng.normal(0.0, 0.05, n))
@@ -85,6 +88,7 @@ def synthetic_stream(users: int, duration_s: float, seed: int = 0) -> list[tuple
             pos[i] = p
         world[k] = pos
         frame_yaw = rng.uniform(-math.pi, math.pi)
+        frames.append((frame_yaw, pos[0].copy()))
         c, s = math.cos(-frame_yaw), math.sin(-frame_yaw)
         rel = pos - pos[0]
         vio = np.stack([rel[:, 0] * c + rel[:, 2] * s, rel[:, 1], rel[:, 2] * c - rel[:, 0] * s], axis=1)
@@ -107,7 +111,36 @@ def synthetic_stream(users: int, duration_s: float, seed: int = 0) -> list[tuple
                 continue
             peer = nodes[j] if k == 0 else nodes[k]
             events.append(("range", float(tp), peer, max(d, 0.0)))
+    events += _teammate_estimates(rng, nodes, world, frames, duration_s)
     events.sort(key=lambda e: (e[1], 0 if e[0] == "vio" else 1, e[2]))
+    return events
+
+
+def _teammate_estimates(rng: np.random.Generator, nodes: list[str], world: np.ndarray,
+                        frames: list[tuple[float, np.ndarray]], duration_s: float) -> list[tuple]:
+    """Every teammate's published estimates (see :func:`synthetic_stream`), once a second."""
+    from locar.core.estimate import PeerEstimate
+
+    def into(frame: tuple[float, np.ndarray], x_world: np.ndarray) -> np.ndarray:
+        yaw, origin = frame
+        c, s = math.cos(-yaw), math.sin(-yaw)
+        d = x_world - origin
+        return np.array([c * d[0] + s * d[2], d[1], c * d[2] - s * d[0]])
+
+    events = []
+    covariance = np.eye(3) * 0.25
+    for k in range(1, len(nodes)):
+        for tp in np.arange(1.0, duration_s - 0.2, 1.0):
+            i = min(int(tp * VIO_HZ), world.shape[1] - 1)
+            published = []
+            for j in range(len(nodes)):
+                if j == k:
+                    continue
+                position = into(frames[k], world[j, i]) + rng.normal(0.0, 0.5, 3)
+                yaw = math.remainder(frames[j][0] - frames[k][0], 2.0 * math.pi)
+                published.append(PeerEstimate(nodes[j], float(tp), position, yaw, covariance, 0.1, True, None,
+                                              target_vio_position=into(frames[j], world[j, i])))
+            events.append(("estimates", float(tp) + 0.1, nodes[k], published))
     return events
 
 
@@ -165,6 +198,8 @@ def _replay(events: list[tuple], config: FilterConfig, method: str, seed: int, u
             heard.add(node)
         elif kind == "between":
             loc.add_range_between(node, rest[0], rest[1], a)
+        elif kind == "estimates":
+            loc.add_teammate_estimates(node, a)
         elif node in heard:
             loc.add_range(node, t, a)
         if t >= next_estimate:

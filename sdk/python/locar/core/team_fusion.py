@@ -21,7 +21,8 @@ never fused ones, so nothing is counted twice and no teammate's error feeds back
 An alignment changes as slowly as the VIO drifts, so a teammate's estimate a second old still holds;
 older ones than ``max_age_s`` are not used.
 
-Pure numerics: no I/O, no clocks.
+Pure numerics: no I/O, no clocks. A display reads its estimates at frame rate, so the candidates and
+their fusion are one pair of numba kernels over packed alignment rows (``FrameAlignment.row``).
 """
 
 from __future__ import annotations
@@ -32,8 +33,15 @@ from dataclasses import dataclass
 from typing import Mapping
 
 import numpy as np
+from numba import njit
 
 from locar.core.estimate import PeerEstimate
+
+
+# Layout of a packed alignment row (FrameAlignment.row): what the kernels read.
+_T, _COS, _SIN, _TX, _COV, _SPREAD, _YAW, _STATIC = 0, 1, 2, 3, 6, 15, 16, 17
+ROW_SIZE = 18
+_ORIGIN = np.zeros(3)
 
 
 @dataclass(frozen=True)
@@ -41,7 +49,7 @@ class FrameAlignment:
     """Where a target's VIO frame sits in an estimating display's VIO frame, read from one estimate:
     ``x_display = R_y(yaw) x_target + translation``. For a static target (no frame) ``yaw`` is 0 and
     ``translation`` its position. ``covariance`` (3, 3) is that of the display-to-target vector,
-    ``yaw_spread`` rad the yaw offset's; ``t`` s the estimate's time."""
+    ``yaw_spread`` rad the yaw offset's; ``t`` s the estimate's time. ``row`` packs it for the kernels."""
 
     t: float
     yaw: float
@@ -49,6 +57,16 @@ class FrameAlignment:
     covariance: np.ndarray
     yaw_spread: float
     static: bool
+    row: np.ndarray = dataclasses.field(init=False, repr=False, compare=False)
+
+    def __post_init__(self) -> None:
+        row = np.empty(ROW_SIZE)
+        row[_T], row[_COS], row[_SIN] = self.t, math.cos(self.yaw), math.sin(self.yaw)
+        row[_TX:_TX + 3] = self.translation
+        row[_COV:_COV + 9] = np.asarray(self.covariance, dtype=np.float64).reshape(9)
+        row[_SPREAD], row[_YAW], row[_STATIC] = self.yaw_spread, self.yaw, float(self.static)
+        row.setflags(write=False)
+        object.__setattr__(self, "row", row)
 
     def apply(self, x: np.ndarray) -> np.ndarray:
         """(3,) a point of the target's VIO frame in the estimating display's."""
@@ -87,6 +105,100 @@ def alignment_of(estimate: PeerEstimate, static: bool) -> FrameAlignment | None:
     return FrameAlignment(float(estimate.t), yaw, translation, covariance, float(estimate.yaw_spread), False)
 
 
+@njit(cache=True, nogil=True)
+def _candidates_kernel(display_vio, target_vio, mobile, to_display, to_target, kind, vectors, covariances, yaws):
+    """The teammates' candidates, from row 1 on of ``vectors`` (n+1, 3), ``covariances`` (n+1, 3, 3) and
+    ``yaws`` (n+1,) (row 0 is the display's own). Per teammate m: ``to_display[m]`` its alignment row of
+    the display, ``to_target[m]`` of the target, ``kind[m]`` 1 = the teammate is the target (invert
+    its view of the display), 2 = compose its two views, 0 = skip. Returns how many rows were filled
+    (own included)."""
+    count = 1
+    rc = np.empty((3, 3))
+    tmp = np.empty((3, 3))
+    for m in range(kind.shape[0]):
+        if kind[m] == 0:
+            continue
+        d = to_display[m]
+        c, s = d[_COS], d[_SIN]
+        # rc = R_y(yaw_d)^T: the teammate's frame back into the display's
+        rc[0, 0], rc[0, 1], rc[0, 2] = c, 0.0, -s
+        rc[1, 0], rc[1, 1], rc[1, 2] = 0.0, 1.0, 0.0
+        rc[2, 0], rc[2, 1], rc[2, 2] = s, 0.0, c
+        point = np.empty(3)
+        if kind[m] == 1:  # the target's own view of the display, inverted at the target's VIO position
+            for i in range(3):
+                point[i] = target_vio[i]
+            for i in range(3):
+                for j in range(3):
+                    tmp[i, j] = d[_COV + 3 * i + j]
+            yaws[count] = -d[_YAW]
+        else:
+            g = to_target[m]
+            if mobile:  # the target's VIO position in the teammate's frame: R_y(yaw_t) v_k + t_t
+                cg, sg = g[_COS], g[_SIN]
+                point[0] = cg * target_vio[0] + sg * target_vio[2] + g[_TX]
+                point[1] = target_vio[1] + g[_TX + 1]
+                point[2] = -sg * target_vio[0] + cg * target_vio[2] + g[_TX + 2]
+                yaws[count] = g[_YAW] - d[_YAW]
+            else:
+                for i in range(3):
+                    point[i] = g[_TX + i]
+                yaws[count] = 0.0
+            for i in range(3):
+                for j in range(3):
+                    tmp[i, j] = d[_COV + 3 * i + j] + g[_COV + 3 * i + j]
+        for i in range(3):
+            point[i] -= d[_TX + i]
+        for i in range(3):
+            vectors[count, i] = rc[i, 0] * point[0] + rc[i, 1] * point[1] + rc[i, 2] * point[2] - display_vio[i]
+        # covariance rotated back, plus the lateral error the view's yaw spread makes at the vector's end
+        across0, across2 = vectors[count, 2], -vectors[count, 0]
+        spread2 = d[_SPREAD] * d[_SPREAD]
+        for i in range(3):
+            for j in range(3):
+                total = 0.0
+                for k in range(3):
+                    for q in range(3):
+                        total += rc[i, k] * tmp[k, q] * rc[j, q]
+                covariances[count, i, j] = total
+        covariances[count, 0, 0] += spread2 * across0 * across0
+        covariances[count, 0, 2] += spread2 * across0 * across2
+        covariances[count, 2, 0] += spread2 * across2 * across0
+        covariances[count, 2, 2] += spread2 * across2 * across2
+        count += 1
+    return count
+
+
+@njit(cache=True, nogil=True)
+def _fuse_kernel(vectors, covariances, yaws, count, mobile, floor_m2, out_vector, out_covariance):
+    """Weighted mean of the first ``count`` candidates, weights 1 / (trace + floor_m2); the mixture's
+    covariance (theirs plus their spread) into ``out_covariance``. Returns the circular weighted mean
+    of the yaws (0 when not ``mobile``)."""
+    weights = np.empty(count)
+    total = 0.0
+    for n in range(count):
+        weights[n] = 1.0 / (covariances[n, 0, 0] + covariances[n, 1, 1] + covariances[n, 2, 2] + floor_m2)
+        total += weights[n]
+    sin_sum = 0.0
+    cos_sum = 0.0
+    for i in range(3):
+        out_vector[i] = 0.0
+    for n in range(count):
+        weights[n] /= total
+        for i in range(3):
+            out_vector[i] += weights[n] * vectors[n, i]
+        sin_sum += weights[n] * math.sin(yaws[n])
+        cos_sum += weights[n] * math.cos(yaws[n])
+    for i in range(3):
+        for j in range(3):
+            acc = 0.0
+            for n in range(count):
+                acc += weights[n] * (covariances[n, i, j]
+                                     + (vectors[n, i] - out_vector[i]) * (vectors[n, j] - out_vector[j]))
+            out_covariance[i, j] = acc
+    return math.atan2(sin_sum, cos_sum) if mobile else 0.0
+
+
 @dataclass(frozen=True)
 class FusedVector:
     """The fused display-to-target vector (3,) in the display's VIO frame, its covariance (3, 3) (the
@@ -99,11 +211,28 @@ class FusedVector:
     sources: int
 
 
-def _lateral_covariance(vector: np.ndarray, yaw_spread: float) -> np.ndarray:
-    """Covariance (3, 3) a yaw error of ``yaw_spread`` rad makes at the end of ``vector``: across it,
-    horizontally, ``yaw_spread`` times its horizontal length."""
-    across = np.array((vector[2], 0.0, -vector[0]))
-    return (yaw_spread * yaw_spread) * np.outer(across, across)
+def _pack(target: str, of_display: Mapping[str, FrameAlignment], of_target: Mapping[str, FrameAlignment],
+          static: bool) -> tuple[np.ndarray, np.ndarray, np.ndarray, int]:
+    """Kernel inputs from per-teammate alignments of the display and of the target, and how many
+    candidates they give. A view of the target that disagrees on whether it is static is not used."""
+    n = len(of_display)
+    to_display = np.zeros((n, ROW_SIZE))
+    to_target = np.zeros((n, ROW_SIZE))
+    kind = np.zeros(n, dtype=np.int64)
+    used = 0
+    for m, (teammate, toward_display) in enumerate(of_display.items()):
+        to_display[m] = toward_display.row
+        if teammate == target:
+            if not static:
+                kind[m] = 1
+                used += 1
+        else:
+            toward_target = of_target.get(teammate)
+            if toward_target is not None and toward_target.static == static:
+                to_target[m] = toward_target.row
+                kind[m] = 2
+                used += 1
+    return to_display, to_target, kind, used
 
 
 def team_candidates(
@@ -117,29 +246,17 @@ def team_candidates(
 
     display_vio: (3,) the display's current VIO position; target_vio: (3,) the target's (None for a
     static target); of_display: teammate -> its alignment of the display; of_target: teammate -> its
-    alignment of the target (the target's own entry, if any, is ignored: it does not estimate itself).
+    alignment of the target (a teammate whose view of the target is static while the target is mobile,
+    or the other way round, is skipped).
     """
-    out = []
-    for teammate, toward_display in of_display.items():
-        rot_back = _rot_y(toward_display.yaw).T
-        if teammate == target:
-            if target_vio is None:
-                continue
-            # The target's own estimate of the display: invert it at the target's current position.
-            vector = toward_display.invert_point(target_vio) - display_vio
-            covariance = rot_back @ toward_display.covariance @ rot_back.T
-            yaw = -toward_display.yaw
-        else:
-            toward_target = of_target.get(teammate)
-            if toward_target is None or toward_target.static != (target_vio is None):
-                continue
-            in_teammate = toward_target.translation if target_vio is None else toward_target.apply(target_vio)
-            vector = toward_display.invert_point(in_teammate) - display_vio
-            covariance = rot_back @ (toward_display.covariance + toward_target.covariance) @ rot_back.T
-            yaw = None if target_vio is None else toward_target.yaw - toward_display.yaw
-        covariance = covariance + _lateral_covariance(vector, toward_display.yaw_spread)
-        out.append((vector, covariance, yaw))
-    return out
+    mobile = target_vio is not None
+    to_display, to_target, kind, _ = _pack(target, of_display, of_target, not mobile)
+    n = kind.size
+    vectors, covariances, yaws = np.zeros((n + 1, 3)), np.zeros((n + 1, 3, 3)), np.zeros(n + 1)
+    count = _candidates_kernel(np.asarray(display_vio, dtype=np.float64),
+                               np.zeros(3) if target_vio is None else np.asarray(target_vio, dtype=np.float64),
+                               mobile, to_display, to_target, kind, vectors, covariances, yaws)
+    return [(vectors[n_], covariances[n_], float(yaws[n_]) if mobile else None) for n_ in range(1, count)]
 
 
 def fuse_vectors(
@@ -147,20 +264,15 @@ def fuse_vectors(
 ) -> FusedVector:
     """Weighted mean of candidate ``(vector, covariance, yaw)`` triples (the display's own first), with
     weights ``1 / (trace(covariance) + floor_m2)``. The covariance returned is the weighted mixture's:
-    the candidates' covariances plus their spread about the mean."""
+    the candidates' covariances plus their spread about the mean; the yaw the weighted circular mean
+    (None when any candidate has none)."""
     vectors = np.array([c[0] for c in candidates], dtype=np.float64)
     covariances = np.array([c[1] for c in candidates], dtype=np.float64)
-    weights = 1.0 / (np.trace(covariances, axis1=1, axis2=2) + floor_m2)
-    weights /= weights.sum()
-    mean = weights @ vectors
-    spread = vectors - mean
-    covariance = np.einsum("n,nij->ij", weights, covariances) + np.einsum("n,ni,nj->ij", weights, spread, spread)
-    yaws = [c[2] for c in candidates]
-    if any(y is None for y in yaws):
-        yaw = None
-    else:
-        yaw = math.atan2(float(weights @ np.sin(yaws)), float(weights @ np.cos(yaws)))
-    return FusedVector(mean, covariance, yaw, len(candidates))
+    mobile = not any(c[2] is None for c in candidates)
+    yaws = np.array([c[2] if mobile else 0.0 for c in candidates], dtype=np.float64)
+    vector, covariance = np.empty(3), np.empty((3, 3))
+    yaw = _fuse_kernel(vectors, covariances, yaws, len(candidates), mobile, float(floor_m2), vector, covariance)
+    return FusedVector(vector, covariance, yaw if mobile else None, len(candidates))
 
 
 class TeamViews:
@@ -229,16 +341,26 @@ def fuse_estimate(
     of_display, of_target = views.toward(display, own.target, own.t, max_age_s)
     if not of_display:
         return own
-    candidates = team_candidates(display_vio, None if static else own.target_vio_position, of_display,
-                                 of_target, own.target)
-    if not candidates:
+    mobile = not static
+    if mobile and own.target_vio_position is None:
         return own
-    own_vector = np.asarray(own.position, dtype=np.float64) - display_vio
-    fused = fuse_vectors([(own_vector, np.asarray(own.covariance, dtype=np.float64),
-                           None if static else own.yaw_offset), *candidates], floor_m2)
+    to_display, to_target, kind, used = _pack(own.target, of_display, of_target, static)
+    if not used:
+        return own
+    n = kind.size
+    vectors, covariances, yaws = np.empty((n + 1, 3)), np.empty((n + 1, 3, 3)), np.empty(n + 1)
+    vectors[0] = own.position
+    vectors[0] -= display_vio
+    covariances[0] = own.covariance
+    yaws[0] = own.yaw_offset
+    count = _candidates_kernel(display_vio, own.target_vio_position if mobile else _ORIGIN, mobile, to_display,
+                               to_target, kind, vectors, covariances, yaws)
+    vector, covariance = np.empty(3), np.empty((3, 3))
+    yaw = _fuse_kernel(vectors, covariances, yaws, count, mobile, floor_m2, vector, covariance)
     camera = None
     if own.position_camera is not None and display_rotation is not None:
-        camera = display_rotation.T @ fused.vector
-    yaw = own.yaw_offset if fused.yaw_offset is None else math.remainder(fused.yaw_offset, 2.0 * math.pi)
-    return dataclasses.replace(own, position=display_vio + fused.vector, covariance=fused.covariance,
-                               position_camera=camera, yaw_offset=yaw, sources=fused.sources)
+        camera = display_rotation.T @ vector
+    yaw_offset = math.remainder(yaw, 2.0 * math.pi) if mobile else own.yaw_offset
+    # Built field by field: dataclasses.replace costs as much as the fusion itself, at frame rate.
+    return PeerEstimate(own.target, own.t, display_vio + vector, yaw_offset, covariance, own.yaw_spread,
+                        own.converged, camera, own.range_bias, own.target_vio_position, count)
