@@ -410,7 +410,9 @@ def _teammate(events, seed):
 def test_a_teammates_published_estimates_place_a_target_the_display_rarely_hears():
     # Without teammates' ranges or team re-seeding the display keeps the tag on its 3 s shell; B's own
     # filter, which ranges the tag, places it, and B's estimates of D and of T say where T is from D.
-    alone = SMALL.replace(peer_ranges=False, team_reseed=False)
+    # One teammate: the default needs two teammates' views (team_fusion_min_teammates), so this world
+    # asks for one.
+    alone = SMALL.replace(peer_ranges=False, team_reseed=False, team_fusion_min_teammates=1)
     for seed in range(2):
         world, d_events, b_events = _fusion_world(seed)
         published = list(_teammate(b_events, seed).own_estimates().values())
@@ -431,16 +433,17 @@ def test_a_teammates_published_estimates_place_a_target_the_display_rarely_hears
         # B's estimate of D also gives a second view of B itself
         assert loc.estimate("B").sources == 2
         for off in (_run(d_events, seed=seed, config=alone.replace(team_fusion=False)),
-                    _run(d_events, seed=seed, config=alone, method="independent")):
+                    _run(d_events, seed=seed, config=alone, method="independent"),
+                    _run(d_events, seed=seed, config=alone.replace(team_fusion_min_teammates=2))):
             off.add_teammate_estimates("B", published)
-            assert off.estimate("T").sources == 1
+            assert off.estimate("T").sources == 1 and off.estimate("B").sources == 1
 
 
 def test_teammate_estimates_older_than_the_held_ones_are_counted_and_unusable_ones_skipped():
     _, d_events, b_events = _fusion_world(0)
     mate = _teammate(b_events, 0)
     published = mate.own_estimates()
-    loc = _run(d_events, config=SMALL)
+    loc = _run(d_events, config=SMALL.replace(team_fusion_min_teammates=1))
     loc.add_teammate_estimates("B", published.values())
     older = PeerEstimate(**{**published["D"].__dict__, "t": published["D"].t - 1.0})
     without_vio = PeerEstimate(**{**published["D"].__dict__, "t": published["D"].t + 1.0, "target_vio_position": None})

@@ -144,7 +144,8 @@ def fuse_team_ticks(ticks: list[TickOutput], views: Any, static_nodes: set[str],
                 continue
             position, rotation = tick.frame
             fused = {target: fuse_estimate(est, tick.display, position, rotation, target in static_nodes, views,
-                                           config.team_fusion_max_age_s, config.team_fusion_floor_m2)
+                                           config.team_fusion_max_age_s, config.team_fusion_floor_m2,
+                                           config.team_fusion_min_teammates)
                      for target, est in tick.own.items()}
             out.append(replace(tick, estimates=fused))
         start = end

@@ -138,6 +138,9 @@ def test_fuse_estimate_moves_an_own_estimate_towards_exact_teammates_and_returns
     views.offer("c", "b", alignment_of(exact_estimate("c", "b"), static=False))
     fused = fuse_estimate(own, "a", vio_position("a"), np.eye(3), False, views, 5.0, 0.3)
     assert fused.sources == 3
+    # b's inverted view and c's composed one: two teammates, so a minimum of three leaves own alone
+    assert fuse_estimate(own, "a", vio_position("a"), np.eye(3), False, views, 5.0, 0.3, min_teammates=3) is own
+    assert fuse_estimate(own, "a", vio_position("a"), np.eye(3), False, views, 5.0, 0.3, min_teammates=2).sources == 3
     error_own = np.linalg.norm(own.position - vio_position("a") - truth)
     error_fused = np.linalg.norm(fused.position - vio_position("a") - truth)
     assert error_fused < 0.5 * error_own

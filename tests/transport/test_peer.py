@@ -10,10 +10,14 @@ import time
 import numpy as np
 import pytest
 
+from locar.core.config import FilterConfig
 from locar.localizer import RelativeLocalizer
 from locar.transport.mqtt import MqttTransport
 from locar.transport.peer import PeerExchange
 from locar.v1 import envelope_pb2, types_pb2
+
+
+ONE_TEAMMATE = FilterConfig(team_fusion_min_teammates=1)
 
 
 def walk(i: int, t: float) -> np.ndarray:
@@ -27,7 +31,9 @@ def test_two_devices_exchange_vio_and_ranges(make_mosquitto_broker):
     broker = make_mosquitto_broker(users={"team-a": "token-a", "team-b": "token-b"})
     nodes = ("alice", "bob")
     exchanges = {
-        n: PeerExchange.connect(broker.url, "team-a", n, RelativeLocalizer(n, seed=i), token="token-a")
+        # Two devices: each has one teammate, so team fusion is asked to use one teammate's view.
+        n: PeerExchange.connect(broker.url, "team-a", n, RelativeLocalizer(n, config=ONE_TEAMMATE, seed=i),
+                                token="token-a")
         for i, n in enumerate(nodes)
     }
     rogue = MqttTransport(broker.url, username="team-a", password="token-a").connect()

@@ -477,7 +477,8 @@ class RelativeLocalizer:
             return own
         c = self.config
         return fuse_estimate(own, self.self_id, frame[0], frame[1], own.target in self._static,
-                             self._teammate_views, c.team_fusion_max_age_s, c.team_fusion_floor_m2)
+                             self._teammate_views, c.team_fusion_max_age_s, c.team_fusion_floor_m2,
+                             c.team_fusion_min_teammates)
 
     def display_frame(self) -> tuple[np.ndarray, np.ndarray] | None:
         """The display's VIO position (3,) at the estimates' time and its last orientation (3, 3, device

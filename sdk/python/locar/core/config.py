@@ -96,8 +96,9 @@ class FilterConfig:
     Team fusion (``locar`` only; locar.core.team_fusion): with team_fusion, a display's estimate of a target
         is averaged with the ones its teammates' published estimates imply (given with
         ``RelativeLocalizer.add_teammate_estimates``), each weighted by 1 / (trace of its covariance +
-        team_fusion_floor_m2); estimates older than team_fusion_max_age_s are not used. Output only: the
-        filter never sees them.
+        team_fusion_floor_m2); estimates older than team_fusion_max_age_s are not used, and a target for
+        which fewer than team_fusion_min_teammates teammates give a view keeps the filter's own estimate.
+        Output only: the filter never sees them.
     """
 
     display_particles: int = 24
@@ -188,6 +189,7 @@ class FilterConfig:
     team_fusion: bool = True
     team_fusion_max_age_s: float = 5.0
     team_fusion_floor_m2: float = 0.3
+    team_fusion_min_teammates: int = 2
 
     def __post_init__(self) -> None:
         for f in fields(self):
@@ -212,7 +214,7 @@ class FilterConfig:
         self._check_choice("resampling", RESAMPLING_SCHEMES)
         self._check_choice("height_prior", HEIGHT_PRIORS)
         for name in ("display_particles", "target_particles", "target_particles_min", "peer_range_samples",
-                     "ensemble_members"):
+                     "ensemble_members", "team_fusion_min_teammates"):
             if getattr(self, name) < 1:
                 raise ConfigError(name, "must be at least 1")
         if self.ensemble_members > MAX_ENSEMBLE_MEMBERS:

@@ -14,7 +14,9 @@ independent runs, already paid for. So every display publishes its filter's own 
   VIO frame: ``T_ji^-1`` of its estimated position).
 
 The candidates are averaged with weights ``1 / (trace(cov) + floor)``; a candidate's covariance is that
-of the estimates it is built from, plus the lateral error its yaw spread makes at its length.
+of the estimates it is built from, plus the lateral error its yaw spread makes at its length. Fewer than
+``min_teammates`` teammates' candidates (2 by default) leave the display's own estimate alone: one view
+against the display's own is no majority, and when the two disagree neither can be told right.
 
 Output only: fused vectors never enter a filter, and a display publishes its filter's own estimates,
 never fused ones, so nothing is counted twice and no teammate's error feeds back into a filter.
@@ -332,8 +334,10 @@ def fuse_estimate(
     views: TeamViews,
     max_age_s: float,
     floor_m2: float,
+    min_teammates: int = 1,
 ) -> PeerEstimate:
-    """The display's own estimate fused with its teammates' views (``own`` itself when none applies).
+    """The display's own estimate fused with its teammates' views (``own`` itself when none applies, or
+    when fewer than ``min_teammates`` teammates give a candidate).
 
     display_vio: (3,) the display's VIO position at ``own.t`` (the one ``own.position`` was made with);
     display_rotation: (3, 3) its device-to-VIO orientation, for the camera-frame position (None: none);
@@ -345,7 +349,7 @@ def fuse_estimate(
     if mobile and own.target_vio_position is None:
         return own
     to_display, to_target, kind, used = _pack(own.target, of_display, of_target, static)
-    if not used:
+    if used < max(min_teammates, 1):
         return own
     n = kind.size
     vectors, covariances, yaws = np.empty((n + 1, 3)), np.empty((n + 1, 3, 3)), np.empty(n + 1)

@@ -313,7 +313,7 @@ def fuse_team(recording: Recording, plan: EvalPlan, context: EvalContext, result
                 nxt += 1
             f = fuse_estimate(e, res.display, res.display_vio[j], res.display_rotation[j],
                               kinds.get(e.target) == "static", views, config.team_fusion_max_age_s,
-                              config.team_fusion_floor_m2)
+                              config.team_fusion_floor_m2, config.team_fusion_min_teammates)
             fused[j] = f.position_camera
         out[res.display] = fused
     return out
