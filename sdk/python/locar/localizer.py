@@ -539,19 +539,17 @@ class RelativeLocalizer:
 
     def estimates(self) -> dict[str, PeerEstimate]:
         """Estimates of every peer that has one, by id (fused with the teammates', see :meth:`estimate`)."""
-        out = {}
-        for peer in sorted(self._target_ids()):
-            est = self.estimate(peer)
-            if est is not None:
-                out[peer] = est
-        return out
+        return self._every(self.estimate)
 
     def own_estimates(self) -> dict[str, PeerEstimate]:
         """This filter's own estimates of every peer that has one, by id: what to publish to teammates
         (never the fused ones, which would count a teammate's estimate twice when it fuses them back)."""
+        return self._every(self.own_estimate)
+
+    def _every(self, estimate_of) -> dict[str, PeerEstimate]:
         out = {}
         for peer in sorted(self._target_ids()):
-            est = self.own_estimate(peer)
+            est = estimate_of(peer)
             if est is not None:
                 out[peer] = est
         return out

@@ -15,7 +15,7 @@ independent runs, already paid for. So every display publishes its filter's own 
 
 The candidates are averaged with weights ``1 / (trace(cov) + floor)``; a candidate's covariance is that
 of the estimates it is built from, plus the lateral error its yaw spread makes at its length. Fewer than
-``min_teammates`` teammates' candidates (2 by default) leave the display's own estimate alone: one view
+``min_teammates`` teammates' candidates (``FilterConfig.team_fusion_min_teammates``, 2) leave the display's own estimate alone: one view
 against the display's own is no majority, and when the two disagree neither can be told right.
 
 Output only: fused vectors never enter a filter, and a display publishes its filter's own estimates,
