@@ -248,15 +248,15 @@ def replay_display(
                 publications.append((tq, aligned))
             continue
         loc.flush(tq)
-        track = loc._tracks.get(display) if publish else None
+        # The frame the estimates are drawn in, which team fusion needs besides them (as in the localizer).
+        frame = loc.display_frame() if publish else None
         for j in range(bounds[qi], bounds[qi + 1]):
             e = loc.own_estimate(q_targets[j])
             if e is not None and e.position_camera is not None:
                 est[j] = e.position_camera
-            if track is not None and track.started:
+            if frame is not None:
                 own[j] = e
-                display_vio[j] = track.position_at(e.t if e is not None else tq)
-                display_rotation[j] = track.rotation_last
+                display_vio[j], display_rotation[j] = frame
         if progress is not None:
             progress(i / max(n_events, 1))
     cpu = time.process_time() - started
