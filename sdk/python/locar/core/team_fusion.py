@@ -62,11 +62,10 @@ class FrameAlignment:
     row: np.ndarray = dataclasses.field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
-        row = np.empty(ROW_SIZE)
-        row[_T], row[_COS], row[_SIN] = self.t, math.cos(self.yaw), math.sin(self.yaw)
-        row[_TX:_TX + 3] = self.translation
-        row[_COV:_COV + 9] = np.asarray(self.covariance, dtype=np.float64).reshape(9)
-        row[_SPREAD], row[_YAW], row[_STATIC] = self.yaw_spread, self.yaw, float(self.static)
+        # One list, one array: slice assignments into an empty row cost several times this.
+        row = np.array([self.t, math.cos(self.yaw), math.sin(self.yaw), *np.asarray(self.translation).tolist(),
+                        *np.asarray(self.covariance, dtype=np.float64).reshape(9).tolist(),
+                        self.yaw_spread, self.yaw, float(self.static)])
         row.setflags(write=False)
         object.__setattr__(self, "row", row)
 
@@ -84,27 +83,44 @@ def _rot_y(yaw: float) -> np.ndarray:
     return np.array(((c, 0.0, s), (0.0, 1.0, 0.0), (-s, 0.0, c)))
 
 
+def _finite_floats(value, length: int) -> list[float] | None:
+    """``value`` as ``length`` finite floats, or None."""
+    try:
+        floats = np.asarray(value, dtype=np.float64).reshape(-1).tolist()
+    except (TypeError, ValueError, OverflowError):
+        return None
+    total = 0.0
+    for v in floats:
+        total += v
+    # The sum is finite iff every value is (values near 1e308 are refused too, as the localizer does).
+    return floats if len(floats) == length and math.isfinite(total) else None
+
+
 def alignment_of(estimate: PeerEstimate, static: bool) -> FrameAlignment | None:
     """The frame alignment a published estimate implies (``static``: the target is a static tag, as the
     receiver knows it), or None when it cannot say: a mobile target's estimate without the target VIO
-    position it was made at, or a non-finite value."""
-    position = np.asarray(estimate.position, dtype=np.float64)
-    covariance = np.asarray(estimate.covariance, dtype=np.float64)
-    if position.shape != (3,) or covariance.shape != (3, 3):
+    position it was made at, or a non-finite value. Float arithmetic: a display takes in its teammates'
+    estimates of every node every second."""
+    position = _finite_floats(estimate.position, 3)
+    covariance = _finite_floats(estimate.covariance, 9)
+    if position is None or covariance is None:
         return None
-    if not (np.isfinite(position).all() and np.isfinite(covariance).all()
-            and math.isfinite(estimate.yaw_offset) and math.isfinite(estimate.yaw_spread)):
+    yaw, spread = float(estimate.yaw_offset), float(estimate.yaw_spread)
+    if not (math.isfinite(yaw) and math.isfinite(spread)):
         return None
+    covariance_matrix = np.array(covariance).reshape(3, 3)
     if static:
-        return FrameAlignment(float(estimate.t), 0.0, position.copy(), covariance, 0.0, True)
+        return FrameAlignment(float(estimate.t), 0.0, np.array(position), covariance_matrix, 0.0, True)
     if estimate.target_vio_position is None:
         return None
-    target_vio = np.asarray(estimate.target_vio_position, dtype=np.float64)
-    if target_vio.shape != (3,) or not np.isfinite(target_vio).all():
+    target_vio = _finite_floats(estimate.target_vio_position, 3)
+    if target_vio is None:
         return None
-    yaw = float(estimate.yaw_offset)
-    translation = position - _rot_y(yaw) @ target_vio
-    return FrameAlignment(float(estimate.t), yaw, translation, covariance, float(estimate.yaw_spread), False)
+    # translation = position - R_y(yaw) target_vio
+    c, s = math.cos(yaw), math.sin(yaw)
+    u0, u1, u2 = target_vio
+    translation = np.array((position[0] - (c * u0 + s * u2), position[1] - u1, position[2] - (-s * u0 + c * u2)))
+    return FrameAlignment(float(estimate.t), yaw, translation, covariance_matrix, spread, False)
 
 
 @njit(cache=True, nogil=True)
@@ -278,10 +294,19 @@ def fuse_vectors(
 
 
 class TeamViews:
-    """The newest frame alignment each teammate published per target: what a display fuses from."""
+    """The newest frame alignment each teammate published per target: what a display fuses from.
 
-    def __init__(self) -> None:
+    Held twice: as ``FrameAlignment`` objects per (teammate, target), and packed, as one row per
+    (teammate, target) in a square array over every node seen (at most ``max_nodes``), so that a fused
+    estimate slices its inputs instead of looping over the teammates in Python. Memory follows the
+    nodes seen: 144 bytes per (teammate, target) slot, 0.4 MB for 50 nodes."""
+
+    def __init__(self, max_nodes: int = 256) -> None:
+        self.max_nodes = max_nodes
         self._views: dict[str, dict[str, FrameAlignment]] = {}
+        self._index: dict[str, int] = {}
+        self._rows = np.zeros((0, 0, ROW_SIZE))
+        self._held = np.zeros((0, 0), dtype=bool)
 
     def __len__(self) -> int:
         return len(self._views)
@@ -300,13 +325,37 @@ class TeamViews:
     def newest(self, teammate: str, target: str) -> FrameAlignment | None:
         return self._views.get(teammate, {}).get(target)
 
+    def _slot(self, node: str) -> int | None:
+        """The packed index of ``node`` (a new one if there is room; None when ``max_nodes`` are held)."""
+        index = self._index.get(node)
+        if index is not None:
+            return index
+        index = len(self._index)
+        if index >= self.max_nodes:
+            return None
+        capacity = self._held.shape[0]
+        if index >= capacity:
+            grown = min(max(8, 2 * capacity), self.max_nodes)
+            rows = np.zeros((grown, grown, ROW_SIZE))
+            held = np.zeros((grown, grown), dtype=bool)
+            rows[:capacity, :capacity] = self._rows
+            held[:capacity, :capacity] = self._held
+            self._rows, self._held = rows, held
+        self._index[node] = index
+        return index
+
     def offer(self, teammate: str, target: str, alignment: FrameAlignment) -> bool:
-        """Keep ``alignment`` unless the one held for (teammate, target) is as new or newer (False)."""
-        held = self._views.setdefault(teammate, {})
-        previous = held.get(target)
+        """Keep ``alignment`` unless the one held for (teammate, target) is as new or newer, or the views
+        hold ``max_nodes`` nodes already (False)."""
+        previous = self._views.get(teammate, {}).get(target)
         if previous is not None and alignment.t <= previous.t:
             return False
-        held[target] = alignment
+        if len(self._index) + (teammate not in self._index) + (target not in self._index) > self.max_nodes:
+            return False
+        m, x = self._slot(teammate), self._slot(target)
+        self._views.setdefault(teammate, {})[target] = alignment
+        self._rows[m, x] = alignment.row
+        self._held[m, x] = True
         return True
 
     def toward(self, display: str, target: str, t: float, max_age_s: float
@@ -323,6 +372,29 @@ class TeamViews:
             if toward_target is not None and t - toward_target.t <= max_age_s:
                 of_target[teammate] = toward_target
         return of_display, of_target
+
+    def packed_toward(self, display: str, target: str, t: float, max_age_s: float, static: bool
+                      ) -> tuple[np.ndarray, np.ndarray, np.ndarray, int] | None:
+        """The candidates' kernel inputs for ``target`` seen from ``display`` (see :meth:`toward`): every
+        held node's rows toward the display and toward the target, and per node 1 (it is the target and
+        views the display), 2 (it views both, the target as static as ``static`` says) or 0; and how
+        many are not 0. None when no teammate has ever viewed the display."""
+        d = self._index.get(display)
+        if d is None:
+            return None
+        n = len(self._index)
+        to_display = np.ascontiguousarray(self._rows[:n, d])
+        fresh_display = self._held[:n, d] & (t - to_display[:, _T] <= max_age_s)
+        kind = np.zeros(n, dtype=np.int64)
+        k = self._index.get(target)
+        if k is None:
+            return to_display, np.zeros_like(to_display), kind, 0
+        to_target = np.ascontiguousarray(self._rows[:n, k])
+        both = fresh_display & self._held[:n, k] & (t - to_target[:, _T] <= max_age_s)
+        both &= (to_target[:, _STATIC] != 0.0) == static
+        kind[both] = 2
+        kind[k] = 1 if (fresh_display[k] and not static) else 0
+        return to_display, to_target, kind, int(np.count_nonzero(kind))
 
 
 def fuse_estimate(
@@ -342,13 +414,13 @@ def fuse_estimate(
     display_vio: (3,) the display's VIO position at ``own.t`` (the one ``own.position`` was made with);
     display_rotation: (3, 3) its device-to-VIO orientation, for the camera-frame position (None: none);
     static: the target is a static tag."""
-    of_display, of_target = views.toward(display, own.target, own.t, max_age_s)
-    if not of_display:
-        return own
     mobile = not static
     if mobile and own.target_vio_position is None:
         return own
-    to_display, to_target, kind, used = _pack(own.target, of_display, of_target, static)
+    packed = views.packed_toward(display, own.target, own.t, max_age_s, static)
+    if packed is None:
+        return own
+    to_display, to_target, kind, used = packed
     if used < max(min_teammates, 1):
         return own
     n = kind.size
