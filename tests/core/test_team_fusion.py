@@ -155,3 +155,18 @@ def test_frame_alignment_is_immutable():
     alignment = FrameAlignment(0.0, 0.1, np.zeros(3), np.eye(3), 0.0, False)
     with pytest.raises(AttributeError):
         alignment.yaw = 0.2
+
+
+def test_team_views_hold_at_most_max_nodes_and_grow_with_them():
+    views = TeamViews(max_nodes=3)
+    alignment = alignment_of(exact_estimate("b", "a"), static=False)
+    assert views.offer("b", "a", alignment) and views.offer("c", "a", alignment)
+    assert not views.offer("d", "a", alignment)  # a fourth node: refused, nothing stored
+    assert views.newest("d", "a") is None and len(views) == 2
+    big = TeamViews()
+    for k in range(20):  # past the first capacity (8 nodes): the packed rows move with the growth
+        big.offer(f"m{k}", "a", alignment_of(exact_estimate("b", "a", t=float(k)), static=False))
+    to_display, _, kind, used = big.packed_toward("a", "x", 10.0, 100.0, False)
+    assert to_display.shape == (21, 18) and used == 0 and not kind.any()
+    np.testing.assert_array_equal(to_display[0], big.newest("m0", "a").row)  # m0 took the first slot
+    np.testing.assert_array_equal(to_display[20], big.newest("m19", "a").row)

@@ -353,7 +353,8 @@ class RelativeLocalizer:
             if alignment is None or (previous is None and views.targets_of(teammate) >= MAX_TEAMMATE_TARGETS):
                 self._counts["teammate_estimates_unusable"] += 1
                 continue
-            views.offer(teammate, est.target, alignment)
+            if not views.offer(teammate, est.target, alignment):  # the views hold max_nodes nodes already
+                self._counts["teammate_estimates_unusable"] += 1
 
     def flush(self, until_t: float | None = None) -> None:
         """Process every queued event with time <= until_t (all of them when None), ignoring the window."""
