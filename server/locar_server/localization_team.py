@@ -32,6 +32,7 @@ from collections.abc import Callable
 from dataclasses import dataclass, replace
 from typing import Any
 
+from locar.core.team_fusion import TeamViews, alignment_of, fuse_estimate
 from locar.errors import LocarInputError
 
 log = logging.getLogger(__name__)
@@ -113,7 +114,7 @@ class TickOutput:
     frame: tuple | None = None
 
 
-def fuse_team_ticks(ticks: list[TickOutput], views: Any, static_nodes: set[str], configs: dict[str, Any]
+def fuse_team_ticks(ticks: list[TickOutput], views: TeamViews, static_nodes: set[str], configs: dict[str, Any]
                     ) -> list[TickOutput]:
     """Team fusion of one batch of ticks of a team's phones (``locar.core.team_fusion``), in time order.
 
@@ -122,8 +123,6 @@ def fuse_team_ticks(ticks: list[TickOutput], views: Any, static_nodes: set[str],
     ``configs[display]`` (a ``FilterConfig``; fusion off, or no config, leaves its estimates as they are).
     Every phone's ticks before a batch's end are in the batch, so the result depends on the data and the
     estimate grid only, as the filters' estimates do. Returns the ticks sorted by (time, display)."""
-    from locar.core.team_fusion import alignment_of, fuse_estimate
-
     ordered = sorted(ticks, key=lambda tick: (tick.t, tick.display))
     out: list[TickOutput] = []
     start = 0
@@ -325,8 +324,6 @@ class TeamState:
         self.stats = ReleaseStats()
         self.filter_cpu_s = 0.0
         self.created_wall = time.time()
-        from locar.core.team_fusion import TeamViews
-
         # The newest own estimate of every local phone per target: what each phone's estimates are fused with.
         self.team_views = TeamViews()
 

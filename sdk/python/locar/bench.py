@@ -23,6 +23,7 @@ from dataclasses import asdict, dataclass
 import numpy as np
 
 from locar.core.config import FilterConfig
+from locar.core.estimate import PeerEstimate
 
 log = logging.getLogger(__name__)
 
@@ -119,8 +120,6 @@ def synthetic_stream(users: int, duration_s: float, seed: int = 0) -> list[tuple
 def _teammate_estimates(rng: np.random.Generator, nodes: list[str], world: np.ndarray,
                         frames: list[tuple[float, np.ndarray]], duration_s: float) -> list[tuple]:
     """Every teammate's published estimates (see :func:`synthetic_stream`), once a second."""
-    from locar.core.estimate import PeerEstimate
-
     def into(frame: tuple[float, np.ndarray], x_world: np.ndarray) -> np.ndarray:
         yaw, origin = frame
         c, s = math.cos(-yaw), math.sin(-yaw)

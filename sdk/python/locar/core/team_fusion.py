@@ -229,28 +229,8 @@ class FusedVector:
     sources: int
 
 
-def _pack(target: str, of_display: Mapping[str, FrameAlignment], of_target: Mapping[str, FrameAlignment],
-          static: bool) -> tuple[np.ndarray, np.ndarray, np.ndarray, int]:
-    """Kernel inputs from per-teammate alignments of the display and of the target, and how many
-    candidates they give. A view of the target that disagrees on whether it is static is not used."""
-    n = len(of_display)
-    to_display = np.zeros((n, ROW_SIZE))
-    to_target = np.zeros((n, ROW_SIZE))
-    kind = np.zeros(n, dtype=np.int64)
-    used = 0
-    for m, (teammate, toward_display) in enumerate(of_display.items()):
-        to_display[m] = toward_display.row
-        if teammate == target:
-            if not static:
-                kind[m] = 1
-                used += 1
-        else:
-            toward_target = of_target.get(teammate)
-            if toward_target is not None and toward_target.static == static:
-                to_target[m] = toward_target.row
-                kind[m] = 2
-                used += 1
-    return to_display, to_target, kind, used
+# Stands for the display in team_candidates' own views: node ids are non-empty, so it cannot clash.
+_CANDIDATES_DISPLAY = ""
 
 
 def team_candidates(
@@ -268,7 +248,16 @@ def team_candidates(
     or the other way round, is skipped).
     """
     mobile = target_vio is not None
-    to_display, to_target, kind, _ = _pack(target, of_display, of_target, not mobile)
+    # The same selection as a fused estimate's: the views packed, then sliced (no freshness limit here).
+    views = TeamViews(max_nodes=len(of_display) + len(of_target) + 2)
+    for teammate, alignment in of_display.items():
+        views.offer(teammate, _CANDIDATES_DISPLAY, alignment)
+    for teammate, alignment in of_target.items():
+        views.offer(teammate, target, alignment)
+    packed = views.packed_toward(_CANDIDATES_DISPLAY, target, math.inf, math.inf, not mobile)
+    if packed is None:
+        return []
+    to_display, to_target, kind, _ = packed
     n = kind.size
     vectors, covariances, yaws = np.zeros((n + 1, 3)), np.zeros((n + 1, 3, 3)), np.zeros(n + 1)
     count = _candidates_kernel(np.asarray(display_vio, dtype=np.float64),
