@@ -35,6 +35,21 @@ def test_mixture_is_a_density_with_a_positive_nlos_tail():
     assert np.isfinite(model.logpdf(np.array([250.0, -50.0]))).all()
 
 
+def test_the_nlos_log_density_is_the_exponentially_modified_gaussian_in_both_regimes():
+    from locar.core.range_models import _log_exgauss
+
+    sigma, mean_excess = 0.3, 3.0
+    lam = 1.0 / mean_excess
+    e = np.array([-6.0, -1.0, 0.0, 0.5, 3.0, 40.0])
+    # the textbook form, lam/2 exp(lam/2 (lam sigma^2 - 2 e)) erfc((lam sigma^2 - e) / (sqrt 2 sigma))
+    expected = [math.log(lam / 2.0) + lam / 2.0 * (lam * sigma**2 - 2.0 * x)
+                + math.log(math.erfc((lam * sigma**2 - x) / (math.sqrt(2.0) * sigma))) for x in e.tolist()]
+    np.testing.assert_array_equal(_log_exgauss(e, sigma, mean_excess), expected)  # the same C erfc, bit for bit
+    # far below zero erfc underflows; the asymptotic form continues the curve (Gaussian decay, no -inf)
+    deep = _log_exgauss(np.array([-12.0, -11.9]), 0.1, 1.0)
+    assert np.isfinite(deep).all() and deep[0] < deep[1] < -6000.0
+
+
 def test_gaussian_model_and_offset():
     model = build_range_likelihood(FilterConfig(range_model="gaussian", range_sigma_m=0.2, range_bias_m=0.3))
     assert model.offset_m == 0.3

@@ -142,11 +142,16 @@ def _log_flat_gaussian(e: np.ndarray, sigma: float, band: float) -> np.ndarray:
     return -0.5 * excess**2 - math.log(2.0 * band + math.sqrt(2.0 * math.pi) * sigma)
 
 
+@njit(cache=True, nogil=True)
 def _log_exgauss(e: np.ndarray, sigma: float, mean_excess: float) -> np.ndarray:
-    """log of the exponentially modified Gaussian (Gaussian std sigma at 0 + Exp(mean_excess))."""
+    """log of the exponentially modified Gaussian (Gaussian std sigma at 0 + Exp(mean_excess)) at each
+    residual of ``e`` (N,) float64. Compiled: a filter tabulates it on about 25 000 residuals per slab
+    model when it is built, which took 40-50 ms in Python; numba calls the same C library ``erfc`` as
+    ``math.erfc``, so the tables are the same to the bit."""
     lam = 1.0 / mean_excess
     out = np.empty_like(e)
-    for i, ei in enumerate(e.tolist()):
+    for i in range(e.shape[0]):
+        ei = e[i]
         x = (lam * sigma * sigma - ei) / (math.sqrt(2.0) * sigma)
         head = math.log(lam / 2.0) + lam / 2.0 * (lam * sigma * sigma - 2.0 * ei)
         c = math.erfc(x)
