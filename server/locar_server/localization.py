@@ -12,8 +12,10 @@ teammates' estimates (display = the phone) at the session's rate. Inside:
 - each session has a bounded outbox of estimate batches: a phone that stops reading loses its *oldest*
   batches (counted), and only its own writer waits on HTTP/2 flow control;
 - optional MQTT bridge: local phones' VIO (at ``mqtt_vio_rate_hz``), ranges, estimates and status are
-  published on ``locar/v1/{team}/{node}/...``; other instances' and field devices' VIO and ranges come
-  back in and feed the same team, so instances behind a load balancer serve one team together.
+  published on ``locar/v1/{team}/{node}/...`` (estimates: each filter's own, for team fusion); other
+  instances' and field devices' VIO and ranges come back in and feed the same team, and their published
+  own estimates join the team's fusion (``EstimatesEvent``), so instances behind a load balancer serve
+  one team together.
 
 Error handling follows docs/protocol.md: UNAUTHENTICATED (no/unknown token), PERMISSION_DENIED (another
 team, or samples about a node the session does not speak for), INVALID_ARGUMENT naming the field (bad
@@ -51,13 +53,15 @@ from locar.v1 import types_pb2
 from locar_server import localization_convert as convert
 from locar_server.auth import TokenTable, bearer_token
 from locar_server.config import ServerConfig
-from locar_server.localization_team import RangeEvent, TeamState, TickOutput, VioEvent, phone_seed
+from locar_server.localization_team import EstimatesEvent, RangeEvent, TeamState, TickOutput, VioEvent, phone_seed
 
 log = logging.getLogger(__name__)
 
 SERVICE_NAME = svc_pb2.DESCRIPTOR.services_by_name["LocalizationService"].full_name
 JOIN_TIMEOUT_S = 10.0
 REMOTE_OVERFLOW_FACTOR = 8  # remote (MQTT) events held beyond a full team queue, in team queues' worth
+# A remote teammate's estimate batch holds one estimate per node it tracks; a team's views hold 256 nodes.
+MAX_REMOTE_ESTIMATES = 256
 #: At most one DROPPED notice per session per this many seconds (the count is cumulative).
 NOTICE_INTERVAL_S = 1.0
 
@@ -256,8 +260,8 @@ class TeamRuntime:
                 for session in list(self.sessions.values()):
                     session.fail(SessionAbort(grpc.StatusCode.INTERNAL, "filter update failed; see server log"))
                 continue
-            for batch in ticks:
-                self._deliver(batch)
+            for batch, own in ticks:
+                self._deliver(batch, own)
 
     def _prune_counters(self) -> None:
         """Keep the stats of at most 4 x max_phones_per_team nodes (disconnected ones go first)."""
@@ -281,23 +285,29 @@ class TeamRuntime:
         for session in self.sessions.values():
             session.offer_notice(notice)
 
-    def _process(self, events: list, until: float) -> list[types_pb2.EstimateBatch]:
-        """Executor side: run the filters, convert their ticks to protobuf (CPU work off the loop)."""
+    def _process(self, events: list, until: float
+                 ) -> list[tuple[types_pb2.EstimateBatch, types_pb2.EstimateBatch | None]]:
+        """Executor side: run the filters, convert their ticks to protobuf (CPU work off the loop). Per
+        tick: the batch the phone is sent (fused) and its filter's own estimates (None: it has none)."""
         if self.proc is not None:
             raw, cpu_s = self.proc.call("process", self.team, events, until)
             self.state.filter_cpu_s += cpu_s
-            return [types_pb2.EstimateBatch.FromString(b) for b in raw]
+            return [(types_pb2.EstimateBatch.FromString(drawn), None if own is None else types_pb2.EstimateBatch.FromString(own))
+                    for drawn, own in raw]
         ticks: list[TickOutput] = self.state.process(events, until)
-        return [convert.estimate_batch(tick) for tick in ticks]
+        return [(convert.estimate_batch(tick), convert.own_estimate_batch(tick)) for tick in ticks]
 
-    def _deliver(self, batch: types_pb2.EstimateBatch) -> None:
+    def _deliver(self, batch: types_pb2.EstimateBatch, own: types_pb2.EstimateBatch | None = None) -> None:
         self.latest_batch[batch.display_id] = batch
         session = self.sessions.get(batch.display_id)
         if session is not None:
             session.offer_estimates(convert.estimates_response(batch))
         bridge = self.server.mqtt
         if bridge is not None and self.server.config.mqtt_publish_estimates:
-            bridge.publish(self.team, batch.display_id, "estimate", envelope_pb2.Envelope(estimate_batch=batch))
+            # The filter's own estimates, as a field device publishes its own: teammates elsewhere fuse them
+            # (and ignore fused ones, which would count this phone's teammates twice).
+            published = batch if own is None else own
+            bridge.publish(self.team, batch.display_id, "estimate", envelope_pb2.Envelope(estimate_batch=published))
 
     def _publish_event(self, source: str, event: VioEvent | RangeEvent) -> None:
         bridge = self.server.mqtt
@@ -321,7 +331,7 @@ class TeamRuntime:
             if other.node != node:
                 other.offer_notice(notice)
 
-    def remote_event(self, source: str, event: VioEvent | RangeEvent) -> None:
+    def remote_event(self, source: str, event: VioEvent | RangeEvent | EstimatesEvent) -> None:
         """An event from MQTT (loop thread). Into the team queue, or behind it when it is full; dropped and
         counted only beyond ``REMOTE_OVERFLOW_FACTOR`` queues' worth of backlog."""
         if source in self.sessions:
@@ -649,6 +659,7 @@ class MqttBridge:
         self._teams: set[str] = set()
         self._sequence = itertools.count(1)
         self.invalid = 0
+        self.fused_ignored = 0  # estimates of remote teammates already fused (not used again)
 
     def connect(self) -> None:
         self.transport.connect()
@@ -661,7 +672,7 @@ class MqttBridge:
 
         if team not in self._teams:
             self._teams.add(team)
-            for kind in ("vio", "range"):
+            for kind in ("vio", "range", "estimate"):
                 self.transport.subscribe(subscription(team, kind))
         self.publish_status(team, node, online=True)
 
@@ -695,6 +706,10 @@ class MqttBridge:
             elif message.kind == "range":
                 check_published_range(envelope.range, message.node)
                 event = convert.range_event(envelope.range)
+            elif message.kind == "estimate":
+                event = self._estimates_event(envelope, message.node)
+                if event is None:
+                    return
             else:
                 return
         except LocarInputError as err:
@@ -702,6 +717,32 @@ class MqttBridge:
             log.debug("dropping invalid MQTT %s from %s/%s: %s", message.kind, message.team, message.node, err)
             return
         self.loop.call_soon_threadsafe(self.server.remote_event, message.team, message.node, event)
+
+
+    def _estimates_event(self, envelope: envelope_pb2.Envelope, node: str) -> EstimatesEvent | None:
+        """A teammate's published estimates as one event for its team's fusion, or None when it has none
+        of its filter's own (fused ones, ``sources`` > 1, are skipped and counted: fusing them again would
+        count that teammate's teammates twice). Raises LocarInputError for a malformed entry or a batch
+        larger than a team's views can hold."""
+        from locar.convert import estimate_from_proto
+        from locar.transport.validate import check_published_estimate
+
+        case = envelope.WhichOneof("payload")
+        if case == "estimate":
+            received = [envelope.estimate]
+        elif case == "estimate_batch":
+            received = list(envelope.estimate_batch.estimates)
+        else:
+            raise LocarInputError("envelope.payload", f"an estimate topic carries estimates, got {case!r}")
+        if len(received) > MAX_REMOTE_ESTIMATES:
+            raise LocarInputError("estimate_batch.estimates", f"more than {MAX_REMOTE_ESTIMATES} estimates in one batch")
+        for msg in received:
+            check_published_estimate(msg, node)
+        own = [estimate_from_proto(msg) for msg in received if msg.sources <= 1]
+        self.fused_ignored += len(received) - len(own)
+        if not own:
+            return None
+        return EstimatesEvent(max(e.t for e in own), node, tuple(own))
 
 
 class LocalizationServer:
@@ -779,7 +820,7 @@ class LocalizationServer:
             runtime = self.teams[team] = TeamRuntime(self, team)
         return runtime
 
-    def remote_event(self, team: str, source: str, event: VioEvent | RangeEvent) -> None:
+    def remote_event(self, team: str, source: str, event: VioEvent | RangeEvent | EstimatesEvent) -> None:
         runtime = self.teams.get(team)
         if runtime is not None and runtime.sessions:
             runtime.remote_event(source, event)

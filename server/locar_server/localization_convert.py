@@ -83,6 +83,19 @@ def estimate_batch(tick: TickOutput) -> types_pb2.EstimateBatch:
     )
 
 
+def own_estimate_batch(tick: TickOutput) -> types_pb2.EstimateBatch | None:
+    """The tick's filter's own estimates (``tick.own``; None for a localizer without them): what the
+    server publishes on MQTT for its teammates' team fusion. The fused estimates a phone is sent are
+    never published: a fused estimate fused again counts its teammates twice."""
+    if tick.own is None:
+        return None
+    return types_pb2.EstimateBatch(
+        display_id=tick.display,
+        time_s=tick.t,
+        estimates=[estimate_to_proto(tick.own[target], tick.display) for target in sorted(tick.own)],
+    )
+
+
 def estimates_response(batch: types_pb2.EstimateBatch) -> svc_pb2.SessionResponse:
     return svc_pb2.SessionResponse(estimates=batch)
 

@@ -31,6 +31,10 @@ def _worker_main(conn: Any, filter_config: Any, method: str, seed: int, max_catc
 
     teams: dict[str, TeamState] = {}
 
+    def _own_bytes(tick: Any) -> bytes | None:
+        own = convert.own_estimate_batch(tick)
+        return None if own is None else own.SerializeToString()
+
     def team_state(team: str) -> TeamState:
         state = teams.get(team)
         if state is None:
@@ -83,7 +87,8 @@ def _worker_main(conn: Any, filter_config: Any, method: str, seed: int, max_catc
                 state = team_state(team)
                 cpu = state.filter_cpu_s
                 ticks = state.process(events, until)
-                value = ([convert.estimate_batch(t).SerializeToString() for t in ticks], state.filter_cpu_s - cpu)
+                value = ([(convert.estimate_batch(t).SerializeToString(), _own_bytes(t)) for t in ticks],
+                         state.filter_cpu_s - cpu)
             else:
                 raise ValueError(f"unknown op {op!r}")
             conn.send(("ok", value))

@@ -18,7 +18,9 @@ phone stalls): an offline ``RelativeLocalizer`` fed the same sorted events on th
 estimates bit for bit. Remote sources (other server instances, field devices over MQTT) join the merge but
 not the watermark; while a team has them, release is held back by ``remote_hold_s`` to keep their
 (broker-delayed) samples in order. Events older than what was already released are "late": still fed to the
-filters (whose own reorder window copes with small delays) and counted.
+filters (whose own reorder window copes with small delays) and counted. A remote teammate's published
+estimates (``EstimatesEvent``) are merged the same way but go to the team's fusion only
+(``fuse_team_ticks``), never to a filter.
 """
 
 from __future__ import annotations
@@ -82,7 +84,18 @@ class RangeEvent:
     reported_by: str = ""  # the source that sent it (set by TeamState.push); "" = unknown
 
 
-Event = VioEvent | RangeEvent
+@dataclass(frozen=True, slots=True)
+class EstimatesEvent:
+    """A remote teammate's published own estimates (one ``EstimateBatch`` from MQTT: a field device or a
+    phone of another server instance) at time ``t``: ``estimates`` a tuple of PeerEstimate in that
+    teammate's VIO frame. Team fusion only: no filter sees them (``locar.core.team_fusion``)."""
+
+    t: float
+    node: str
+    estimates: tuple
+
+
+Event = VioEvent | RangeEvent | EstimatesEvent
 
 
 @dataclass(slots=True)
@@ -114,28 +127,43 @@ class TickOutput:
     frame: tuple | None = None
 
 
-def fuse_team_ticks(ticks: list[TickOutput], views: TeamViews, static_nodes: set[str], configs: dict[str, Any]
-                    ) -> list[TickOutput]:
+def _offer(views: TeamViews, teammate: str, estimates: Any, static_nodes: set[str]) -> None:
+    """A teammate's own estimates into ``views`` (its estimate of itself, or one that gives no alignment,
+    is skipped; an older one than the view held is refused by ``TeamViews.offer``)."""
+    for estimate in estimates:
+        if estimate.target == teammate:
+            continue
+        alignment = alignment_of(estimate, static=estimate.target in static_nodes)
+        if alignment is not None:
+            views.offer(teammate, estimate.target, alignment)
+
+
+def fuse_team_ticks(ticks: list[TickOutput], views: TeamViews, static_nodes: set[str], configs: dict[str, Any],
+                    remote: list[EstimatesEvent] | tuple = ()) -> list[TickOutput]:
     """Team fusion of one batch of ticks of a team's phones (``locar.core.team_fusion``), in time order.
 
-    At each tick time every phone's own estimates of that time are offered to ``views`` (a ``TeamViews``
-    kept across batches) first, then each phone's estimates are fused with them, using its filter's
+    At each tick time, the remote teammates' published estimates (``remote``, sorted by time) up to that
+    time and every phone's own estimates of that time are offered to ``views`` (a ``TeamViews`` kept
+    across batches) first, then each phone's estimates are fused with them, using its filter's
     ``configs[display]`` (a ``FilterConfig``; fusion off, or no config, leaves its estimates as they are).
-    Every phone's ticks before a batch's end are in the batch, so the result depends on the data and the
-    estimate grid only, as the filters' estimates do. Returns the ticks sorted by (time, display)."""
+    Remote estimates after the last tick are offered at the end, for the next batch. Every phone's ticks
+    and every released remote batch before a batch's end are in the batch, so the result depends on the
+    data and the estimate grid only, as the filters' estimates do. Returns the ticks sorted by (time,
+    display)."""
     ordered = sorted(ticks, key=lambda tick: (tick.t, tick.display))
     out: list[TickOutput] = []
     start = 0
+    next_remote = 0
     while start < len(ordered):
         end = start
         while end < len(ordered) and ordered[end].t == ordered[start].t:
             end += 1
         group = ordered[start:end]
+        while next_remote < len(remote) and remote[next_remote].t <= group[0].t:
+            _offer(views, remote[next_remote].node, remote[next_remote].estimates, static_nodes)
+            next_remote += 1
         for tick in group:
-            for target, estimate in (tick.own or {}).items():
-                alignment = alignment_of(estimate, static=target in static_nodes)
-                if alignment is not None and target != tick.display:
-                    views.offer(tick.display, target, alignment)
+            _offer(views, tick.display, (tick.own or {}).values(), static_nodes)
         for tick in group:
             config = configs.get(tick.display)
             if tick.own is None or tick.frame is None or config is None or not config.team_fusion:
@@ -148,6 +176,8 @@ def fuse_team_ticks(ticks: list[TickOutput], views: TeamViews, static_nodes: set
                      for target, est in tick.own.items()}
             out.append(replace(tick, estimates=fused))
         start = end
+    for event in remote[next_remote:]:
+        _offer(views, event.node, event.estimates, static_nodes)
     return out
 
 
@@ -454,11 +484,14 @@ class TeamState:
         This is the CPU-heavy part; the server runs it in its filter executor, one call per team at a time.
         """
         start = time.thread_time()
+        remote = [event for event in events if isinstance(event, EstimatesEvent)]
+        if remote:
+            events = [event for event in events if not isinstance(event, EstimatesEvent)]
         out: list[TickOutput] = []
         for phone in list(self.phones.values()):
             out.extend(phone.feed(events, until_t))
         configs = {node: fusion_config(phone.localizer) for node, phone in self.phones.items()}
         if any(c is not None for c in configs.values()):
-            out = fuse_team_ticks(out, self.team_views, self.static_nodes, configs)
+            out = fuse_team_ticks(out, self.team_views, self.static_nodes, configs, remote)
         self.filter_cpu_s += time.thread_time() - start
         return out

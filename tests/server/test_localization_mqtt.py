@@ -107,3 +107,8 @@ def test_second_instance_on_the_same_broker_serves_the_same_team(make_mosquitto_
     displays = {m.node for m in seen_estimates}
     assert displays == set(nodes)
     assert all(m.envelope.HasField("estimate_batch") for m in seen_estimates)
+    # What is published is each filter's own (sources 1), for its teammates elsewhere to fuse...
+    assert all(e.sources == 1 for m in seen_estimates for e in m.envelope.estimate_batch.estimates)
+    # ...and carol, alone on instance B, is fused with what alice's and bob's filters on A published.
+    assert max(e.sources for batch in batches["carol"] for e in batch.estimates) >= 3
+    assert all(e.sources == 1 for batch in batches["carol"][:3] for e in batch.estimates)
