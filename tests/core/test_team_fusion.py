@@ -151,6 +151,15 @@ def test_fuse_estimate_moves_an_own_estimate_towards_exact_teammates_and_returns
     assert later.sources == 1
 
 
+def test_an_alignment_taken_from_an_estimate_packs_the_row_its_fields_give():
+    for target, static in (("b", False), ("tag", True)):
+        got = alignment_of(exact_estimate("a", target, yaw_spread=0.03), static=static)
+        rebuilt = FrameAlignment(got.t, got.yaw, got.translation.copy(), got.covariance.copy(), got.yaw_spread, got.static)
+        np.testing.assert_array_equal(got.row, rebuilt.row)  # bit for bit
+        assert isinstance(got.static, bool) and got.static == static
+        assert not got.translation.flags.writeable and not got.covariance.flags.writeable
+
+
 def test_frame_alignment_is_immutable():
     alignment = FrameAlignment(0.0, 0.1, np.zeros(3), np.eye(3), 0.0, False)
     with pytest.raises(AttributeError):

@@ -33,7 +33,7 @@ from locar.core.estimate import PeerEstimate, display_frame_kernel
 from locar.core.frames import wrap_angle
 from locar.core.motion import NodeTrack
 from locar.core.rbpf import CollaborativeRBPF, TargetSet, mixture_of_moments
-from locar.core.team_fusion import TeamViews, alignment_of, fuse_estimate
+from locar.core.team_fusion import TeamViews, alignment_from_floats, finite_floats, fuse_estimate
 from locar.errors import ConfigError, LocarInputError
 
 log = logging.getLogger(__name__)
@@ -318,29 +318,35 @@ class RelativeLocalizer:
             entries = list(estimates)
         except TypeError:
             raise LocarInputError("estimates", f"expected an iterable of PeerEstimate, got {type(estimates).__name__}") from None
+        # Every field is checked once, as the floats the alignment is then built from (a display takes in
+        # every teammate's estimate of every node each second: at 50 users, 2 400 entries a second).
         checked = []
         for est in entries:
             if not isinstance(est, PeerEstimate):
                 raise LocarInputError("estimates", f"expected PeerEstimate entries, got {type(est).__name__}")
             _check_node("estimates.target", est.target)
             t = _check_time(est.t)
-            _check_vector("estimates.position", est.position, 3)
-            try:
-                covariance = np.asarray(est.covariance, dtype=np.float64).reshape(-1)
-            except (TypeError, ValueError, OverflowError):
-                raise LocarInputError("estimates.covariance", f"expected a 3x3 matrix, got {est.covariance!r}") from None
-            _check_vector("estimates.covariance", covariance, 9)
+            position = finite_floats(est.position, 3)
+            if position is None:
+                raise LocarInputError("estimates.position", f"expected 3 finite numbers, got {est.position!r}")
+            covariance = finite_floats(est.covariance, 9)
+            if covariance is None:
+                raise LocarInputError("estimates.covariance", f"expected a finite 3x3 matrix, got {est.covariance!r}")
             yaw = _number("estimates.yaw_offset", est.yaw_offset, "an angle in radians")
             spread = _number("estimates.yaw_spread", est.yaw_spread, "an angle in radians")
             if not (math.isfinite(yaw) and math.isfinite(spread) and spread >= 0.0):
                 raise LocarInputError("estimates.yaw_offset", f"yaw offset and spread must be finite, spread >= 0; got {yaw}, {spread}")
+            target_vio = None
             if est.target_vio_position is not None:
-                _check_vector("estimates.target_vio_position", est.target_vio_position, 3)
-            checked.append((est, t))
+                target_vio = finite_floats(est.target_vio_position, 3)
+                if target_vio is None:
+                    raise LocarInputError("estimates.target_vio_position",
+                                          f"expected 3 finite numbers, got {est.target_vio_position!r}")
+            checked.append((est, t, position, covariance, yaw, spread, target_vio))
         views = self._teammate_views
         if teammate not in views and len(views) >= MAX_TEAMMATES:
             raise LocarInputError("teammate", f"more than {MAX_TEAMMATES} teammates publish estimates")
-        for est, t in checked:
+        for est, t, position, covariance, yaw, spread, target_vio in checked:
             self._counts["teammate_estimates_received"] += 1
             if est.target == teammate:
                 self._counts["teammate_estimates_unusable"] += 1
@@ -349,7 +355,8 @@ class RelativeLocalizer:
             if previous is not None and t <= previous.t:
                 self._counts["teammate_estimates_stale"] += 1
                 continue
-            alignment = alignment_of(est, static=est.target in self._static)
+            alignment = alignment_from_floats(t, position, covariance, yaw, spread, target_vio,
+                                              static=est.target in self._static)
             if alignment is None or (previous is None and views.targets_of(teammate) >= MAX_TEAMMATE_TARGETS):
                 self._counts["teammate_estimates_unusable"] += 1
                 continue

@@ -69,6 +69,19 @@ class FrameAlignment:
         row.setflags(write=False)
         object.__setattr__(self, "row", row)
 
+    @classmethod
+    def _of_row(cls, row: list[float]) -> "FrameAlignment":
+        """The alignment a packed row (``ROW_SIZE`` floats) describes, built around it: ``translation`` and
+        ``covariance`` are read-only views of the row, so taking in an estimate allocates one array."""
+        packed = np.array(row)
+        packed.setflags(write=False)
+        alignment = object.__new__(cls)
+        for name, value in (("t", row[_T]), ("yaw", row[_YAW]), ("translation", packed[_TX:_TX + 3]),
+                            ("covariance", packed[_COV:_COV + 9].reshape(3, 3)), ("yaw_spread", row[_SPREAD]),
+                            ("static", row[_STATIC] != 0.0), ("row", packed)):
+            object.__setattr__(alignment, name, value)
+        return alignment
+
     def apply(self, x: np.ndarray) -> np.ndarray:
         """(3,) a point of the target's VIO frame in the estimating display's."""
         return _rot_y(self.yaw) @ x + self.translation
@@ -83,7 +96,7 @@ def _rot_y(yaw: float) -> np.ndarray:
     return np.array(((c, 0.0, s), (0.0, 1.0, 0.0), (-s, 0.0, c)))
 
 
-def _finite_floats(value, length: int) -> list[float] | None:
+def finite_floats(value, length: int) -> list[float] | None:
     """``value`` as ``length`` finite floats, or None."""
     try:
         floats = np.asarray(value, dtype=np.float64).reshape(-1).tolist()
@@ -96,31 +109,42 @@ def _finite_floats(value, length: int) -> list[float] | None:
     return floats if len(floats) == length and math.isfinite(total) else None
 
 
-def alignment_of(estimate: PeerEstimate, static: bool) -> FrameAlignment | None:
-    """The frame alignment a published estimate implies (``static``: the target is a static tag, as the
-    receiver knows it), or None when it cannot say: a mobile target's estimate without the target VIO
-    position it was made at, or a non-finite value. Float arithmetic: a display takes in its teammates'
-    estimates of every node every second."""
-    position = _finite_floats(estimate.position, 3)
-    covariance = _finite_floats(estimate.covariance, 9)
-    if position is None or covariance is None:
-        return None
-    yaw, spread = float(estimate.yaw_offset), float(estimate.yaw_spread)
-    if not (math.isfinite(yaw) and math.isfinite(spread)):
-        return None
-    covariance_matrix = np.array(covariance).reshape(3, 3)
-    if static:
-        return FrameAlignment(float(estimate.t), 0.0, np.array(position), covariance_matrix, 0.0, True)
-    if estimate.target_vio_position is None:
-        return None
-    target_vio = _finite_floats(estimate.target_vio_position, 3)
+def alignment_from_floats(t: float, position: list[float], covariance: list[float], yaw: float, spread: float,
+                          target_vio: list[float] | None, static: bool) -> FrameAlignment | None:
+    """The frame alignment of an estimate already taken apart into finite floats (``position`` 3,
+    ``covariance`` 9 row-major, ``target_vio`` 3 or None): what :func:`alignment_of` returns for it. For a
+    caller that validated the fields itself, so each estimate is checked once."""
+    if static:  # the row of FrameAlignment(t, 0, position, covariance, 0, True): cos 0 = 1, sin 0 = 0
+        return FrameAlignment._of_row([float(t), 1.0, 0.0, *position, *covariance, 0.0, 0.0, 1.0])
     if target_vio is None:
         return None
     # translation = position - R_y(yaw) target_vio
     c, s = math.cos(yaw), math.sin(yaw)
     u0, u1, u2 = target_vio
-    translation = np.array((position[0] - (c * u0 + s * u2), position[1] - u1, position[2] - (-s * u0 + c * u2)))
-    return FrameAlignment(float(estimate.t), yaw, translation, covariance_matrix, spread, False)
+    return FrameAlignment._of_row([float(t), c, s, position[0] - (c * u0 + s * u2), position[1] - u1,
+                                   position[2] - (-s * u0 + c * u2), *covariance, spread, yaw, 0.0])
+
+
+def alignment_of(estimate: PeerEstimate, static: bool) -> FrameAlignment | None:
+    """The frame alignment a published estimate implies (``static``: the target is a static tag, as the
+    receiver knows it), or None when it cannot say: a mobile target's estimate without the target VIO
+    position it was made at, or a non-finite value. Float arithmetic: a display takes in its teammates'
+    estimates of every node every second."""
+    position = finite_floats(estimate.position, 3)
+    covariance = finite_floats(estimate.covariance, 9)
+    if position is None or covariance is None:
+        return None
+    yaw, spread = float(estimate.yaw_offset), float(estimate.yaw_spread)
+    if not (math.isfinite(yaw) and math.isfinite(spread)):
+        return None
+    target_vio = None
+    if not static:
+        if estimate.target_vio_position is None:
+            return None
+        target_vio = finite_floats(estimate.target_vio_position, 3)
+        if target_vio is None:
+            return None
+    return alignment_from_floats(estimate.t, position, covariance, yaw, spread, target_vio, static)
 
 
 @njit(cache=True, nogil=True)
