@@ -46,8 +46,11 @@ from grpc_health.v1 import health_pb2, health_pb2_grpc
 from grpc_health.v1.health import aio as health_aio
 from grpc_reflection.v1alpha import reflection
 
+from locar.convert import estimate_from_proto
 from locar.errors import LocarInputError, TransportError
-from locar.transport.validate import check_node_id, check_published_range, check_published_vio, check_range, check_vio
+from locar.transport.validate import (
+    check_node_id, check_published_estimate, check_published_range, check_published_vio, check_range, check_vio,
+)
 from locar.v1 import envelope_pb2, localization_service_pb2 as svc_pb2, localization_service_pb2_grpc as svc_grpc
 from locar.v1 import types_pb2
 from locar_server import localization_convert as convert
@@ -718,15 +721,11 @@ class MqttBridge:
             return
         self.loop.call_soon_threadsafe(self.server.remote_event, message.team, message.node, event)
 
-
     def _estimates_event(self, envelope: envelope_pb2.Envelope, node: str) -> EstimatesEvent | None:
         """A teammate's published estimates as one event for its team's fusion, or None when it has none
         of its filter's own (fused ones, ``sources`` > 1, are skipped and counted: fusing them again would
         count that teammate's teammates twice). Raises LocarInputError for a malformed entry or a batch
         larger than a team's views can hold."""
-        from locar.convert import estimate_from_proto
-        from locar.transport.validate import check_published_estimate
-
         case = envelope.WhichOneof("payload")
         if case == "estimate":
             received = [envelope.estimate]
