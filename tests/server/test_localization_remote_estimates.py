@@ -4,13 +4,19 @@ team's fusion: ``EstimatesEvent`` through ``TeamState`` and ``fuse_team_ticks``,
 from __future__ import annotations
 
 import math
+import types
 
 import numpy as np
+import pytest
 
+from locar.convert import estimate_to_proto
 from locar.core.config import FilterConfig
 from locar.core.estimate import PeerEstimate
 from locar.core.team_fusion import TeamViews
+from locar.errors import LocarInputError
 from locar.localizer import RelativeLocalizer
+from locar.v1 import envelope_pb2, types_pb2
+from locar_server.localization import MAX_REMOTE_ESTIMATES, MqttBridge
 from locar_server.localization_team import EstimatesEvent, TeamState, TickOutput, VioEvent, fuse_team_ticks
 
 # Three phones in a world; phone n's VIO frame is the world turned by YAW[n] about +y, origin at ORIGIN[n].
@@ -79,15 +85,6 @@ def test_a_remote_estimate_batch_reaches_the_fusion_and_never_a_filter():
 
 
 def test_a_remote_batch_is_validated_and_its_fused_estimates_are_skipped():
-    import types
-
-    import pytest
-
-    from locar.convert import estimate_to_proto
-    from locar.errors import LocarInputError
-    from locar.v1 import envelope_pb2, types_pb2
-    from locar_server.localization import MAX_REMOTE_ESTIMATES, MqttBridge
-
     def envelope(*messages):
         return envelope_pb2.Envelope(estimate_batch=types_pb2.EstimateBatch(display_id="c", time_s=3.0, estimates=messages))
 
