@@ -1,5 +1,6 @@
-"""Two ``locar serve`` instances on one mosquitto serve the same team: phones on either instance get
-estimates of the phones on the other (VIO and ranges cross over MQTT)."""
+"""``locar serve`` on a real mosquitto: two instances serve the same team (phones on either instance get
+estimates of the phones on the other: VIO, ranges and published estimates cross over MQTT), and a field
+device (``PeerExchange``) and a server's phones fuse each other's published estimates."""
 
 from __future__ import annotations
 
@@ -112,3 +113,64 @@ def test_second_instance_on_the_same_broker_serves_the_same_team(make_mosquitto_
     # ...and carol, alone on instance B, is fused with what alice's and bob's filters on A published.
     assert max(e.sources for batch in batches["carol"] for e in batch.estimates) >= 3
     assert all(e.sources == 1 for batch in batches["carol"][:3] for e in batch.estimates)
+
+
+@pytest.mark.slow
+def test_a_field_device_and_a_servers_phones_fuse_each_others_estimates(make_mosquitto_broker):
+    """alice and bob stream to ``locar serve``; carol is a field device (``PeerExchange`` over MQTT). Each
+    side's published own estimates reach the other side's team fusion."""
+    from locar.core.config import FilterConfig
+    from locar.localizer import RelativeLocalizer
+    from locar.transport.peer import PeerExchange
+
+    broker = make_mosquitto_broker(users={"locar-server": "server-pw", "team-a": "token-a"}, admin_users=("locar-server",))
+    nodes = ["alice", "bob", "carol"]
+    stream = team_streams(nodes, 12.0, seed=11)
+    los = {"range_sigma_m": 0.1, "nlos_prob": 0.1, "nlos_bias_mean_m": 0.8}  # as in the test above
+
+    async def main():
+        server, port = create_server("127.0.0.1:0", instance_id="serve-a", tokens=TOKENS, broker_url=broker.url,
+                                     broker_username="locar-server", broker_password="server-pw", filter=los,
+                                     remote_hold_s=SPEEDUP * ServerConfig().remote_hold_s)
+        await server.start()
+        carol = PeerExchange.connect(broker.url, "team-a", "carol",
+                                     RelativeLocalizer("carol", config=FilterConfig.from_dict(los), seed=3), token="token-a")
+        clients = {n: PhoneClient(f"127.0.0.1:{port}", "team-a", n, "token-a") for n in ("alice", "bob")}
+        carol_sources: list[int] = []
+        try:
+            for c in clients.values():
+                await c.join()
+            loop = asyncio.get_running_loop()
+            start, t0 = loop.time(), stream[0][1].vio.time_s
+            for node, request in stream:
+                sample = request.vio if request.HasField("vio") else request.range
+                wait = start + (sample.time_s - t0) / SPEEDUP - loop.time()
+                if wait > 0:
+                    await asyncio.sleep(wait)
+                if node != "carol":
+                    await clients[node].send(request)
+                elif request.HasField("vio"):
+                    p, q = request.vio.position_m, request.vio.orientation
+                    carol.add_own_vio(request.vio.time_s, (p.x, p.y, p.z), (q.x, q.y, q.z, q.w))
+                else:
+                    carol.add_own_range(request.range.responder_id, request.range.time_s, request.range.distance_m)
+                    carol_sources.extend(e.sources for e in carol.estimates().values())
+            last = stream[-1][1]
+            t_end = last.vio.time_s if last.HasField("vio") else last.range.time_s
+            deadline = loop.time() + 30.0
+            while loop.time() < deadline and min(c.latest_time() for c in clients.values()) < t_end - 0.5:
+                await asyncio.sleep(0.1)
+            return {n: list(c.batches) for n, c in clients.items()}, carol_sources, carol.stats()
+        finally:
+            for c in clients.values():
+                await c.close()
+            carol.close()
+            await server.stop(0.2)
+
+    batches, carol_sources, carol_stats = asyncio.run(asyncio.wait_for(main(), 90))
+    # carol fuses what the server published for alice and bob: their filters' own estimates, never fused
+    assert carol_stats["teammate_estimates"] > 0 and carol_stats["fused_estimates_ignored"] == 0
+    assert max(carol_sources) >= 3
+    # and alice's and bob's estimates on the server are fused with carol's published view
+    for node in ("alice", "bob"):
+        assert max(e.sources for batch in batches[node] for e in batch.estimates) >= 3, node
