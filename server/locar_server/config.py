@@ -73,7 +73,8 @@ class ServerConfig:
     broker_url / broker_username / broker_password / broker_ca_file: MQTT bridge (optional).
     instance_id: this server's id on MQTT (its own messages come back and are skipped).
     mqtt_vio_rate_hz: rate at which local phones' VIO is republished on MQTT (field devices share 10 Hz).
-    mqtt_publish_estimates: also publish every estimate batch on ``.../{display}/estimate``.
+    mqtt_publish_estimates: also publish each phone filter's own estimates on ``.../{display}/estimate``
+        (what its teammates elsewhere fuse), at mqtt_estimate_rate_hz of data time (devices publish 1 Hz).
     remote_hold_s: while a team has remote (MQTT) sources, release events this much later so that
         remote samples (which arrive with broker latency) are still in time order.
     max_message_bytes: largest request message; larger ones fail with RESOURCE_EXHAUSTED.
@@ -117,6 +118,7 @@ class ServerConfig:
     instance_id: str = ""
     mqtt_vio_rate_hz: float = 10.0
     mqtt_publish_estimates: bool = True
+    mqtt_estimate_rate_hz: float = 1.0
     remote_hold_s: float = 0.15
     max_message_bytes: int = 64 * 1024
     receive_window_bytes: int = 8 * 1024
@@ -130,7 +132,7 @@ class ServerConfig:
 
     def __post_init__(self) -> None:
         positive = ("estimate_rate_hz", "min_estimate_rate_hz", "max_estimate_rate_hz", "stall_timeout_s",
-                    "max_clock_skew_s", "mqtt_vio_rate_hz", "keepalive_time_s", "keepalive_timeout_s",
+                    "max_clock_skew_s", "mqtt_vio_rate_hz", "mqtt_estimate_rate_hz", "keepalive_time_s", "keepalive_timeout_s",
                     "max_connection_idle_s", "team_idle_s")
         for name in positive:
             value = getattr(self, name)
@@ -177,7 +179,8 @@ _SERVER_KEYS = {f.name for f in fields(ServerConfig)} - {"tokens", "filter", "br
                                                        "broker_password", "broker_ca_file"}
 _MQTT_KEYS = {"url": "broker_url", "username": "broker_username", "password": "broker_password",
               "ca_file": "broker_ca_file", "vio_rate_hz": "mqtt_vio_rate_hz",
-              "publish_estimates": "mqtt_publish_estimates", "instance_id": "instance_id",
+              "publish_estimates": "mqtt_publish_estimates", "estimate_rate_hz": "mqtt_estimate_rate_hz",
+              "instance_id": "instance_id",
               "remote_hold_s": "remote_hold_s"}
 
 

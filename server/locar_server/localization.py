@@ -171,6 +171,7 @@ class TeamRuntime:
         self.remote_dropped = 0
         self.remote_events = 0
         self._mqtt_last_vio: dict[str, float] = {}
+        self._mqtt_last_estimates: dict[str, float] = {}
         self._last_back_pressure = -math.inf
         self.last_activity = time.monotonic()
         self.started_wall = time.time()
@@ -306,11 +307,17 @@ class TeamRuntime:
         if session is not None:
             session.offer_estimates(convert.estimates_response(batch))
         bridge = self.server.mqtt
-        if bridge is not None and self.server.config.mqtt_publish_estimates:
-            # The filter's own estimates, as a field device publishes its own: teammates elsewhere fuse them
-            # (and ignore fused ones, which would count this phone's teammates twice).
-            published = batch if own is None else own
-            bridge.publish(self.team, batch.display_id, "estimate", envelope_pb2.Envelope(estimate_batch=published))
+        config = self.server.config
+        if bridge is not None and config.mqtt_publish_estimates:
+            # The filter's own estimates, as a field device publishes its own (and at its pace, in data
+            # time): teammates elsewhere fuse them, and ignore fused ones, which would count this phone's
+            # teammates twice. An alignment changes slowly, so once a second serves the fusion, and every
+            # receiver takes in every entry.
+            last = self._mqtt_last_estimates.get(batch.display_id, -math.inf)
+            if batch.time_s - last >= 1.0 / config.mqtt_estimate_rate_hz - 1e-9:
+                self._mqtt_last_estimates[batch.display_id] = batch.time_s
+                published = batch if own is None else own
+                bridge.publish(self.team, batch.display_id, "estimate", envelope_pb2.Envelope(estimate_batch=published))
 
     def _publish_event(self, source: str, event: VioEvent | RangeEvent) -> None:
         bridge = self.server.mqtt

@@ -17,13 +17,14 @@ def test_config_file_round_trip(tmp_path):
     path.write_text(
         '[server]\naddress = "0.0.0.0:6000"\nestimate_rate_hz = 5.0\n'
         '[teams]\nteam-a = "tok"\nteam-b = ["old", "new"]\n'
-        '[mqtt]\nurl = "mqtt://127.0.0.1:1883"\nusername = "srv"\n'
+        '[mqtt]\nurl = "mqtt://127.0.0.1:1883"\nusername = "srv"\nestimate_rate_hz = 2.0\n'
         '[filter]\ndisplay_particles = 8\n'
     )
     config = load_config(path)
     assert config.address == "0.0.0.0:6000" and config.estimate_rate_hz == 5.0
     assert dict(config.tokens) == {"team-a": ("tok",), "team-b": ("old", "new")}
     assert config.broker_url == "mqtt://127.0.0.1:1883" and config.broker_username == "srv"
+    assert config.mqtt_estimate_rate_hz == 2.0
     assert config.filter_config().display_particles == 8
 
 
@@ -35,6 +36,7 @@ def test_config_file_round_trip(tmp_path):
         ({"serv": {}}, "serv"),
         ({"teams": {"team-a": ""}}, "teams.team-a"),
         ({"server": {"estimate_rate_hz": -1.0}}, "estimate_rate_hz"),
+        ({"mqtt": {"estimate_rate_hz": 0.0}}, "mqtt_estimate_rate_hz"),
         ({"server": {"max_message_bytes": 10}}, "max_message_bytes"),
         ({"server": {"tls_cert": "a.pem"}}, "tls_cert"),
         ({"server": {"invalid_sample_policy": "ignore"}}, "invalid_sample_policy"),

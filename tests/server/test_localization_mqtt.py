@@ -108,6 +108,10 @@ def test_second_instance_on_the_same_broker_serves_the_same_team(make_mosquitto_
     displays = {m.node for m in seen_estimates}
     assert displays == set(nodes)
     assert all(m.envelope.HasField("estimate_batch") for m in seen_estimates)
+    # once a second of data time per phone, as field devices publish theirs (mqtt_estimate_rate_hz)
+    for node in nodes:
+        times = sorted(m.envelope.estimate_batch.time_s for m in seen_estimates if m.node == node)
+        assert len(times) >= 5 and min(b - a for a, b in zip(times, times[1:])) >= 1.0 - 1e-6, (node, times)
     # What is published is each filter's own (sources 1), for its teammates elsewhere to fuse...
     assert all(e.sources == 1 for m in seen_estimates for e in m.envelope.estimate_batch.estimates)
     # ...and carol, alone on instance B, is fused with what alice's and bob's filters on A published.
