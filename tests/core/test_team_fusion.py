@@ -120,10 +120,9 @@ def test_team_views_keep_the_newest_alignment_and_forget_stale_ones():
     old = alignment_of(exact_estimate("b", "a", t=9.0), static=False)
     assert views.offer("b", "a", new)
     assert not views.offer("b", "a", old) and views.newest("b", "a") is new
-    of_display, _ = views.toward("a", "c", t=14.0, max_age_s=5.0)
-    assert set(of_display) == {"b"}
-    of_display, _ = views.toward("a", "c", t=15.5, max_age_s=5.0)
-    assert of_display == {}
+    # b's view of the display a, as a candidate for b itself: used while fresh, not once stale
+    assert views.packed_toward("a", "b", t=14.0, max_age_s=5.0, static=False)[3] == 1
+    assert views.packed_toward("a", "b", t=15.5, max_age_s=5.0, static=False)[3] == 0
 
 
 def test_fuse_estimate_moves_an_own_estimate_towards_exact_teammates_and_returns_it_alone_otherwise():

@@ -371,27 +371,13 @@ class TeamViews:
         self._held[m, x] = True
         return True
 
-    def toward(self, display: str, target: str, t: float, max_age_s: float
-               ) -> tuple[dict[str, FrameAlignment], dict[str, FrameAlignment]]:
-        """Per teammate, its alignment of ``display`` and of ``target``, each no older than ``max_age_s``
-        at time ``t`` (teammates without a fresh view of the display are left out of both)."""
-        of_display, of_target = {}, {}
-        for teammate, held in self._views.items():
-            toward_display = held.get(display)
-            if toward_display is None or t - toward_display.t > max_age_s:
-                continue
-            of_display[teammate] = toward_display
-            toward_target = held.get(target)
-            if toward_target is not None and t - toward_target.t <= max_age_s:
-                of_target[teammate] = toward_target
-        return of_display, of_target
-
     def packed_toward(self, display: str, target: str, t: float, max_age_s: float, static: bool
                       ) -> tuple[np.ndarray, np.ndarray, np.ndarray, int] | None:
-        """The candidates' kernel inputs for ``target`` seen from ``display`` (see :meth:`toward`): every
-        held node's rows toward the display and toward the target, and per node 1 (it is the target and
-        views the display), 2 (it views both, the target as static as ``static`` says) or 0; and how
-        many are not 0. None when no teammate has ever viewed the display."""
+        """The candidates' kernel inputs for ``target`` seen from ``display``, from the views no older than
+        ``max_age_s`` at time ``t``: every held node's rows toward the display and toward the target,
+        and per node 1 (it is the target and views the display), 2 (it views both, the target as static
+        as ``static`` says) or 0; and how many are not 0. None when no teammate has ever viewed the
+        display."""
         d = self._index.get(display)
         if d is None:
             return None
