@@ -292,14 +292,17 @@ class TeamRuntime:
     def _process(self, events: list, until: float
                  ) -> list[tuple[types_pb2.EstimateBatch, types_pb2.EstimateBatch | None]]:
         """Executor side: run the filters, convert their ticks to protobuf (CPU work off the loop). Per
-        tick: the batch the phone is sent (fused) and its filter's own estimates (None: it has none)."""
+        tick: the batch the phone is sent (fused) and its filter's own estimates (None: it has none, or
+        nothing publishes them on MQTT, so they are not converted)."""
+        publish_own = self.server.mqtt is not None and self.server.config.mqtt_publish_estimates
         if self.proc is not None:
-            raw, cpu_s = self.proc.call("process", self.team, events, until)
+            raw, cpu_s = self.proc.call("process", self.team, events, until, publish_own)
             self.state.filter_cpu_s += cpu_s
             return [(types_pb2.EstimateBatch.FromString(drawn), None if own is None else types_pb2.EstimateBatch.FromString(own))
                     for drawn, own in raw]
         ticks: list[TickOutput] = self.state.process(events, until)
-        return [(convert.estimate_batch(tick), convert.own_estimate_batch(tick)) for tick in ticks]
+        return [(convert.estimate_batch(tick), convert.own_estimate_batch(tick) if publish_own else None)
+                for tick in ticks]
 
     def _deliver(self, batch: types_pb2.EstimateBatch, own: types_pb2.EstimateBatch | None = None) -> None:
         self.latest_batch[batch.display_id] = batch

@@ -83,12 +83,12 @@ def _worker_main(conn: Any, filter_config: Any, method: str, seed: int, max_catc
                 teams.pop(team, None)
                 value = None
             elif op == "process":
-                team, events, until = args
+                team, events, until, publish_own = args
                 state = team_state(team)
                 cpu = state.filter_cpu_s
                 ticks = state.process(events, until)
-                value = ([(convert.estimate_batch(t).SerializeToString(), _own_bytes(t)) for t in ticks],
-                         state.filter_cpu_s - cpu)
+                value = ([(convert.estimate_batch(t).SerializeToString(), _own_bytes(t) if publish_own else None)
+                          for t in ticks], state.filter_cpu_s - cpu)
             else:
                 raise ValueError(f"unknown op {op!r}")
             conn.send(("ok", value))
