@@ -247,10 +247,8 @@ def test_teammate_ranges_sharpen_a_target_the_display_rarely_hears():
             errors[on].append(float(np.linalg.norm(est.position_camera - world.truth_camera("T", est.t))))
             if on:
                 assert loc.stats()["peer_ranges_applied"] > 100
-    # Without them the tag stays on its shell (metres off on average); with them it is placed from B's
-    # loop. One seed's shell can land near the tag from the display's first 3 s of arc alone (seed 2:
-    # 0.85 m with roughening 0.8), so the control arm is judged by its mean, as the comparison is.
-    assert np.mean(errors[False]) > 1.5 and np.mean(errors[True]) < 0.5 * np.mean(errors[False]), errors
+    # Without them the tag stays on its shell (metres off); with them it is placed from B's loop.
+    assert min(errors[False]) > 1.5 and np.mean(errors[True]) < 0.5 * np.mean(errors[False]), errors
     assert np.mean(errors["defaults"]) < 0.5 * np.mean(errors[False]), errors
 
 

@@ -140,7 +140,7 @@ class FilterConfig:
     display_resample_threshold: float = 0.2
     display_noise_scale: float = 2.0
     drift_sigma_per_sqrt_s: float = 0.0003
-    roughening: float = 0.8
+    roughening: float = 0.5
     roughening_min_m: float = 0.005
     roughening_min_rad: float = 0.002
 
