@@ -314,6 +314,8 @@ def run_server_load(*, teams: int, phones: int, duration_s: float, vio_hz: float
         "server_cpu_s": round(server_cpu, 2),
         "server_cpu_percent_of_one_core": round(100.0 * server_cpu / wall, 1),
         "filter_cpu_s": round(filter_cpu, 2),
+        # Per phone and second of streaming: the figure to set beside `locar bench`'s cpu_percent.
+        "filter_cpu_percent_per_phone": round(100.0 * filter_cpu / (teams * phones * duration_s), 2),
         "server_estimate_batches_sent_per_s": round(sum(n.estimates_sent for s in stats for n in s.nodes) / duration_s, 1),
         "load_generator_cpu_percent_of_one_core": round(100.0 * client_cpu / wall, 1),
         "load_average_1min_after": round(os.getloadavg()[0], 2),
