@@ -56,7 +56,7 @@ from locar.v1 import types_pb2
 from locar_server import localization_convert as convert
 from locar_server.auth import TokenTable, bearer_token
 from locar_server.config import ServerConfig
-from locar_server.localization_team import EstimatesEvent, RangeEvent, TeamState, TickOutput, VioEvent, phone_seed
+from locar_server.localization_team import EstimatePacer, EstimatesEvent, RangeEvent, TeamState, TickOutput, VioEvent, phone_seed
 
 log = logging.getLogger(__name__)
 
@@ -171,7 +171,8 @@ class TeamRuntime:
         self.remote_dropped = 0
         self.remote_events = 0
         self._mqtt_last_vio: dict[str, float] = {}
-        self._mqtt_last_estimates: dict[str, float] = {}
+        # Which ticks' own estimates go out on MQTT (in-process filters; a worker process keeps its own).
+        self._estimate_pacer: EstimatePacer | None = None
         self._last_back_pressure = -math.inf
         self.last_activity = time.monotonic()
         self.started_wall = time.time()
@@ -264,8 +265,8 @@ class TeamRuntime:
                 for session in list(self.sessions.values()):
                     session.fail(SessionAbort(grpc.StatusCode.INTERNAL, "filter update failed; see server log"))
                 continue
-            for batch, own in ticks:
-                self._deliver(batch, own)
+            for batch, published in ticks:
+                self._deliver(batch, published)
 
     def _prune_counters(self) -> None:
         """Keep the stats of at most 4 x max_phones_per_team nodes (disconnected ones go first)."""
@@ -292,35 +293,39 @@ class TeamRuntime:
     def _process(self, events: list, until: float
                  ) -> list[tuple[types_pb2.EstimateBatch, types_pb2.EstimateBatch | None]]:
         """Executor side: run the filters, convert their ticks to protobuf (CPU work off the loop). Per
-        tick: the batch the phone is sent (fused) and its filter's own estimates (None: it has none, or
-        nothing publishes them on MQTT, so they are not converted)."""
-        publish_own = self.server.mqtt is not None and self.server.config.mqtt_publish_estimates
+        tick: the batch the phone is sent (fused) and the batch to publish on MQTT (None: the tick is not
+        due, or nothing publishes; ``convert.tick_batches``)."""
         if self.proc is not None:
-            raw, cpu_s = self.proc.call("process", self.team, events, until, publish_own)
+            raw, cpu_s = self.proc.call("process", self.team, events, until, self._publish_period_s())
             self.state.filter_cpu_s += cpu_s
-            return [(types_pb2.EstimateBatch.FromString(drawn), None if own is None else types_pb2.EstimateBatch.FromString(own))
-                    for drawn, own in raw]
+            return [(types_pb2.EstimateBatch.FromString(drawn),
+                     None if published is None else types_pb2.EstimateBatch.FromString(published))
+                    for drawn, published in raw]
         ticks: list[TickOutput] = self.state.process(events, until)
-        return [(convert.estimate_batch(tick), convert.own_estimate_batch(tick) if publish_own else None)
-                for tick in ticks]
+        period = self._publish_period_s()
+        if period > 0.0 and self._estimate_pacer is None:
+            self._estimate_pacer = EstimatePacer(period)
+        pacer = self._estimate_pacer if period > 0.0 else None
+        return [convert.tick_batches(tick, pacer) for tick in ticks]
 
-    def _deliver(self, batch: types_pb2.EstimateBatch, own: types_pb2.EstimateBatch | None = None) -> None:
+    def _publish_period_s(self) -> float:
+        """Data-time period of the estimates published on MQTT (0: none are)."""
+        config = self.server.config
+        if self.server.mqtt is None or not config.mqtt_publish_estimates:
+            return 0.0
+        return 1.0 / config.mqtt_estimate_rate_hz
+
+    def _deliver(self, batch: types_pb2.EstimateBatch, published: types_pb2.EstimateBatch | None = None) -> None:
         self.latest_batch[batch.display_id] = batch
         session = self.sessions.get(batch.display_id)
         if session is not None:
             session.offer_estimates(convert.estimates_response(batch))
         bridge = self.server.mqtt
-        config = self.server.config
-        if bridge is not None and config.mqtt_publish_estimates:
-            # The filter's own estimates, as a field device publishes its own (and at its pace, in data
-            # time): teammates elsewhere fuse them, and ignore fused ones, which would count this phone's
-            # teammates twice. An alignment changes slowly, so once a second serves the fusion, and every
-            # receiver takes in every entry.
-            last = self._mqtt_last_estimates.get(batch.display_id, -math.inf)
-            if batch.time_s - last >= 1.0 / config.mqtt_estimate_rate_hz - 1e-9:
-                self._mqtt_last_estimates[batch.display_id] = batch.time_s
-                published = batch if own is None else own
-                bridge.publish(self.team, batch.display_id, "estimate", envelope_pb2.Envelope(estimate_batch=published))
+        if bridge is not None and published is not None:
+            # The filter's own estimates, as a field device publishes its own and at its pace (the pacer of
+            # _process): teammates elsewhere fuse them, and ignore fused ones, which would count this
+            # phone's teammates twice.
+            bridge.publish(self.team, batch.display_id, "estimate", envelope_pb2.Envelope(estimate_batch=published))
 
     def _publish_event(self, source: str, event: VioEvent | RangeEvent) -> None:
         bridge = self.server.mqtt

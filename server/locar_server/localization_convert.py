@@ -12,7 +12,7 @@ from locar.convert import estimate_to_proto
 from locar.errors import LocarInputError
 from locar.v1 import localization_service_pb2 as svc_pb2
 from locar.v1 import types_pb2
-from locar_server.localization_team import RangeEvent, TickOutput, VioEvent
+from locar_server.localization_team import EstimatePacer, RangeEvent, TickOutput, VioEvent
 
 #: Tracking states whose pose the filter may use.
 _TRACKING_OK = {
@@ -94,6 +94,18 @@ def own_estimate_batch(tick: TickOutput) -> types_pb2.EstimateBatch | None:
         time_s=tick.t,
         estimates=[estimate_to_proto(tick.own[target], tick.display) for target in sorted(tick.own)],
     )
+
+
+def tick_batches(tick: TickOutput, pacer: EstimatePacer | None
+                 ) -> tuple[types_pb2.EstimateBatch, types_pb2.EstimateBatch | None]:
+    """The batch the phone is sent (fused), and the batch to publish on MQTT when ``pacer`` (None: nothing
+    is published) says this tick is due: the filter's own estimates, or the phone's batch for a localizer
+    without them (nothing fused there). Only published ticks are converted twice."""
+    drawn = estimate_batch(tick)
+    if pacer is None or not pacer.due(tick.display, tick.t):
+        return drawn, None
+    own = own_estimate_batch(tick)
+    return drawn, drawn if own is None else own
 
 
 def estimates_response(batch: types_pb2.EstimateBatch) -> svc_pb2.SessionResponse:

@@ -27,13 +27,10 @@ def _worker_main(conn: Any, filter_config: Any, method: str, seed: int, max_catc
     """Worker loop: (op, args) requests on ``conn``, ("ok", value) or ("error", text) answers."""
     from locar.localizer import RelativeLocalizer
     from locar_server import localization_convert as convert
-    from locar_server.localization_team import TeamState, phone_seed
+    from locar_server.localization_team import EstimatePacer, TeamState, phone_seed
 
     teams: dict[str, TeamState] = {}
-
-    def _own_bytes(tick: Any) -> bytes | None:
-        own = convert.own_estimate_batch(tick)
-        return None if own is None else own.SerializeToString()
+    pacers: dict[str, EstimatePacer] = {}
 
     def team_state(team: str) -> TeamState:
         state = teams.get(team)
@@ -81,14 +78,21 @@ def _worker_main(conn: Any, filter_config: Any, method: str, seed: int, max_catc
             elif op == "drop_team":
                 (team,) = args
                 teams.pop(team, None)
+                pacers.pop(team, None)
                 value = None
             elif op == "process":
-                team, events, until, publish_own = args
+                team, events, until, publish_period_s = args
                 state = team_state(team)
+                pacer = None
+                if publish_period_s > 0.0:
+                    pacer = pacers.get(team)
+                    if pacer is None:
+                        pacer = pacers[team] = EstimatePacer(publish_period_s)
                 cpu = state.filter_cpu_s
                 ticks = state.process(events, until)
-                value = ([(convert.estimate_batch(t).SerializeToString(), _own_bytes(t) if publish_own else None)
-                          for t in ticks], state.filter_cpu_s - cpu)
+                batches = [convert.tick_batches(t, pacer) for t in ticks]
+                value = ([(drawn.SerializeToString(), None if published is None else published.SerializeToString())
+                          for drawn, published in batches], state.filter_cpu_s - cpu)
             else:
                 raise ValueError(f"unknown op {op!r}")
             conn.send(("ok", value))

@@ -113,6 +113,23 @@ class Source:
     remote_refused: int = 0
 
 
+class EstimatePacer:
+    """Which ticks' estimates are published on MQTT: at most one per display per ``period_s`` of data
+    time, as a field device publishes its own once a second (an alignment changes slowly, and every
+    receiver takes in every entry). Used by the one thread that processes the team's ticks."""
+
+    def __init__(self, period_s: float) -> None:
+        self.period_s = period_s
+        self._last: dict[str, float] = {}
+
+    def due(self, display: str, t: float) -> bool:
+        """True (and ``t`` remembered) when ``display``'s tick at ``t`` is to be published."""
+        if t - self._last.get(display, -math.inf) < self.period_s - 1e-9:
+            return False
+        self._last[display] = t
+        return True
+
+
 @dataclass
 class TickOutput:
     """Estimates of one phone's filter at one tick: ``estimates`` maps target -> PeerEstimate (fused with

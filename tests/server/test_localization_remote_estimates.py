@@ -17,7 +17,10 @@ from locar.errors import LocarInputError
 from locar.localizer import RelativeLocalizer
 from locar.v1 import envelope_pb2, types_pb2
 from locar_server.localization import MAX_REMOTE_ESTIMATES, MqttBridge
-from locar_server.localization_team import EstimatesEvent, TeamState, TickOutput, VioEvent, fuse_team_ticks
+from locar_server.localization_convert import tick_batches
+from locar_server.localization_team import (
+    EstimatePacer, EstimatesEvent, TeamState, TickOutput, VioEvent, fuse_team_ticks,
+)
 
 # Three phones in a world; phone n's VIO frame is the world turned by YAW[n] about +y, origin at ORIGIN[n].
 YAW = {"a": 0.3, "b": -1.2, "c": 2.0}
@@ -103,3 +106,17 @@ def test_a_remote_batch_is_validated_and_its_fused_estimates_are_skipped():
         MqttBridge._estimates_event(bridge, envelope(broken), "c")
     with pytest.raises(LocarInputError):
         MqttBridge._estimates_event(bridge, envelope(*[own] * (MAX_REMOTE_ESTIMATES + 1)), "c")
+
+
+def test_own_estimates_are_converted_for_publication_only_when_due():
+    pacer = EstimatePacer(1.0)
+    published = []
+    for k in range(25):  # 10 Hz ticks over 2.4 s of data time
+        tick = tick_of_a(10.0 + 0.1 * k, (0.0, 0.0, 0.0))
+        drawn, out = tick_batches(tick, pacer)
+        assert drawn.display_id == "a" and len(drawn.estimates) == 1
+        if out is not None:
+            published.append(round(out.time_s, 6))
+            assert [e.sources for e in out.estimates] == [1]  # the filter's own, never a fused one
+    assert published == [10.0, 11.0, 12.0]
+    assert tick_batches(tick_of_a(20.0, (0.0, 0.0, 0.0)), None)[1] is None  # nothing publishes
