@@ -162,3 +162,70 @@ def test_hypotheses_closer_than_a_metre_and_ten_degrees_count_once():
     assert list(_pick_distinct(rows, order, 3)) == [0, 2, 4]
     assert list(_pick_distinct(rows, order, 5)) == [0, 2, 4]
     assert _pick_distinct(rows[3:4], np.zeros(1, dtype=np.int64), 3).size == 0
+
+
+def _scalar_gauss_newton(ax, ay, az, z, p0y, x, zz, sigma, iterations):
+    """The window search's robust Gauss-Newton for one candidate, in plain Python: the reference that the
+    vectorised lanes must reproduce to the bit."""
+    huber = 3.0 * sigma
+    for _ in range(iterations):
+        h00 = h01 = h11 = g0 = g1 = 0.0
+        for j in range(len(z)):
+            dx, dy, dz = x - ax[j], p0y - ay[j], zz - az[j]
+            d = math.sqrt(dx * dx + dy * dy + dz * dz)
+            if d < 1e-6:
+                continue
+            r = z[j] - d
+            w = 1.0 if abs(r) <= huber else huber / abs(r)
+            if r > huber:
+                w *= 0.5
+            jx, jz = dx / d, dz / d
+            h00 += w * jx * jx
+            h01 += w * jx * jz
+            h11 += w * jz * jz
+            g0 += w * jx * r
+            g1 += w * jz * r
+        h00 += 1e-6
+        h11 += 1e-6
+        det = h00 * h11 - h01 * h01
+        if det <= 1e-12:
+            break
+        sx = (h11 * g0 - h01 * g1) / det
+        sz = (h00 * g1 - h01 * g0) / det
+        norm = math.sqrt(sx * sx + sz * sz)
+        if norm > 5.0:
+            sx *= 5.0 / norm
+            sz *= 5.0 / norm
+        x += sx
+        zz += sz
+        if norm < 1e-3:
+            break
+    return x, zz
+
+
+def test_every_lane_of_the_vectorised_gauss_newton_is_the_scalar_solve_to_the_bit():
+    from locar.core.reseed import _solve_horizontal_lanes
+
+    rng = np.random.default_rng(3)
+    n, lanes = 40, 13
+    truth = rng.uniform(-10.0, 10.0, 2)  # where lane 1's ranges put the target
+    ax = rng.uniform(-15.0, 15.0, (n, lanes))
+    az = rng.uniform(-15.0, 15.0, (n, lanes))
+    ay = rng.uniform(-0.5, 0.5, n)
+    p0y = rng.uniform(-3.0, 3.0, lanes)
+    z = np.sqrt((truth[0] - ax[:, 1]) ** 2 + (p0y[1] - ay) ** 2 + (truth[1] - az[:, 1]) ** 2) + rng.normal(0.0, 0.1, n)
+    z[rng.random(n) < 0.2] += rng.exponential(2.0)  # outliers: Huber weights on both sides of the residual
+    x0 = rng.uniform(-20.0, 20.0, lanes)  # far starts: clipped steps
+    z0 = rng.uniform(-20.0, 20.0, lanes)
+    x0[1], z0[1] = truth + 1.0  # near the solution: converges in a few iterations while others run on
+    x0[2], z0[2], p0y[2] = ax[5, 2] + 3e-7, az[5, 2], ay[5]  # starts within 1e-6 of an anchor: skipped range
+    ax[:, 3] = ax[0, 3]  # every anchor in one place: the normal equations are singular after one step
+    az[:, 3] = az[0, 3]
+    ax[:, 4] = np.linspace(-5.0, 5.0, n)  # collinear anchors: the mirror ambiguity
+    az[:, 4] = 2.0 * ax[:, 4]
+    x, zz = x0.copy(), z0.copy()
+    _solve_horizontal_lanes(ax, ay, az, z, p0y, x, zz, 0.1, 12)
+    for s in range(lanes):
+        expected = _scalar_gauss_newton(ax[:, s], ay, az[:, s], z, p0y[s], x0[s], z0[s], 0.1, 12)
+        assert (x[s], zz[s]) == expected, s
+    assert np.hypot(x[1] - truth[0], zz[1] - truth[1]) < 0.3  # the lane did solve

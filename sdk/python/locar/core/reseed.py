@@ -33,54 +33,83 @@ def even_subsample(rows: np.ndarray, limit: int) -> np.ndarray:
     return rows[np.linspace(0, rows.size - 1, limit).round().astype(np.int64)]
 
 
-@njit(cache=True, nogil=True)
-def _solve_horizontal(ax, ay, az, z, p0y, start_x, start_z, sigma, iterations):
-    """Robust Gauss-Newton for the horizontal position (x, z) given the vertical p0y; Huber weights."""
-    n = ax.shape[0]
-    x = start_x
-    zz = start_z
+# error_model="numpy": a float division by zero gives inf instead of raising ZeroDivisionError. The check
+# that raising needs is a branch in every division, and it alone keeps the compiler from vectorising the
+# lanes below (measured: no packed division or square root in the machine code with it, three times the
+# speed without). No division here can be by zero on a lane whose result is kept.
+@njit(cache=True, nogil=True, error_model="numpy")
+def _solve_horizontal_lanes(ax, ay, az, z, p0y, x, zz, sigma, iterations):
+    """Robust Gauss-Newton for horizontal positions (x, z) given vertical ones; Huber weights.
+
+    One solve per lane s: anchors ``ax[:, s]``, ``az[:, s]`` (n, S), ``ay`` (n,) shared, vertical p0y[s];
+    x, zz (S,) hold the starts and are overwritten with the solutions. Each lane runs exactly the scalar
+    algorithm (the same operations in the same order, so the same bits); the lanes are the innermost
+    loop so that the compiler can run several in one SIMD instruction. A lane that has converged (or
+    whose normal equations are singular) keeps its position while the others go on."""
+    n, lanes = ax.shape
     huber = 3.0 * sigma
+    active = np.ones(lanes, dtype=np.bool_)
+    h00 = np.empty(lanes)
+    h01 = np.empty(lanes)
+    h11 = np.empty(lanes)
+    g0 = np.empty(lanes)
+    g1 = np.empty(lanes)
     for _ in range(iterations):
-        h00 = 0.0
-        h01 = 0.0
-        h11 = 0.0
-        g0 = 0.0
-        g1 = 0.0
+        h00[:] = 0.0
+        h01[:] = 0.0
+        h11[:] = 0.0
+        g0[:] = 0.0
+        g1[:] = 0.0
         for j in range(n):
-            dx = x - ax[j]
-            dy = p0y - ay[j]
-            dz = zz - az[j]
-            d = math.sqrt(dx * dx + dy * dy + dz * dz)
-            if d < 1e-6:
+            zj = z[j]
+            ayj = ay[j]
+            # Branch-free, so that it vectorises: a range whose anchor coincides with the position
+            # (d < 1e-6) gets weight 0, which adds exactly nothing, as skipping it would.
+            for s in range(lanes):
+                dx = x[s] - ax[j, s]
+                dy = p0y[s] - ayj
+                dz = zz[s] - az[j, s]
+                d = math.sqrt(dx * dx + dy * dy + dz * dz)
+                degenerate = d < 1e-6
+                divisor = 1.0 if degenerate else d
+                r = zj - d
+                magnitude = abs(r)
+                w = 1.0 if magnitude <= huber else huber / magnitude
+                w = w * 0.5 if r > huber else w  # long ranges are often NLOS: trust them even less
+                w = 0.0 if degenerate else w
+                jx = dx / divisor
+                jz = dz / divisor
+                h00[s] += w * jx * jx
+                h01[s] += w * jx * jz
+                h11[s] += w * jz * jz
+                g0[s] += w * jx * r
+                g1[s] += w * jz * r
+        running = False
+        for s in range(lanes):
+            if not active[s]:
                 continue
-            r = z[j] - d
-            w = 1.0 if abs(r) <= huber else huber / abs(r)
-            if r > huber:
-                w *= 0.5  # long ranges are often NLOS: trust them even less
-            jx = dx / d
-            jz = dz / d
-            h00 += w * jx * jx
-            h01 += w * jx * jz
-            h11 += w * jz * jz
-            g0 += w * jx * r
-            g1 += w * jz * r
-        h00 += 1e-6
-        h11 += 1e-6
-        det = h00 * h11 - h01 * h01
-        if det <= 1e-12:
+            a00 = h00[s] + 1e-6
+            a11 = h11[s] + 1e-6
+            a01 = h01[s]
+            det = a00 * a11 - a01 * a01
+            if det <= 1e-12:
+                active[s] = False
+                continue
+            sx = (a11 * g0[s] - a01 * g1[s]) / det
+            sz = (a00 * g1[s] - a01 * g0[s]) / det
+            # Limit steps: far from the solution the linearisation is poor.
+            norm = math.sqrt(sx * sx + sz * sz)
+            if norm > 5.0:
+                sx *= 5.0 / norm
+                sz *= 5.0 / norm
+            x[s] += sx
+            zz[s] += sz
+            if norm < 1e-3:
+                active[s] = False
+            else:
+                running = True
+        if not running:
             break
-        sx = (h11 * g0 - h01 * g1) / det
-        sz = (h00 * g1 - h01 * g0) / det
-        # Limit steps: far from the solution the linearisation is poor.
-        norm = math.sqrt(sx * sx + sz * sz)
-        if norm > 5.0:
-            sx *= 5.0 / norm
-            sz *= 5.0 / norm
-        x += sx
-        zz += sz
-        if norm < 1e-3:
-            break
-    return x, zz
 
 
 @njit(cache=True, nogil=True)
@@ -107,6 +136,14 @@ def search_window(z, display, cumulative, thetas, levels, sigma, model_id, param
     ax = np.empty(n)
     ay = np.empty(n)
     az = np.empty(n)
+    # Every (theta, level, start) candidate is one lane of the Gauss-Newton solve: its anchors (the
+    # theta's), vertical position and start.
+    lanes = thetas.shape[0] * levels.shape[0] * 2
+    lane_ax = np.empty((n, lanes))
+    lane_az = np.empty((n, lanes))
+    lane_x = np.empty(lanes)
+    lane_y = np.empty(lanes)
+    lane_z = np.empty(lanes)
     row = 0
     for gi in range(thetas.shape[0]):
         th = thetas[gi]
@@ -190,14 +227,24 @@ def search_window(z, display, cumulative, thetas, levels, sigma, model_id, param
             for start in range(2):
                 sx = px if start == 0 else mx
                 sz = pz if start == 0 else mz
-                fx, fz = _solve_horizontal(ax, ay, az, z, p0y, sx + mean_x, sz + mean_z, sigma, 12)
-                cost = _window_cost(ax, ay, az, z, fx, p0y, fz, model_id, params, tables, inv_slab_height)
-                out[row, 0] = cost
+                for j in range(n):
+                    lane_ax[j, row] = ax[j]
+                    lane_az[j, row] = az[j]
+                lane_y[row] = p0y
+                lane_x[row] = sx + mean_x
+                lane_z[row] = sz + mean_z
                 out[row, 1] = th
-                out[row, 2] = fx
-                out[row, 3] = p0y
-                out[row, 4] = fz
                 row += 1
+    _solve_horizontal_lanes(lane_ax, ay, lane_az, z, lane_y, lane_x, lane_z, sigma, 12)
+    for row in range(lanes):
+        for j in range(n):
+            ax[j] = lane_ax[j, row]
+            az[j] = lane_az[j, row]
+        out[row, 0] = _window_cost(ax, ay, az, z, lane_x[row], lane_y[row], lane_z[row], model_id, params, tables,
+                                   inv_slab_height)
+        out[row, 2] = lane_x[row]
+        out[row, 3] = lane_y[row]
+        out[row, 4] = lane_z[row]
 
 
 def best_hypotheses(
