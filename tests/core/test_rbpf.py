@@ -8,6 +8,7 @@ import pytest
 from locar.core.config import FilterConfig
 from locar.core.frames import wrap_angle
 from locar.core.motion import STATE_DIM, Displacement
+from locar.core.range_models import build_range_likelihood
 from locar.core.rbpf import HISTORY, CollaborativeRBPF
 from locar.localizer import RelativeLocalizer
 from synthetic_world import World, feed, mobile_loop, random_walk_drift, static_node
@@ -242,3 +243,55 @@ def test_range_bias_self_calibration_costs_little_with_calibrated_boards():
                     biases.append(loc.estimate(peer).range_bias)
     assert np.mean(errors[True]) < 0.25, errors
     assert np.median(biases) < 0.2, biases
+
+
+@pytest.mark.parametrize("range_model", ["mixture", "paper"])
+def test_the_range_update_weighs_each_particle_by_the_range_models_own_likelihood_to_the_bit(range_model):
+    """The weight kernel reads the range and height tables itself (see its docstring): it must give each
+    particle exactly alpha * log p(range) + the height term - the floor penalty that the models' own
+    functions give, then normalise each set."""
+    from locar.core.initialization import build_height_prior
+    from locar.core.rbpf import range_update_kernel
+
+    config = FilterConfig(range_model=range_model, **({"nlos_prob": 0.3} if range_model == "paper" else {}))
+    lk = build_range_likelihood(config)
+    height = build_height_prior(config)
+    assert height.weight > 0.0 and (range_model == "paper" or lk.tables.shape[0] > 1)  # every branch is read
+    rng = np.random.default_rng(11)
+    m_count, k_count = 6, 64
+    parts = np.zeros((m_count, k_count, STATE_DIM), dtype=np.float32)
+    parts[..., 0] = rng.uniform(-20.0, 20.0, (m_count, k_count))
+    parts[..., 1] = rng.uniform(-12.0, 12.0, (m_count, k_count))  # past the height table at both ends
+    parts[..., 2] = rng.uniform(-20.0, 20.0, (m_count, k_count))
+    parts[..., 4] = rng.exponential(0.2, (m_count, k_count))
+    display_pos = rng.normal(0.0, 1.0, (m_count, 3))
+    display_bias = rng.uniform(0.0, 0.1, m_count)
+    logw = rng.normal(0.0, 1.0, (m_count, k_count))
+    alpha, y_lo, y_hi, penalty = 0.7, -7.0, 6.0, 2.0
+    expected = logw.copy()
+    # Residuals inside the range table, then mostly before its near end, then all past its far end.
+    for zi in (12.0, 0.5, 300.0):
+        for m in range(m_count):
+            rel = parts[m, :, :3].astype(np.float64) - display_pos[m]
+            dy = rel[:, 1]
+            residual = (zi - display_bias[m]) - np.sqrt((rel**2).sum(axis=1)) - parts[m, :, 4]
+            ll = alpha * lk.logpdf_vertical(residual, dy)
+            ll = ll + height.weight * _height_loglik(height, dy)
+            ll = np.where((dy < y_lo) | (dy > y_hi), ll - penalty, ll)
+            row = (expected[m] + ll).tolist()
+            top = max(row)
+            total = 0.0
+            for v in row:  # the kernel's order of summation
+                total += math.exp(v - top)
+            expected[m] = np.array(row) - (top + math.log(total))
+        marginal, ess = np.empty(m_count), np.empty(m_count)
+        range_update_kernel(parts, logw, display_pos, display_bias, zi, lk.model_id, lk.params, lk.tables,
+                            lk.inv_slab_height, alpha, height.params, height.table, height.weight, y_lo, y_hi,
+                            penalty, marginal, ess)
+        np.testing.assert_array_equal(logw, expected)
+
+
+def _height_loglik(height, dy):
+    from locar.core.range_models import MODEL_TABLE, range_loglik_many
+
+    return range_loglik_many(MODEL_TABLE, height.params, height.table, np.ascontiguousarray(dy))

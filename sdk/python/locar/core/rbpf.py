@@ -32,7 +32,9 @@ from locar.core.noise import kernel_seed, normal_table, xorshift_step
 from locar.core.config import FilterConfig
 from locar.core.initialization import build_height_prior, sample_shell
 from locar.core.motion import STATE_DIM, Displacement, drift_particles, motion_noise, move_target_particles
-from locar.core.range_models import MODEL_TABLE, PairTempering, build_range_likelihood, range_loglik, range_loglik_vertical
+from locar.core.range_models import (
+    MODEL_PAPER, PairTempering, build_range_likelihood, range_loglik_vertical,
+)
 from locar.core.reseed import _window_cost, best_hypotheses, even_subsample, team_search
 from locar.core.resampling import (
     normalize_logweights,
@@ -86,8 +88,18 @@ def range_update_kernel(
     (:class:`~locar.core.range_models.RangeLikelihood`); alpha: tempering exponent; h_*: height prior table
     and its exponent; a particle whose vertical offset to the display lies outside [y_lo, y_hi] (the floor
     levels the building allows, see ``floor_constraint``) loses y_penalty nats. Writes marginal (M,) = log sum_k w_mk p(z|mk)^alpha (+ height term) and ess (M,).
+
+    The two table reads are :func:`~locar.core.range_models.range_loglik_vertical` and
+    :func:`~locar.core.range_models.range_loglik` written out (the same operations, so the same bits;
+    a test holds them equal). Inlined as calls, each would pass its arrays to the inlined body, and
+    numba's reference-count pruning does not remove those counts once both reads share this loop: four
+    atomic reference-count calls per particle, measured as a third of the kernel's time.
     """
     m_count, k_count = parts.shape[0], parts.shape[1]
+    paper = model_id == MODEL_PAPER
+    last_row = tables.shape[0] - 1
+    n_table = tables.shape[1]
+    n_height = h_table.shape[0]
     for m in range(m_count):
         d0 = display_pos[m, 0]
         d1 = display_pos[m, 1]
@@ -99,10 +111,32 @@ def range_update_kernel(
             dy = parts[m, k, 1] - d1
             dz = parts[m, k, 2] - d2
             predicted = math.sqrt(dx * dx + dy * dy + dz * dz)
-            ll = alpha * range_loglik_vertical(model_id, params, tables, inv_slab_height,
-                                               zm - predicted - parts[m, k, 4], dy)
+            e = zm - predicted - parts[m, k, 4]
+            if paper:
+                range_ll = params[1] if abs(e) <= params[0] else params[2]
+            else:
+                row = min(int(abs(dy) * inv_slab_height + 0.5), last_row)
+                x = (e - params[0]) * params[1]
+                if x <= 0.0:
+                    range_ll = tables[row, 0]
+                elif x >= n_table - 1:
+                    range_ll = tables[row, n_table - 1]
+                else:
+                    i = int(x)
+                    f = x - i
+                    range_ll = tables[row, i] * (1.0 - f) + tables[row, i + 1] * f
+            ll = alpha * range_ll
             if h_weight > 0.0:
-                ll += h_weight * range_loglik(MODEL_TABLE, h_params, h_table, dy)
+                x = (dy - h_params[0]) * h_params[1]
+                if x <= 0.0:
+                    height_ll = h_table[0]
+                elif x >= n_height - 1:
+                    height_ll = h_table[n_height - 1]
+                else:
+                    i = int(x)
+                    f = x - i
+                    height_ll = h_table[i] * (1.0 - f) + h_table[i + 1] * f
+                ll += h_weight * height_ll
             if dy < y_lo or dy > y_hi:
                 ll -= y_penalty
             v = logw[m, k] + ll
