@@ -74,3 +74,32 @@ def test_bench_replays_a_simulated_scenario_for_the_display(tmp_path):
     row = bench_users(3, 20.0, scenario=scenario, measure_heap=False)
     assert row.users == 3 and row.cpu_percent > 0.0 and row.ranges_per_s > 0.0
     assert row.ranges_per_s < 20.0  # the simulator's MAC, walls and beacons: fewer than the worst case
+
+
+def _load_kernel_timings():
+    import importlib.util
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parent.parent / "scripts" / "kernel_timings.py"
+    spec = importlib.util.spec_from_file_location("kernel_timings", path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_kernel_timings_record_each_hot_kernel_and_digest_the_same_bits_twice():
+    import locar.core.rbpf as rbpf
+
+    timings = _load_kernel_timings()
+    original = rbpf.range_update_kernel
+    recorded = timings.capture(3, 12.0, calls=20)
+    assert rbpf.range_update_kernel is original  # the recording wrappers are gone again
+    for name in ("range_update_kernel", "move_target_particles", "set_moments_kernel"):
+        assert len(recorded[name]) == 20, name
+    assert recorded["search_window"]  # re-seeding ran too
+    first = timings.time_kernels(recorded, repeats=1)
+    again = timings.time_kernels(timings.capture(3, 12.0, calls=20), repeats=1)
+    assert [row[0] for row in first] == [row[0] for row in again]
+    assert all(us > 0.0 for _, _, us, _ in first)
+    # The digest is of what the calls wrote: a replay with the same seed writes the same bits.
+    assert [row[3] for row in first] == [row[3] for row in again]
