@@ -82,21 +82,29 @@ def _check_time(t: Any) -> float:
     return value
 
 
-def _check_vector(field: str, value: Any, length: int) -> np.ndarray:
-    try:
-        arr = np.array(value, dtype=np.float64)
-    except (TypeError, ValueError, OverflowError):  # OverflowError: an int beyond the float range
-        raise LocarInputError(field, f"expected {length} numbers, got {value!r}") from None
-    if arr.shape != (length,):
-        raise LocarInputError(field, f"expected shape ({length},), got {arr.shape}")
+def _check_vector(field: str, value: Any, length: int) -> list[float]:
+    """``value`` as a list of ``length`` finite floats, or LocarInputError(field, ...)."""
+    # The common cases first, at VIO rate for every node: Python floats, or a float64 array of the shape.
+    if type(value) in (list, tuple) and len(value) == length and all(type(v) is float for v in value):
+        values = list(value)
+    elif type(value) is np.ndarray and value.dtype == np.float64 and value.shape == (length,):
+        values = value.tolist()
+    else:
+        try:
+            arr = np.array(value, dtype=np.float64)
+        except (TypeError, ValueError, OverflowError):  # OverflowError: an int beyond the float range
+            raise LocarInputError(field, f"expected {length} numbers, got {value!r}") from None
+        if arr.shape != (length,):
+            raise LocarInputError(field, f"expected shape ({length},), got {arr.shape}")
+        values = arr.tolist()
     # The sum is finite iff every element is (finite values near 1e308 are rejected too). A plain loop:
     # for 3 or 4 values it costs a third of a numpy reduction, and this runs twice per VIO sample.
     total = 0.0
-    for v in arr.tolist():
+    for v in values:
         total += v
     if not math.isfinite(total):
-        raise LocarInputError(field, f"values must be finite, got {arr.tolist()}")
-    return arr
+        raise LocarInputError(field, f"values must be finite, got {values}")
+    return values
 
 
 def _check_distance(distance_m: Any) -> float:
@@ -204,8 +212,10 @@ class RelativeLocalizer:
         _check_node("node", node)
         t = _check_time(t)
         p = _check_vector("position", position, 3)
-        q = _check_vector("orientation", orientation, 4)
-        norm = math.sqrt(float(q.dot(q)))  # what np.linalg.norm computes, without its dispatch
+        qx, qy, qz, qw = _check_vector("orientation", orientation, 4)
+        # Summed in order, as numpy's dot of four floats does (the same bits), in floats: this runs at VIO
+        # rate for every node.
+        norm = math.sqrt(qx * qx + qy * qy + qz * qz + qw * qw)
         if abs(norm - 1.0) > QUATERNION_NORM_TOLERANCE:
             raise LocarInputError("orientation", f"quaternion must have unit norm (got {norm:.6f}); normalise it")
         if not isinstance(tracking, (bool, np.bool_)):
@@ -217,7 +227,8 @@ class RelativeLocalizer:
         self._counts["vio_received"] += 1
         if node != self.self_id:
             self._mobile.add(node)
-        self._push(t, _VIO, node, (p, q / norm, bool(tracking), bool(relocalized)))
+        unit_q = (qx / norm, qy / norm, qz / norm, qw / norm)
+        self._push(t, _VIO, node, (p, unit_q, bool(tracking), bool(relocalized)))
 
     def add_range(self, peer: str, t: float, distance_m: float, **quality: Any) -> None:
         """A range (m) measured at time t (s) between the display and ``peer`` by the display's own board.
@@ -404,7 +415,8 @@ class RelativeLocalizer:
             self._tracks[node] = track
         return track
 
-    def _process_vio(self, node: str, t: float, p: np.ndarray, q: np.ndarray, tracking: bool, relocalized: bool) -> None:
+    def _process_vio(self, node: str, t: float, p: list[float], q: tuple[float, ...], tracking: bool,
+                     relocalized: bool) -> None:
         track = self._track(node)
         track.add(t, p, q, tracking, relocalized)
 

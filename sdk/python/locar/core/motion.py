@@ -162,7 +162,7 @@ class NodeTrack:
         self._p_last_xyz = (0.0, 0.0, 0.0)  # Python floats: numpy scalars would cost more than the arithmetic
         self.yaw_last = 0.0
         self.q_last = (0.0, 0.0, 0.0, 1.0)
-        self.velocity = np.zeros(3)
+        self._velocity_xyz = (0.0, 0.0, 0.0)  # floats, as the last position: set at every sample
         self.p_consumed = np.zeros(3)
         self.t_consumed = -math.inf
         self.path_since = 0.0
@@ -229,7 +229,7 @@ class NodeTrack:
             self.extra_yaw_var += 0.05**2 + (0.2 * abs(dyaw)) ** 2
             self.reset_pending = True
             self.resets += 1
-            self.velocity = np.zeros(3)
+            self._velocity_xyz = (0.0, 0.0, 0.0)
             self.path_since += float(np.linalg.norm(expected))
         else:
             if regained:
@@ -238,9 +238,9 @@ class NodeTrack:
                 self.reset_pending = self.reset_pending or dt > 1.0
             self.path_since += step_len
             if 0.0 < dt <= 0.5:
-                self.velocity = np.array([sx / dt, sy / dt, sz / dt])
+                self._velocity_xyz = (sx / dt, sy / dt, sz / dt)
             else:
-                self.velocity = np.zeros(3)
+                self._velocity_xyz = (0.0, 0.0, 0.0)
         self.tracking = True
         self.t_last, self.yaw_last, self.q_last = t, yaw, (qx, qy, qz, qw)
         self._p_last_xyz = (px, py, pz)
@@ -249,6 +249,11 @@ class NodeTrack:
     def p_last(self) -> np.ndarray:
         """(3,) VIO position (m) of the last good sample."""
         return np.array(self._p_last_xyz)
+
+    @property
+    def velocity(self) -> np.ndarray:
+        """(3,) VIO velocity (m/s) of the last good step; zero after a reset or a long gap."""
+        return np.array(self._velocity_xyz)
 
     @property
     def rotation_last(self) -> np.ndarray:
@@ -270,7 +275,7 @@ class NodeTrack:
         # rot_y(-anchor) @ (position_at(t) - p_consumed), on floats: an estimate peeks twice per frame.
         ahead = self._ahead(t)
         lx, ly, lz = self._p_last_xyz
-        vx, vy, vz = self.velocity.tolist()
+        vx, vy, vz = self._velocity_xyz
         cx, cy, cz = self.p_consumed.tolist()
         dx, dy, dz = lx + vx * ahead - cx, ly + vy * ahead - cy, lz + vz * ahead - cz
         c, s = math.cos(self.anchor_yaw), math.sin(self.anchor_yaw)
@@ -302,7 +307,7 @@ class NodeTrack:
     def snapshot(self) -> tuple:
         return (
             self.anchor_yaw, self.t_last, self.p_last, self.yaw_last, self.q_last,
-            self.velocity.copy(), self.p_consumed.copy(), self.t_consumed, self.path_since,
+            self.velocity, self.p_consumed.copy(), self.t_consumed, self.path_since,
             self.extrapolated_len, self.extra_pos_var, self.extra_yaw_var, self.reset_pending,
             self.tracking, self.resets, self.tracking_losses, self.samples,
         )
