@@ -98,6 +98,34 @@ def test_reordered_events_inside_the_window_give_exactly_the_sorted_result():
     assert sorted_loc.state_fingerprint() == loc.state_fingerprint()
 
 
+@pytest.mark.parametrize("form", ["list", "tuple", "float32 array", "strided view", "numpy scalars"])
+def test_vio_in_any_accepted_form_gives_exactly_the_state_of_float64_arrays(form):
+    """add_vio takes lists or tuples of Python floats and float64 arrays without building an array; every
+    other accepted form goes through numpy. Each must leave the state a float64 array would."""
+    world = _world(duration=8.0)
+    events = world.events(np.random.default_rng(4), vio_every=2)
+
+    def convert(v):
+        v = np.asarray(v, dtype=np.float64)
+        if form == "list":
+            return v.tolist()
+        if form == "tuple":
+            return tuple(v.tolist())
+        if form == "float32 array":  # rounded to float32 first, so compare against the same values
+            return v.astype(np.float32)
+        if form == "strided view":
+            return np.repeat(v, 2)[::2]
+        return [np.float64(x) for x in v]
+
+    def expected(v):
+        v = np.asarray(v, dtype=np.float64)
+        return v.astype(np.float32).astype(np.float64) if form == "float32 array" else v
+
+    converted = [(e[0], e[1], e[2], convert(e[3]), convert(e[4])) if e[0] == "vio" else e for e in events]
+    reference = [(e[0], e[1], e[2], expected(e[3]), expected(e[4])) if e[0] == "vio" else e for e in events]
+    assert _run(converted, seed=3).state_fingerprint() == _run(reference, seed=3).state_fingerprint()
+
+
 def test_late_events_are_counted_not_applied():
     world = _world(duration=10.0)
     events = world.events(np.random.default_rng(3), vio_every=2)

@@ -213,8 +213,8 @@ class RelativeLocalizer:
         t = _check_time(t)
         p = _check_vector("position", position, 3)
         qx, qy, qz, qw = _check_vector("orientation", orientation, 4)
-        # Summed in order, as numpy's dot of four floats does (the same bits), in floats: this runs at VIO
-        # rate for every node.
+        # In floats, summed in order: this runs at VIO rate for every node. It is what `q.dot(q)` gave here
+        # before (the same bits on 200 000 random near-unit quaternions; OpenBLAS sums four terms in order).
         norm = math.sqrt(qx * qx + qy * qy + qz * qz + qw * qw)
         if abs(norm - 1.0) > QUATERNION_NORM_TOLERANCE:
             raise LocarInputError("orientation", f"quaternion must have unit norm (got {norm:.6f}); normalise it")
