@@ -182,7 +182,7 @@ def test_ablation_scenarios_replay_the_reference_without_the_named_errors():
     zeroed error sources differ. Removing the NLOS bias can only shorten a range."""
     from locar.sim import simulate
 
-    files = sorted(ABLATIONS.glob("*.toml"))
+    files = [f for f in sorted(ABLATIONS.glob("*.toml")) if f.stem != "paper-3floor-5users-no-velocity-bias"]
     assert {f.stem for f in files} == {"paper-3floor-5users-no-drift-no-nlos", "paper-3floor-5users-ideal-sensors"}
     reference = simulate(load_scenario(REFERENCE), duration_s=30.0)
     for f in files:
@@ -197,3 +197,26 @@ def test_ablation_scenarios_replay_the_reference_without_the_named_errors():
         shorter = reference.ranges.range_m - rec.ranges.range_m
         assert shorter.min() >= -1e-9
         assert (shorter > 0.05).mean() > 0.3  # most ranges of this building cross walls or slabs
+
+
+def test_the_velocity_bias_ablation_differs_from_the_reference_in_the_vio_alone():
+    """``no-velocity-bias`` (docs/evaluation.md, error budget) zeroes one key: the walks and every range,
+    NLOS bias included, are the reference's to the bit, and the VIO differs, more the longer the walk."""
+    import dataclasses
+
+    from locar.sim import simulate
+
+    reference_scenario = load_scenario(REFERENCE)
+    ablation = load_scenario(ABLATIONS / "paper-3floor-5users-no-velocity-bias.toml")
+    assert ablation.name == "paper-3floor-5users-no-velocity-bias"
+    assert ablation.vio == dataclasses.replace(reference_scenario.vio, velocity_bias_walk_m_per_s_per_sqrt_s=0.0)
+    assert reference_scenario.vio.velocity_bias_walk_m_per_s_per_sqrt_s > 0.0
+    assert ablation.uwb == reference_scenario.uwb and ablation.users == reference_scenario.users
+    reference = simulate(reference_scenario, duration_s=120.0)
+    rec = simulate(ablation, duration_s=120.0)
+    np.testing.assert_array_equal(rec.groundtruth.position, reference.groundtruth.position)
+    np.testing.assert_array_equal(rec.ranges.t, reference.ranges.t)
+    np.testing.assert_array_equal(rec.ranges.range_m, reference.ranges.range_m)
+    gap = np.linalg.norm(rec.vio.position - reference.vio.position, axis=1)
+    early, late = reference.vio.t < reference.vio.t[0] + 10.0, reference.vio.t > reference.vio.t[0] + 100.0
+    assert gap[early].max() < 0.05 < gap[late].max()
