@@ -120,6 +120,8 @@ def test_team_views_keep_the_newest_alignment_and_forget_stale_ones():
     old = alignment_of(exact_estimate("b", "a", t=9.0), static=False)
     assert views.offer("b", "a", new)
     assert not views.offer("b", "a", old) and views.newest("b", "a") is new
+    assert views.offer("c", "a", alignment_of(exact_estimate("c", "a", t=10.0), static=False))
+    assert views.teammates() == ["b", "c"] and len(views) == 2
     # b's view of the display a, as a candidate for b itself: used while fresh, not once stale
     assert views.packed_toward("a", "b", t=14.0, max_age_s=5.0, static=False)[3] == 1
     assert views.packed_toward("a", "b", t=15.5, max_age_s=5.0, static=False)[3] == 0

@@ -327,6 +327,10 @@ class TeamViews:
     def __contains__(self, teammate: str) -> bool:
         return teammate in self._views
 
+    def teammates(self) -> list[str]:
+        """Every teammate a view is held from, sorted."""
+        return sorted(self._views)
+
     def targets_of(self, teammate: str) -> int:
         return len(self._views.get(teammate, ()))
 

@@ -271,6 +271,27 @@ def replay_display(
                          tuple(publications))
 
 
+def teammate_inbox(context: EvalContext, results: list[DisplayReplay], res: DisplayReplay) -> list[tuple]:
+    """What display ``res`` receives of its teammates' publications, in arrival order: ``(arrival time,
+    teammate, {target: FrameAlignment})``, each publisher-to-receiver stream through the network model
+    (latency, jitter, loss) with its own seed, so the delivery does not depend on who else is replayed."""
+    from locar.eval.network import default_network
+    from locar.sim import deliver
+
+    network = context.network if context.network is not None else default_network()
+    index = {r.display: k for k, r in enumerate(results)}
+    inbox = []
+    for other in results:
+        if other is res or not other.publications:
+            continue
+        sent = np.array([p[0] for p in other.publications])
+        rng = np.random.default_rng(stream_seed(context.seed, index[other.display], index[res.display], 3))
+        arrival, keep = deliver(network, sent, rng)
+        inbox += [(float(arrival[n]), other.display, other.publications[n][1]) for n in np.flatnonzero(keep)]
+    inbox.sort(key=lambda m: m[0])
+    return inbox
+
+
 def fuse_team(recording: Recording, plan: EvalPlan, context: EvalContext, results: list[DisplayReplay]
               ) -> dict[str, np.ndarray]:
     """Team fusion of every display's rows (``locar.core.team_fusion``): each display's own estimates
@@ -278,24 +299,12 @@ def fuse_team(recording: Recording, plan: EvalPlan, context: EvalContext, result
     jitter, loss; one stream per publisher and receiver). Returns display -> fused camera-frame estimates
     (M, 3) for its rows. The same ``TeamViews`` rule and ``fuse_estimate`` as ``RelativeLocalizer``."""
     from locar.core.team_fusion import TeamViews, fuse_estimate
-    from locar.eval.network import default_network
-    from locar.sim import deliver
 
-    network = context.network if context.network is not None else default_network()
     config = context.filter_config
     kinds = {n.id: n.kind for n in recording.nodes}
-    index = {res.display: k for k, res in enumerate(results)}
     out = {}
     for res in results:
-        inbox = []  # (arrival, teammate, {target: alignment})
-        for other in results:
-            if other is res or not other.publications:
-                continue
-            sent = np.array([p[0] for p in other.publications])
-            rng = np.random.default_rng(stream_seed(context.seed, index[other.display], index[res.display], 3))
-            arrival, keep = deliver(network, sent, rng)
-            inbox += [(float(arrival[n]), other.display, other.publications[n][1]) for n in np.flatnonzero(keep)]
-        inbox.sort(key=lambda m: m[0])
+        inbox = teammate_inbox(context, results, res)
         views = TeamViews()
         fused = res.est_cam.copy()
         nxt = 0
@@ -330,10 +339,12 @@ def _worker(job: tuple[str, int, str, bool]) -> DisplayReplay:
     return replay_display(s["recording"], s["plan"], display, index, method, s["context"], publish=publish)
 
 
-def run_localizer(recording: Recording, plan: EvalPlan, context: EvalContext, method: str) -> MethodRun:
-    """Replay every display of ``plan`` through a RelativeLocalizer(method=...) and gather the estimates."""
+def replay_displays(recording: Recording, plan: EvalPlan, context: EvalContext, method: str
+                    ) -> tuple[list[DisplayReplay], EvalContext, bool]:
+    """Replay every display of ``plan`` through a RelativeLocalizer(method=...), in ``context.workers``
+    processes. Returns the replays in display order, the context they ran with (a default FilterConfig
+    filled in when team fusion needs one) and whether they published for team fusion."""
     displays = plan.displays
-    est = np.full((len(plan), 3), np.nan)
     config = context.filter_config
     publish = (method == "locar" and len(displays) > 1
                and (config is None or config.team_fusion))
@@ -365,6 +376,14 @@ def run_localizer(recording: Recording, plan: EvalPlan, context: EvalContext, me
                     context.progress(method, (k + frac) / len(jobs))
 
             results.append(replay_display(recording, plan, d, i, m, context, step, publish=p))
+    return results, context, publish
+
+
+def run_localizer(recording: Recording, plan: EvalPlan, context: EvalContext, method: str) -> MethodRun:
+    """Replay every display of ``plan`` through a RelativeLocalizer(method=...) and gather the estimates
+    (fused with the teammates' for ``locar``, see :func:`fuse_team`)."""
+    est = np.full((len(plan), 3), np.nan)
+    results, context, publish = replay_displays(recording, plan, context, method)
     fused = fuse_team(recording, plan, context, results) if publish else {}
     cpu = 0.0
     per_display = {}
@@ -372,7 +391,7 @@ def run_localizer(recording: Recording, plan: EvalPlan, context: EvalContext, me
         est[res.rows] = fused.get(res.display, res.est_cam)
         cpu += res.cpu_s
         per_display[res.display] = dict(res.stats, cpu_s=res.cpu_s)
-    session = recording.duration_s * max(len(displays), 1)
+    session = recording.duration_s * max(len(plan.displays), 1)
     return MethodRun(est, cpu, session, extras={"per_display": per_display})
 
 
