@@ -161,6 +161,24 @@ def test_an_alignment_taken_from_an_estimate_packs_the_row_its_fields_give():
         assert not got.translation.flags.writeable and not got.covariance.flags.writeable
 
 
+def test_team_views_take_packed_rows_and_build_the_alignment_only_when_asked():
+    views = TeamViews()
+    for target, static in (("b", False), ("tag", True)):
+        alignment = alignment_of(exact_estimate("c", target, t=10.0, yaw_spread=0.03), static=static)
+        assert views.offer_row("c", target, alignment.row.tolist())
+        assert views.newest_time("c", target) == 10.0
+        held = views.newest("c", target)
+        np.testing.assert_array_equal(held.row, alignment.row)  # bit for bit, fields included
+        assert held.yaw == alignment.yaw and held.static == static and held.t == 10.0
+        np.testing.assert_array_equal(held.translation, alignment.translation)
+        assert views.newest("c", target) is held  # built once
+    # as offer(): an older or equally old row is refused and leaves the view as it was
+    stale = alignment_of(exact_estimate("c", "b", t=10.0), static=False)
+    assert not views.offer_row("c", "b", stale.row.tolist())
+    assert views.newest_time("c", "b") == 10.0 and views.newest_time("c", "a") is None
+    assert views.newest_time("x", "b") is None and views.newest("x", "b") is None
+
+
 def test_frame_alignment_is_immutable():
     alignment = FrameAlignment(0.0, 0.1, np.zeros(3), np.eye(3), 0.0, False)
     with pytest.raises(AttributeError):

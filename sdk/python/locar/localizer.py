@@ -33,7 +33,7 @@ from locar.core.estimate import PeerEstimate, display_frame_kernel
 from locar.core.frames import wrap_angle
 from locar.core.motion import NodeTrack
 from locar.core.rbpf import CollaborativeRBPF, TargetSet, mixture_of_moments
-from locar.core.team_fusion import TeamViews, alignment_from_floats, finite_floats, fuse_estimate
+from locar.core.team_fusion import TeamViews, alignment_row_from_floats, finite_floats, fuse_estimate
 from locar.errors import ConfigError, LocarInputError
 
 log = logging.getLogger(__name__)
@@ -362,16 +362,16 @@ class RelativeLocalizer:
             if est.target == teammate:
                 self._counts["teammate_estimates_unusable"] += 1
                 continue
-            previous = views.newest(teammate, est.target)
-            if previous is not None and t <= previous.t:
+            previous_t = views.newest_time(teammate, est.target)
+            if previous_t is not None and t <= previous_t:
                 self._counts["teammate_estimates_stale"] += 1
                 continue
-            alignment = alignment_from_floats(t, position, covariance, yaw, spread, target_vio,
-                                              static=est.target in self._static)
-            if alignment is None or (previous is None and views.targets_of(teammate) >= MAX_TEAMMATE_TARGETS):
+            row = alignment_row_from_floats(t, position, covariance, yaw, spread, target_vio,
+                                            static=est.target in self._static)
+            if row is None or (previous_t is None and views.targets_of(teammate) >= MAX_TEAMMATE_TARGETS):
                 self._counts["teammate_estimates_unusable"] += 1
                 continue
-            if not views.offer(teammate, est.target, alignment):  # the views hold max_nodes nodes already
+            if not views.offer_row(teammate, est.target, row):  # the views hold max_nodes nodes already
                 self._counts["teammate_estimates_unusable"] += 1
 
     def flush(self, until_t: float | None = None) -> None:

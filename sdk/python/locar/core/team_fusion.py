@@ -109,20 +109,30 @@ def finite_floats(value, length: int) -> list[float] | None:
     return floats if len(floats) == length and math.isfinite(total) else None
 
 
-def alignment_from_floats(t: float, position: list[float], covariance: list[float], yaw: float, spread: float,
-                          target_vio: list[float] | None, static: bool) -> FrameAlignment | None:
-    """The frame alignment of an estimate already taken apart into finite floats (``position`` 3,
-    ``covariance`` 9 row-major, ``target_vio`` 3 or None): what :func:`alignment_of` returns for it. For a
-    caller that validated the fields itself, so each estimate is checked once."""
+def alignment_row_from_floats(t: float, position: list[float], covariance: list[float], yaw: float, spread: float,
+                              target_vio: list[float] | None, static: bool) -> list[float] | None:
+    """The packed row (``ROW_SIZE`` floats, ``FrameAlignment.row``) of the frame alignment of an estimate
+    already taken apart into finite floats (``position`` 3, ``covariance`` 9 row-major, ``target_vio`` 3
+    or None); None when it gives none (a mobile target without its VIO position). For a caller that
+    validated the fields itself, so each estimate is checked once, and that stores rows
+    (:meth:`TeamViews.offer_row`) without building an alignment object per estimate."""
     if static:  # the row of FrameAlignment(t, 0, position, covariance, 0, True): cos 0 = 1, sin 0 = 0
-        return FrameAlignment._of_row([float(t), 1.0, 0.0, *position, *covariance, 0.0, 0.0, 1.0])
+        return [float(t), 1.0, 0.0, *position, *covariance, 0.0, 0.0, 1.0]
     if target_vio is None:
         return None
     # translation = position - R_y(yaw) target_vio
     c, s = math.cos(yaw), math.sin(yaw)
     u0, u1, u2 = target_vio
-    return FrameAlignment._of_row([float(t), c, s, position[0] - (c * u0 + s * u2), position[1] - u1,
-                                   position[2] - (-s * u0 + c * u2), *covariance, spread, yaw, 0.0])
+    return [float(t), c, s, position[0] - (c * u0 + s * u2), position[1] - u1, position[2] - (-s * u0 + c * u2),
+            *covariance, spread, yaw, 0.0]
+
+
+def alignment_from_floats(t: float, position: list[float], covariance: list[float], yaw: float, spread: float,
+                          target_vio: list[float] | None, static: bool) -> FrameAlignment | None:
+    """The frame alignment of an estimate already taken apart into finite floats (see
+    :func:`alignment_row_from_floats`): what :func:`alignment_of` returns for it."""
+    row = alignment_row_from_floats(t, position, covariance, yaw, spread, target_vio, static)
+    return None if row is None else FrameAlignment._of_row(row)
 
 
 def alignment_of(estimate: PeerEstimate, static: bool) -> FrameAlignment | None:
@@ -309,14 +319,16 @@ def fuse_vectors(
 class TeamViews:
     """The newest frame alignment each teammate published per target: what a display fuses from.
 
-    Held twice: as ``FrameAlignment`` objects per (teammate, target), and packed, as one row per
-    (teammate, target) in a square array over every node seen (at most ``max_nodes``), so that a fused
-    estimate slices its inputs instead of looping over the teammates in Python. Memory follows the
-    nodes seen: 144 bytes per (teammate, target) slot, 0.4 MB for 50 nodes."""
+    Held packed, as one row per (teammate, target) in a square array over every node seen (at most
+    ``max_nodes``), so that a fused estimate slices its inputs instead of looping over the teammates in
+    Python; the ``FrameAlignment`` of a row is built when :meth:`newest` asks for it (a display takes in
+    every teammate's estimate of every node each second, and reads few of them back as objects). Memory
+    follows the nodes seen: 144 bytes per (teammate, target) slot, 0.4 MB for 50 nodes."""
 
     def __init__(self, max_nodes: int = 256) -> None:
         self.max_nodes = max_nodes
-        self._views: dict[str, dict[str, FrameAlignment]] = {}
+        # teammate -> target -> its alignment object, None until newest() builds it from the packed row
+        self._views: dict[str, dict[str, FrameAlignment | None]] = {}
         self._index: dict[str, int] = {}
         self._rows = np.zeros((0, 0, ROW_SIZE))
         self._held = np.zeros((0, 0), dtype=bool)
@@ -336,11 +348,29 @@ class TeamViews:
 
     def digest(self) -> str:
         """Every held alignment, as text: equal digests mean equal views (for state checks in tests)."""
-        return repr([(teammate, target, a.t, a.yaw, a.translation.tolist(), a.covariance.tolist(), a.yaw_spread)
-                     for teammate, held in sorted(self._views.items()) for target, a in sorted(held.items())])
+        out = []
+        for teammate in sorted(self._views):
+            for target in sorted(self._views[teammate]):
+                a = self.newest(teammate, target)
+                out.append((teammate, target, a.t, a.yaw, a.translation.tolist(), a.covariance.tolist(), a.yaw_spread))
+        return repr(out)
 
     def newest(self, teammate: str, target: str) -> FrameAlignment | None:
-        return self._views.get(teammate, {}).get(target)
+        held = self._views.get(teammate)
+        if held is None or target not in held:
+            return None
+        alignment = held[target]
+        if alignment is None:
+            row = self._rows[self._index[teammate], self._index[target]]
+            alignment = held[target] = FrameAlignment._of_row(row.tolist())
+        return alignment
+
+    def newest_time(self, teammate: str, target: str) -> float | None:
+        """The time (s) of the alignment held for (teammate, target), or None."""
+        held = self._views.get(teammate)
+        if held is None or target not in held:
+            return None
+        return float(self._rows[self._index[teammate], self._index[target], _T])
 
     def _slot(self, node: str) -> int | None:
         """The packed index of ``node`` (a new one if there is room; None when ``max_nodes`` are held)."""
@@ -364,14 +394,22 @@ class TeamViews:
     def offer(self, teammate: str, target: str, alignment: FrameAlignment) -> bool:
         """Keep ``alignment`` unless the one held for (teammate, target) is as new or newer, or the views
         hold ``max_nodes`` nodes already (False)."""
-        previous = self._views.get(teammate, {}).get(target)
-        if previous is not None and alignment.t <= previous.t:
+        return self._keep(teammate, target, alignment.row, alignment)
+
+    def offer_row(self, teammate: str, target: str, row: list[float]) -> bool:
+        """:meth:`offer` for an alignment given as its packed row (``ROW_SIZE`` floats, as
+        :func:`alignment_row_from_floats` returns)."""
+        return self._keep(teammate, target, row, None)
+
+    def _keep(self, teammate: str, target: str, row, alignment: FrameAlignment | None) -> bool:
+        previous = self.newest_time(teammate, target)
+        if previous is not None and row[_T] <= previous:
             return False
         if len(self._index) + (teammate not in self._index) + (target not in self._index) > self.max_nodes:
             return False
         m, x = self._slot(teammate), self._slot(target)
         self._views.setdefault(teammate, {})[target] = alignment
-        self._rows[m, x] = alignment.row
+        self._rows[m, x] = row
         self._held[m, x] = True
         return True
 
