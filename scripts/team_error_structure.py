@@ -33,10 +33,10 @@ from collections import defaultdict
 import numpy as np
 
 from locar.core.frames import quaternion_to_matrix
-from locar.core.team_fusion import TeamViews, fuse_estimate, team_candidates
+from locar.core.team_fusion import fuse_estimate, team_candidates
 from locar.eval.methods import EvalContext
 from locar.eval.plan import build_plan
-from locar.eval.replay import replay_displays, teammate_inbox
+from locar.eval.replay import replay_displays, views_at_rows
 from locar.eval.runner import building_prior, load_source
 
 
@@ -56,19 +56,10 @@ def view_errors(source: str, seed: int, warmup_s: float, workers: int) -> dict:
     kinds = {n.id: n.kind for n in rec.nodes}
     rows = []
     for res in results:
-        inbox = teammate_inbox(context, results, res)
-        views = TeamViews()
-        nxt = 0
-        for j in np.argsort(plan.t[res.rows], kind="stable"):
+        for j, views in views_at_rows(plan, context, results, res):
             own = res.own[j]
             row = res.rows[j]
             t = float(plan.t[row])
-            while nxt < len(inbox) and inbox[nxt][0] <= t:
-                _, teammate, aligned = inbox[nxt]
-                for target, alignment in aligned.items():
-                    if target != teammate:
-                        views.offer(teammate, target, alignment)
-                nxt += 1
             if own is None or own.position_camera is None or t - plan.start_time < warmup_s:
                 continue
             static = kinds.get(own.target) == "static"

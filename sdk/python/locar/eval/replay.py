@@ -292,34 +292,43 @@ def teammate_inbox(context: EvalContext, results: list[DisplayReplay], res: Disp
     return inbox
 
 
+def views_at_rows(plan: EvalPlan, context: EvalContext, results: list[DisplayReplay], res: DisplayReplay):
+    """Display ``res``'s rows in time order, each as ``(j, views)``: its index into ``res.rows`` and the
+    ``TeamViews`` holding what the teammates' publications delivered by that row's instant (one object,
+    updated as the rows advance)."""
+    from locar.core.team_fusion import TeamViews
+
+    inbox = teammate_inbox(context, results, res)
+    views = TeamViews()
+    nxt = 0
+    for j in np.argsort(plan.t[res.rows], kind="stable"):
+        t = float(plan.t[res.rows[j]])
+        while nxt < len(inbox) and inbox[nxt][0] <= t:
+            _, teammate, aligned = inbox[nxt]
+            for target, alignment in aligned.items():
+                if target != teammate:
+                    views.offer(teammate, target, alignment)
+            nxt += 1
+        yield int(j), views
+
+
 def fuse_team(recording: Recording, plan: EvalPlan, context: EvalContext, results: list[DisplayReplay]
               ) -> dict[str, np.ndarray]:
     """Team fusion of every display's rows (``locar.core.team_fusion``): each display's own estimates
     combined with what its teammates published, as delivered to it by the network model (latency,
     jitter, loss; one stream per publisher and receiver). Returns display -> fused camera-frame estimates
     (M, 3) for its rows. The same ``TeamViews`` rule and ``fuse_estimate`` as ``RelativeLocalizer``."""
-    from locar.core.team_fusion import TeamViews, fuse_estimate
+    from locar.core.team_fusion import fuse_estimate
 
     config = context.filter_config
     kinds = {n.id: n.kind for n in recording.nodes}
     out = {}
     for res in results:
-        inbox = teammate_inbox(context, results, res)
-        views = TeamViews()
         fused = res.est_cam.copy()
-        nxt = 0
-        order = np.argsort(plan.t[res.rows], kind="stable")
-        for j in order:
+        for j, views in views_at_rows(plan, context, results, res):
             e = res.own[j]
             if e is None or e.position_camera is None:
                 continue
-            t_query = float(plan.t[res.rows[j]])
-            while nxt < len(inbox) and inbox[nxt][0] <= t_query:
-                _, teammate, aligned = inbox[nxt]
-                for target, alignment in aligned.items():
-                    if target != teammate:
-                        views.offer(teammate, target, alignment)
-                nxt += 1
             f = fuse_estimate(e, res.display, res.display_vio[j], res.display_rotation[j],
                               kinds.get(e.target) == "static", views, config.team_fusion_max_age_s,
                               config.team_fusion_floor_m2, config.team_fusion_min_teammates)
