@@ -40,12 +40,13 @@ from locar.eval.replay import replay_displays, views_at_rows
 from locar.eval.runner import building_prior, load_source
 
 
-def view_errors(source: str, seed: int, warmup_s: float, workers: int) -> dict:
-    """Replay ``source`` with ``seed`` and gather, per scored row from ``warmup_s`` on, every view's and the
-    fused estimate's display-to-target vector (display VIO frame), with the truth and the frames."""
+def view_errors(source: str, seed: int, warmup_s: float, workers: int, duration_s: float | None = None) -> dict:
+    """Replay ``source`` with ``seed`` (its first ``duration_s`` seconds, all when None) and gather, per
+    scored row from ``warmup_s`` on, every view's and the fused estimate's display-to-target vector
+    (display VIO frame), with the truth and the frames."""
     from locar.core.config import FilterConfig
 
-    loaded = load_source(source, seed, None)
+    loaded = load_source(source, seed, duration_s)
     rec = loaded.recording
     plan = build_plan(rec)
     config = FilterConfig.from_dict(building_prior(rec))
@@ -169,9 +170,10 @@ def main() -> None:
     parser.add_argument("--seeds", default="1", help="comma-separated seeds, as locar eval --seed (default: 1)")
     parser.add_argument("--warmup", type=float, default=180.0, help="score from this many seconds on (default 180)")
     parser.add_argument("--workers", type=int, default=2, help="processes for the replays (default 2)")
+    parser.add_argument("--duration", type=float, default=None, help="replay only the first S seconds")
     args = parser.parse_args()
     for seed in (int(s) for s in args.seeds.split(",")):
-        figures = structure(view_errors(args.source, seed, args.warmup, args.workers)["rows"])
+        figures = structure(view_errors(args.source, seed, args.warmup, args.workers, args.duration)["rows"])
         print(f"seed {seed}, from {args.warmup:g} s on:")
         for name, value in figures.items():
             print(f"  {name:55s} {value}")
