@@ -198,3 +198,69 @@ def test_team_views_hold_at_most_max_nodes_and_grow_with_them():
     assert to_display.shape == (21, 18) and used == 0 and not kind.any()
     np.testing.assert_array_equal(to_display[0], big.newest("m0", "a").row)  # m0 took the first slot
     np.testing.assert_array_equal(to_display[20], big.newest("m19", "a").row)
+
+
+def _fused_the_readable_way(own, display, display_vio, rotation, static, views, max_age_s, floor_m2, min_teammates):
+    """fuse_estimate as it was written before its selection moved into one kernel: packed_toward, then
+    the candidates' and the fusion's kernels (the reference the one-kernel path must equal bit for bit)."""
+    from locar.core.team_fusion import _candidates_kernel, _fuse_kernel
+
+    packed = views.packed_toward(display, own.target, own.t, max_age_s, static)
+    if packed is None or packed[3] < max(min_teammates, 1):
+        return None
+    to_display, to_target, kind, _ = packed
+    n = kind.size
+    vectors, covariances, yaws = np.empty((n + 1, 3)), np.empty((n + 1, 3, 3)), np.empty(n + 1)
+    vectors[0] = own.position
+    vectors[0] -= display_vio
+    covariances[0] = own.covariance
+    yaws[0] = own.yaw_offset
+    target_vio = np.zeros(3) if static else own.target_vio_position
+    count = _candidates_kernel(display_vio, target_vio, not static, to_display, to_target, kind, vectors,
+                               covariances, yaws)
+    vector, covariance = np.empty(3), np.empty((3, 3))
+    yaw = _fuse_kernel(vectors, covariances, yaws, count, not static, floor_m2, vector, covariance)
+    return vector, covariance, yaw, count
+
+
+def test_fuse_estimate_selects_and_fuses_as_packed_toward_and_the_two_kernels_do_to_the_bit():
+    rng = np.random.default_rng(7)
+    nodes = ["a", "b", "c", "d", "e", "tag"]
+    views = TeamViews()
+    for teammate in nodes[:5]:
+        for target in nodes:
+            if target == teammate or rng.random() < 0.2:
+                continue  # some views never published
+            static = target == "tag" or rng.random() < 0.1  # now and then a row of the wrong kind
+            cov = rng.normal(size=(3, 3)) * 0.3
+            row_estimate = PeerEstimate(target, float(rng.uniform(0.0, 12.0)), rng.normal(size=3) * 5.0,
+                                        float(rng.uniform(-3.0, 3.0)), cov @ cov.T, float(rng.uniform(0.0, 0.3)),
+                                        True, None, target_vio_position=None if static else rng.normal(size=3))
+            assert views.offer(teammate, target, alignment_of(row_estimate, static=static))
+    compared = fused_some = 0
+    for display in nodes[:5]:
+        for target in nodes:
+            if target == display:
+                continue
+            static = target == "tag"
+            for t, min_teammates in ((10.0, 1), (12.5, 2), (14.0, 1), (30.0, 1)):
+                cov = rng.normal(size=(3, 3))
+                own = PeerEstimate(target, t, rng.normal(size=3) * 4.0, 0.0 if static else float(rng.uniform(-3, 3)),
+                                   cov @ cov.T, 0.1, True, np.zeros(3),
+                                   target_vio_position=None if static else rng.normal(size=3))
+                display_vio = rng.normal(size=3)
+                got = fuse_estimate(own, display, display_vio, np.eye(3), static, views, 5.0, 0.3, min_teammates)
+                want = _fused_the_readable_way(own, display, display_vio, np.eye(3), static, views, 5.0, 0.3,
+                                               min_teammates)
+                compared += 1
+                if want is None:
+                    assert got is own
+                    continue
+                fused_some += 1
+                vector, covariance, yaw, count = want
+                assert got.sources == count
+                np.testing.assert_array_equal(got.position, display_vio + vector)
+                np.testing.assert_array_equal(got.covariance, covariance)
+                if not static:
+                    assert got.yaw_offset == math.remainder(yaw, 2.0 * math.pi)
+    assert fused_some > 10 and compared - fused_some > 10  # both outcomes were exercised

@@ -13,7 +13,11 @@ import numpy as np
 
 def quaternion_to_matrix(q: np.ndarray) -> np.ndarray:
     """(4,) unit quaternion (qx, qy, qz, qw) -> (3, 3) rotation matrix (body -> frame)."""
-    x, y, z, w = (float(v) for v in q)
+    return matrix_of_quaternion(float(q[0]), float(q[1]), float(q[2]), float(q[3]))
+
+
+def matrix_of_quaternion(x: float, y: float, z: float, w: float) -> np.ndarray:
+    """:func:`quaternion_to_matrix` of a quaternion given as four floats (a tracker keeps its last one so)."""
     return np.array(
         [
             [1.0 - 2.0 * (y * y + z * z), 2.0 * (x * y - z * w), 2.0 * (x * z + y * w)],

@@ -17,7 +17,7 @@ from numba import njit
 
 from locar.core.noise import xorshift_step
 
-from locar.core.frames import quaternion_to_matrix, rot_y, wrap_angle
+from locar.core.frames import matrix_of_quaternion, rot_y, wrap_angle
 
 # Particle layout of a target set, shape (M, K, STATE_DIM) float32: position, yaw offset, range bias and
 # the horizontal drift rate of the display-to-target vector (m/s, internal frame; see ``drift_particles``).
@@ -258,11 +258,14 @@ class NodeTrack:
     @property
     def rotation_last(self) -> np.ndarray:
         """(3, 3) orientation of the last good sample (device -> VIO frame)."""
-        return quaternion_to_matrix(np.array(self.q_last))
+        return matrix_of_quaternion(*self.q_last)
 
     def position_at(self, t: float) -> np.ndarray:
         """(3,) VIO position (m) at time t: the last good sample, extrapolated at most extrapolation_max_s."""
-        return self.p_last + self.velocity * self._ahead(t)
+        ahead = self._ahead(t)
+        lx, ly, lz = self._p_last_xyz
+        vx, vy, vz = self._velocity_xyz
+        return np.array([lx + vx * ahead, ly + vy * ahead, lz + vz * ahead])
 
     def _ahead(self, t: float) -> float:
         """How far (s) the last good sample is extrapolated to time t: none while tracking is lost."""

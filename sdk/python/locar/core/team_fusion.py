@@ -23,8 +23,9 @@ never fused ones, so nothing is counted twice and no teammate's error feeds back
 An alignment changes as slowly as the VIO drifts, so a teammate's estimate a second old still holds;
 older ones than ``max_age_s`` are not used.
 
-Pure numerics: no I/O, no clocks. A display reads its estimates at frame rate, so the candidates and
-their fusion are one pair of numba kernels over packed alignment rows (``FrameAlignment.row``).
+Pure numerics: no I/O, no clocks. A display reads its estimates at frame rate, so choosing the fresh
+views, building the candidates and fusing them is one numba call over the packed alignment rows
+(``FrameAlignment.row``): a dozen numpy operations on a few rows cost twice the arithmetic.
 """
 
 from __future__ import annotations
@@ -251,6 +252,46 @@ def _fuse_kernel(vectors, covariances, yaws, count, mobile, floor_m2, out_vector
     return math.atan2(sin_sum, cos_sum) if mobile else 0.0
 
 
+@njit(cache=True, nogil=True)
+def _fuse_toward_kernel(rows, held, n, d, k, t, max_age_s, static, display_vio, target_vio, own_position,
+                        own_covariance, own_yaw, floor_m2, min_used, out_vector, out_covariance, out_yaw):
+    """:meth:`TeamViews.packed_toward`, :func:`_candidates_kernel` and :func:`_fuse_kernel` in one call, on
+    the views' packed ``rows`` (N, N, ROW_SIZE) and ``held`` (N, N) over their first ``n`` nodes; ``d`` and
+    ``k`` the display's and the target's indices (``k`` < 0: the target has no view). Returns how many
+    estimates went in (own included), or 0 when fewer than ``min_used`` teammates' candidates apply, and
+    then writes nothing. The same arithmetic as the three, in the same order: the same bits."""
+    if k < 0:
+        return 0
+    to_display = np.empty((n, rows.shape[2]))
+    to_target = np.empty((n, rows.shape[2]))
+    kind = np.zeros(n, dtype=np.int64)
+    used = 0
+    for m in range(n):
+        for f in range(rows.shape[2]):
+            to_display[m, f] = rows[m, d, f]
+            to_target[m, f] = rows[m, k, f]
+        fresh_display = held[m, d] and t - to_display[m, _T] <= max_age_s
+        if m == k:
+            kind[m] = 1 if (fresh_display and not static) else 0
+        elif (fresh_display and held[m, k] and t - to_target[m, _T] <= max_age_s
+              and (to_target[m, _STATIC] != 0.0) == static):
+            kind[m] = 2
+        if kind[m] != 0:
+            used += 1
+    if used < min_used:
+        return 0
+    vectors, covariances, yaws = np.empty((n + 1, 3)), np.empty((n + 1, 3, 3)), np.empty(n + 1)
+    for i in range(3):
+        vectors[0, i] = own_position[i] - display_vio[i]
+        for j in range(3):
+            covariances[0, i, j] = own_covariance[i, j]
+    yaws[0] = own_yaw
+    count = _candidates_kernel(display_vio, target_vio, not static, to_display, to_target, kind, vectors,
+                               covariances, yaws)
+    out_yaw[0] = _fuse_kernel(vectors, covariances, yaws, count, not static, floor_m2, out_vector, out_covariance)
+    return count
+
+
 @dataclass(frozen=True)
 class FusedVector:
     """The fused display-to-target vector (3,) in the display's VIO frame, its covariance (3, 3) (the
@@ -413,13 +454,23 @@ class TeamViews:
         self._held[m, x] = True
         return True
 
+    def slots(self, display: str, target: str) -> tuple[np.ndarray, np.ndarray, int, int, int] | None:
+        """What :func:`_fuse_toward_kernel` reads: the packed rows and held flags, how many nodes they hold,
+        the display's index and the target's (-1: never viewed); None when no teammate has ever viewed
+        the display."""
+        d = self._index.get(display)
+        if d is None:
+            return None
+        return self._rows, self._held, len(self._index), d, self._index.get(target, -1)
+
     def packed_toward(self, display: str, target: str, t: float, max_age_s: float, static: bool
                       ) -> tuple[np.ndarray, np.ndarray, np.ndarray, int] | None:
         """The candidates' kernel inputs for ``target`` seen from ``display``, from the views no older than
         ``max_age_s`` at time ``t``: every held node's rows toward the display and toward the target,
         and per node 1 (it is the target and views the display), 2 (it views both, the target as static
         as ``static`` says) or 0; and how many are not 0. None when no teammate has ever viewed the
-        display."""
+        display. The readable form of the selection :func:`fuse_estimate` makes inside its kernel (kept
+        to inspect views; a test holds the two to the same bits)."""
         d = self._index.get(display)
         if d is None:
             return None
@@ -458,22 +509,20 @@ def fuse_estimate(
     mobile = not static
     if mobile and own.target_vio_position is None:
         return own
-    packed = views.packed_toward(display, own.target, own.t, max_age_s, static)
-    if packed is None:
+    slots = views.slots(display, own.target)
+    if slots is None:
         return own
-    to_display, to_target, kind, used = packed
-    if used < max(min_teammates, 1):
+    rows, held, n, d, k = slots
+    vector, covariance, fused_yaw = np.empty(3), np.empty((3, 3)), np.empty(1)
+    display_vio = np.asarray(display_vio, dtype=np.float64)
+    target_vio = np.asarray(own.target_vio_position, dtype=np.float64) if mobile else _ORIGIN
+    count = _fuse_toward_kernel(rows, held, n, d, k, float(own.t), float(max_age_s), bool(static), display_vio,
+                                target_vio, np.asarray(own.position, dtype=np.float64),
+                                np.asarray(own.covariance, dtype=np.float64), float(own.yaw_offset), float(floor_m2),
+                                max(min_teammates, 1), vector, covariance, fused_yaw)
+    if count == 0:
         return own
-    n = kind.size
-    vectors, covariances, yaws = np.empty((n + 1, 3)), np.empty((n + 1, 3, 3)), np.empty(n + 1)
-    vectors[0] = own.position
-    vectors[0] -= display_vio
-    covariances[0] = own.covariance
-    yaws[0] = own.yaw_offset
-    count = _candidates_kernel(display_vio, own.target_vio_position if mobile else _ORIGIN, mobile, to_display,
-                               to_target, kind, vectors, covariances, yaws)
-    vector, covariance = np.empty(3), np.empty((3, 3))
-    yaw = _fuse_kernel(vectors, covariances, yaws, count, mobile, floor_m2, vector, covariance)
+    yaw = float(fused_yaw[0])
     camera = None
     if own.position_camera is not None and display_rotation is not None:
         camera = display_rotation.T @ vector
