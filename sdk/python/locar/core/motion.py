@@ -287,9 +287,14 @@ class NodeTrack:
     def take(self, t: float) -> Displacement:
         """Consume the displacement up to time ``t`` (s)."""
         p_est = self.position_at(t)
+        # The rotation stays numpy's (its product does not round as three float expressions do); the
+        # norms are sqrt(x x + y y + z z) in floats, which is what np.linalg.norm computes for 3 values.
         d = rot_y(-self.anchor_yaw) @ (p_est - self.p_consumed) if self.started else np.zeros(3)
-        ahead = float(np.linalg.norm(p_est - self.p_last))
-        path = max(self.path_since + ahead - self.extrapolated_len, float(np.linalg.norm(d)))
+        (ex, ey, ez), (lx, ly, lz) = p_est.tolist(), self._p_last_xyz
+        ax, ay, az = ex - lx, ey - ly, ez - lz
+        ahead = math.sqrt(ax * ax + ay * ay + az * az)
+        dx, dy, dz = d.tolist()
+        path = max(self.path_since + ahead - self.extrapolated_len, math.sqrt(dx * dx + dy * dy + dz * dz))
         out = Displacement(
             d=d,
             path_m=path,
