@@ -335,6 +335,11 @@ BAD_CALLS = [
     ("add_vio", ("D", 1.0, [0, 0, 0], ["a", 0, 0, 1]), {}, "orientation"),
     ("add_vio", ("D", 1.0, [10**400, 0, 0], UNIT_Q), {}, "position"),  # an int beyond the float range
     ("add_vio", ("D", 10**400, [0, 0, 0], UNIT_Q), {}, "t"),
+    # finite but absurd: a 1e50 m position is infinite as the particles' float32, a 1e200 s time
+    # overflows the tracker's variance arithmetic (locar.limits)
+    ("add_vio", ("D", 1.0, [1e50, 0, 0], UNIT_Q), {}, "position"),
+    ("add_vio", ("D", 1.0, [0, -1.5e5, 0], UNIT_Q), {}, "position"),
+    ("add_vio", ("D", 1e200, [0, 0, 0], UNIT_Q), {}, "t"),
     ("add_vio", ("D", 1.0, [0, 0, 0], UNIT_Q), {"tracking": "yes"}, "tracking"),
     ("add_vio", (3, 1.0, [0, 0, 0], UNIT_Q), {}, "node"),
     ("add_vio", ("T", 1.0, [0, 0, 0], UNIT_Q), {}, "node"),
@@ -345,6 +350,10 @@ BAD_CALLS = [
     ("add_range", ("B", 1.0, 10**400), {}, "distance_m"),
     ("add_range", ("B", float("inf"), 3.0), {}, "t"),
     ("add_range", ("B", 1.0, 3.0), {"rssi_dbm": float("nan")}, "rssi_dbm"),
+    ("add_range", ("B", 1.0, 3.0), {"quality": 10**400}, "quality"),  # an int beyond the float range
+    ("add_range", ("B", 1e300, 3.0), {}, "t"),
+    ("add_range_between", ("B", "T", 1e300, 3.0), {}, "t"),
+    ("add_range_between", ("B", "T", 1.0, 3.0), {"rssi_dbm": 10**400}, "rssi_dbm"),
     ("add_range", ("nobody", 1.0, 3.0), {}, "peer"),
     ("add_range", ("D", 1.0, 3.0), {}, "peer"),
     ("add_range_between", ("B", "D", 1.0, 3.0), {"reported_by": ""}, "reported_by"),
@@ -492,7 +501,13 @@ def _bad_estimates():
         ("B", [PeerEstimate(**{**good.__dict__, "position": nan})], "estimates.position"),
         ("B", [PeerEstimate(**{**good.__dict__, "covariance": np.eye(2)})], "estimates.covariance"),
         ("B", [PeerEstimate(**{**good.__dict__, "covariance": "wide"})], "estimates.covariance"),
-        ("B", [PeerEstimate(**{**good.__dict__, "t": math.inf})], "t"),
+        ("B", [PeerEstimate(**{**good.__dict__, "t": math.inf})], "estimates.t"),
+        ("B", [PeerEstimate(**{**good.__dict__, "t": 1e200})], "estimates.t"),
+        # finite but absurd: 1e200 m would overflow the alignment's arithmetic (locar.limits)
+        ("B", [PeerEstimate(**{**good.__dict__, "position": np.array([1e200, 0.0, 0.0])})], "estimates.position"),
+        ("B", [PeerEstimate(**{**good.__dict__, "covariance": np.eye(3) * 1e20})], "estimates.covariance"),
+        ("B", [PeerEstimate(**{**good.__dict__, "target_vio_position": [0.0, 0.0, 2e5]})],
+         "estimates.target_vio_position"),
         ("B", [PeerEstimate(**{**good.__dict__, "yaw_offset": math.nan})], "estimates.yaw_offset"),
         ("B", [PeerEstimate(**{**good.__dict__, "yaw_spread": -0.1})], "estimates.yaw_offset"),
         ("B", [PeerEstimate(**{**good.__dict__, "target_vio_position": [1.0, 2.0]})], "estimates.target_vio_position"),

@@ -291,6 +291,34 @@ def test_the_range_update_weighs_each_particle_by_the_range_models_own_likelihoo
         np.testing.assert_array_equal(logw, expected)
 
 
+def test_a_nan_particle_reads_the_tables_edge_and_never_memory_outside_them():
+    """int(NaN) is the most negative integer in compiled code: as a table index it would read (or crash
+    on) memory before the table. Inputs are bounded so that no particle becomes NaN (locar.limits); the
+    weight kernel and the models' table reads hold even if one does, and finite particles keep their
+    exact weights."""
+    from locar.core.initialization import build_height_prior
+    from locar.core.range_models import range_loglik, range_loglik_vertical
+    from locar.core.rbpf import range_update_kernel
+
+    config = FilterConfig()
+    lk = build_range_likelihood(config)
+    height = build_height_prior(config)
+    parts = np.zeros((2, 4, STATE_DIM), dtype=np.float32)
+    parts[:, :, 0] = 3.0
+    parts[0, 1, 1] = np.nan  # the height: slab row and height table
+    parts[1, 2, 0] = np.nan  # the distance: range table
+    parts[1, 3, 4] = np.inf  # the bias
+    logw = np.full((2, 4), -math.log(4.0))
+    marginal, ess = np.empty(2), np.empty(2)
+    range_update_kernel(parts, logw, np.zeros((2, 3)), np.zeros(2), 3.0, lk.model_id, lk.params, lk.tables,
+                        lk.inv_slab_height, 1.0, height.params, height.table, height.weight, -7.0, 6.0, 2.0,
+                        marginal, ess)
+    assert np.isfinite(logw[0]).all() and np.isfinite(logw[1, :3]).all()
+    assert range_loglik(lk.model_id, lk.params, lk.tables[0], math.nan) == lk.tables[0, 0]
+    assert range_loglik_vertical(lk.model_id, lk.params, lk.tables, lk.inv_slab_height, math.nan,
+                                 math.nan) == lk.tables[0, 0]
+
+
 def _height_loglik(height, dy):
     from locar.core.range_models import MODEL_TABLE, range_loglik_many
 

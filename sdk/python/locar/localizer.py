@@ -35,6 +35,7 @@ from locar.core.motion import NodeTrack
 from locar.core.rbpf import CollaborativeRBPF, TargetSet, mixture_of_moments
 from locar.core.team_fusion import TeamViews, alignment_row_from_floats, finite_floats, fuse_estimate
 from locar.errors import ConfigError, LocarInputError
+from locar.limits import MAX_ABS_COVARIANCE_M2, MAX_ABS_POSITION_M, MAX_ABS_TIME_S
 
 log = logging.getLogger(__name__)
 
@@ -75,15 +76,15 @@ def _number(field: str, value: Any, what: str) -> float:
         raise LocarInputError(field, f"{what}, got {value!r}") from None
 
 
-def _check_time(t: Any) -> float:
-    value = _number("t", t, "time must be a number of seconds")
-    if not math.isfinite(value):
-        raise LocarInputError("t", f"time must be finite, got {value}")
+def _check_time(t: Any, field: str = "t") -> float:
+    value = _number(field, t, "time must be a number of seconds")
+    if not -MAX_ABS_TIME_S <= value <= MAX_ABS_TIME_S:  # NaN fails it too
+        raise LocarInputError(field, f"time must be finite and within +-{MAX_ABS_TIME_S:g} s, got {value}")
     return value
 
 
-def _check_vector(field: str, value: Any, length: int) -> list[float]:
-    """``value`` as a list of ``length`` finite floats, or LocarInputError(field, ...)."""
+def _check_vector(field: str, value: Any, length: int, bound: float = MAX_ABS_POSITION_M) -> list[float]:
+    """``value`` as a list of ``length`` finite floats within +-``bound``, or LocarInputError(field, ...)."""
     # The common cases first, at VIO rate for every node: Python floats, or a float64 array of the shape.
     if type(value) in (list, tuple) and len(value) == length and all(type(v) is float for v in value):
         values = list(value)
@@ -97,13 +98,11 @@ def _check_vector(field: str, value: Any, length: int) -> list[float]:
         if arr.shape != (length,):
             raise LocarInputError(field, f"expected shape ({length},), got {arr.shape}")
         values = arr.tolist()
-    # The sum is finite iff every element is (finite values near 1e308 are rejected too). A plain loop:
-    # for 3 or 4 values it costs a third of a numpy reduction, and this runs twice per VIO sample.
-    total = 0.0
+    # A plain loop: for 3 or 4 values it costs a third of a numpy reduction, and this runs twice per VIO
+    # sample. NaN fails the comparison as infinities do.
     for v in values:
-        total += v
-    if not math.isfinite(total):
-        raise LocarInputError(field, f"values must be finite, got {values}")
+        if not -bound <= v <= bound:
+            raise LocarInputError(field, f"values must be finite and within +-{bound:g}, got {values}")
     return values
 
 
@@ -118,7 +117,8 @@ def _check_quality(quality: dict) -> None:
     for key in ("rssi_dbm", "quality"):
         if key in quality and quality[key] is not None:
             value = quality[key]
-            if isinstance(value, bool) or not isinstance(value, (int, float, np.floating, np.integer)) or not math.isfinite(float(value)):
+            if not isinstance(value, (int, float, np.floating, np.integer)) or not math.isfinite(
+                    _number(key, value, "must be a finite number")):
                 raise LocarInputError(key, f"must be a finite number, got {value!r}")
 
 
@@ -212,7 +212,7 @@ class RelativeLocalizer:
         _check_node("node", node)
         t = _check_time(t)
         p = _check_vector("position", position, 3)
-        qx, qy, qz, qw = _check_vector("orientation", orientation, 4)
+        qx, qy, qz, qw = _check_vector("orientation", orientation, 4, bound=2.0)  # the norm is checked next
         # In floats, summed in order: this runs at VIO rate for every node. It is what `q.dot(q)` gave here
         # before (the same bits on 200 000 random near-unit quaternions; OpenBLAS sums four terms in order).
         norm = math.sqrt(qx * qx + qy * qy + qz * qz + qw * qw)
@@ -336,23 +336,25 @@ class RelativeLocalizer:
             if not isinstance(est, PeerEstimate):
                 raise LocarInputError("estimates", f"expected PeerEstimate entries, got {type(est).__name__}")
             _check_node("estimates.target", est.target)
-            t = _check_time(est.t)
-            position = finite_floats(est.position, 3)
+            t = _check_time(est.t, "estimates.t")
+            position = finite_floats(est.position, 3, MAX_ABS_POSITION_M)
             if position is None:
-                raise LocarInputError("estimates.position", f"expected 3 finite numbers, got {est.position!r}")
-            covariance = finite_floats(est.covariance, 9)
+                raise LocarInputError("estimates.position",
+                                      f"expected 3 finite numbers within +-{MAX_ABS_POSITION_M:g} m, got {est.position!r}")
+            covariance = finite_floats(est.covariance, 9, MAX_ABS_COVARIANCE_M2)
             if covariance is None:
-                raise LocarInputError("estimates.covariance", f"expected a finite 3x3 matrix, got {est.covariance!r}")
+                raise LocarInputError("estimates.covariance", f"expected a finite 3x3 matrix with entries within "
+                                      f"+-{MAX_ABS_COVARIANCE_M2:g} m^2, got {est.covariance!r}")
             yaw = _number("estimates.yaw_offset", est.yaw_offset, "an angle in radians")
             spread = _number("estimates.yaw_spread", est.yaw_spread, "an angle in radians")
             if not (math.isfinite(yaw) and math.isfinite(spread) and spread >= 0.0):
                 raise LocarInputError("estimates.yaw_offset", f"yaw offset and spread must be finite, spread >= 0; got {yaw}, {spread}")
             target_vio = None
             if est.target_vio_position is not None:
-                target_vio = finite_floats(est.target_vio_position, 3)
+                target_vio = finite_floats(est.target_vio_position, 3, MAX_ABS_POSITION_M)
                 if target_vio is None:
-                    raise LocarInputError("estimates.target_vio_position",
-                                          f"expected 3 finite numbers, got {est.target_vio_position!r}")
+                    raise LocarInputError("estimates.target_vio_position", f"expected 3 finite numbers within "
+                                          f"+-{MAX_ABS_POSITION_M:g} m, got {est.target_vio_position!r}")
             checked.append((est, t, position, covariance, yaw, spread, target_vio))
         views = self._teammate_views
         if teammate not in views and len(views) >= MAX_TEAMMATES:

@@ -51,7 +51,7 @@ def range_loglik(model_id, params, table, e):
             return params[1]
         return params[2]
     x = (e - params[0]) * params[1]
-    if x <= 0.0:
+    if not x > 0.0:  # a NaN reads the table's edge, not memory before it (int(NaN) is negative)
         return table[0]
     n = table.shape[0]
     if x >= n - 1:
@@ -73,9 +73,9 @@ def range_loglik_vertical(model_id, params, tables, inv_slab_height, e, dy):
             return params[1]
         return params[2]
     # No branch on the slab count and no row views: this runs once per particle per range.
-    row = min(int(abs(dy) * inv_slab_height + 0.5), tables.shape[0] - 1)
+    row = min(max(int(abs(dy) * inv_slab_height + 0.5), 0), tables.shape[0] - 1)
     x = (e - params[0]) * params[1]
-    if x <= 0.0:
+    if not x > 0.0:  # NaN: the table's edge, as in range_loglik
         return tables[row, 0]
     n = tables.shape[1]
     if x >= n - 1:

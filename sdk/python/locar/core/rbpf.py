@@ -115,9 +115,11 @@ def range_update_kernel(
             if paper:
                 range_ll = params[1] if abs(e) <= params[0] else params[2]
             else:
-                row = min(int(abs(dy) * inv_slab_height + 0.5), last_row)
+                # max(.., 0) and "not x > 0": a NaN (int(NaN) is the most negative int) reads an edge of
+                # the table instead of memory before it; finite inputs read what they always read.
+                row = min(max(int(abs(dy) * inv_slab_height + 0.5), 0), last_row)
                 x = (e - params[0]) * params[1]
-                if x <= 0.0:
+                if not x > 0.0:
                     range_ll = tables[row, 0]
                 elif x >= n_table - 1:
                     range_ll = tables[row, n_table - 1]
@@ -128,7 +130,7 @@ def range_update_kernel(
             ll = alpha * range_ll
             if h_weight > 0.0:
                 x = (dy - h_params[0]) * h_params[1]
-                if x <= 0.0:
+                if not x > 0.0:
                     height_ll = h_table[0]
                 elif x >= n_height - 1:
                     height_ll = h_table[n_height - 1]

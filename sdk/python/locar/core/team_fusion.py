@@ -39,6 +39,7 @@ import numpy as np
 from numba import njit
 
 from locar.core.estimate import PeerEstimate
+from locar.limits import MAX_ABS_COVARIANCE_M2, MAX_ABS_POSITION_M
 
 
 # Layout of a packed alignment row (FrameAlignment.row): what the kernels read.
@@ -97,17 +98,18 @@ def _rot_y(yaw: float) -> np.ndarray:
     return np.array(((c, 0.0, s), (0.0, 1.0, 0.0), (-s, 0.0, c)))
 
 
-def finite_floats(value, length: int) -> list[float] | None:
-    """``value`` as ``length`` finite floats, or None."""
+def finite_floats(value, length: int, bound: float) -> list[float] | None:
+    """``value`` as ``length`` finite floats within +-``bound``, or None."""
     try:
         floats = np.asarray(value, dtype=np.float64).reshape(-1).tolist()
     except (TypeError, ValueError, OverflowError):
         return None
-    total = 0.0
+    if len(floats) != length:
+        return None
     for v in floats:
-        total += v
-    # The sum is finite iff every value is (values near 1e308 are refused too, as the localizer does).
-    return floats if len(floats) == length and math.isfinite(total) else None
+        if not -bound <= v <= bound:  # NaN fails it too
+            return None
+    return floats
 
 
 def alignment_row_from_floats(t: float, position: list[float], covariance: list[float], yaw: float, spread: float,
@@ -139,10 +141,10 @@ def alignment_from_floats(t: float, position: list[float], covariance: list[floa
 def alignment_of(estimate: PeerEstimate, static: bool) -> FrameAlignment | None:
     """The frame alignment a published estimate implies (``static``: the target is a static tag, as the
     receiver knows it), or None when it cannot say: a mobile target's estimate without the target VIO
-    position it was made at, or a non-finite value. Float arithmetic: a display takes in its teammates'
-    estimates of every node every second."""
-    position = finite_floats(estimate.position, 3)
-    covariance = finite_floats(estimate.covariance, 9)
+    position it was made at, or a value that is not finite or beyond the input bounds (``locar.limits``).
+    Float arithmetic: a display takes in its teammates' estimates of every node every second."""
+    position = finite_floats(estimate.position, 3, MAX_ABS_POSITION_M)
+    covariance = finite_floats(estimate.covariance, 9, MAX_ABS_COVARIANCE_M2)
     if position is None or covariance is None:
         return None
     yaw, spread = float(estimate.yaw_offset), float(estimate.yaw_spread)
@@ -152,7 +154,7 @@ def alignment_of(estimate: PeerEstimate, static: bool) -> FrameAlignment | None:
     if not static:
         if estimate.target_vio_position is None:
             return None
-        target_vio = finite_floats(estimate.target_vio_position, 3)
+        target_vio = finite_floats(estimate.target_vio_position, 3, MAX_ABS_POSITION_M)
         if target_vio is None:
             return None
     return alignment_from_floats(estimate.t, position, covariance, yaw, spread, target_vio, static)

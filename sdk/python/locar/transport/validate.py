@@ -10,13 +10,9 @@ from __future__ import annotations
 import math
 
 from locar.errors import LocarInputError
+from locar.limits import MAX_ABS_POSITION_M, MAX_ABS_TIME_S
 from locar.transport.topics import check_topic_level
 
-#: Largest |time_s| accepted, s: far beyond any session clock (Unix time is ~1.8e9), small enough that
-#: float64 keeps sub-microsecond resolution.
-MAX_ABS_TIME_S = 1.0e10
-#: Largest |coordinate| accepted, m. VIO frames drift, but not by 100 km.
-MAX_ABS_POSITION_M = 1.0e5
 #: Longest range accepted, m (UWB reaches ~300 m at most; anything longer is garbage).
 MAX_RANGE_M = 1000.0
 QUATERNION_NORM_TOLERANCE = 1e-3
