@@ -42,6 +42,7 @@ from pathlib import Path
 from typing import Any
 
 import grpc
+from google.protobuf.message import DecodeError
 from grpc_health.v1 import health_pb2, health_pb2_grpc
 from grpc_health.v1.health import aio as health_aio
 from grpc_reflection.v1alpha import reflection
@@ -67,6 +68,9 @@ REMOTE_OVERFLOW_FACTOR = 8  # remote (MQTT) events held beyond a full team queue
 MAX_REMOTE_ESTIMATES = 256
 #: At most one DROPPED notice per session per this many seconds (the count is cumulative).
 NOTICE_INTERVAL_S = 1.0
+#: Samples in a row, each no further than max_clock_skew_s past the one before, that a stream's jump of
+#: more than max_clock_skew_s ahead of its own newest sample needs before it is taken (see _check_clock).
+CLOCK_JUMP_CONFIRMATIONS = 3
 
 
 class SessionAbort(Exception):
@@ -113,6 +117,8 @@ class PhoneSession:
         self.finished = False
         self.latest_vio_t = -math.inf
         self.latest_range_t = -math.inf
+        # per stream ("vio.time_s", "range.time_s"): a jump ahead being confirmed, (its newest time, samples)
+        self.clock_jumps: dict[str, tuple[float, int]] = {}
         self.speaks_for: set[str] = {node}
         self.last_notice_wall = 0.0
         self.last_drop_reason = ""
@@ -458,6 +464,8 @@ class LocalizationServicer(svc_grpc.LocalizationServiceServicer):
             return
         except TimeoutError:
             await context.abort(grpc.StatusCode.DEADLINE_EXCEEDED, f"no join within {JOIN_TIMEOUT_S:g} s")
+        except DecodeError as err:
+            await context.abort(grpc.StatusCode.INVALID_ARGUMENT, f"message: not a valid SessionRequest ({err})")
         if first.WhichOneof("message") != "join":
             await context.abort(grpc.StatusCode.FAILED_PRECONDITION, "the first message of a Session must be join")
         join = first.join
@@ -478,18 +486,25 @@ class LocalizationServicer(svc_grpc.LocalizationServiceServicer):
         runtime = self.server.team(team)
         if join.node_id in runtime.sessions:
             await context.abort(grpc.StatusCode.ALREADY_EXISTS, f"join.node_id: {join.node_id!r} already has an open session in team {team!r}")
+        if join.node_id in runtime.state.static_nodes:
+            await context.abort(grpc.StatusCode.ALREADY_EXISTS, f"join.node_id: {join.node_id!r} is a static tag of team {team!r} (announced by a phone); a phone needs an id of its own")
         counters = runtime.node_counters(join.node_id)
         session = PhoneSession(team, join.node_id, rate, self.server.config.outbox_batches, counters, site)
         runtime.sessions[session.node] = session
         counters.connected = True
-        peers = [types_pb2.NodeAnnouncement(node_id=n, kind=types_pb2.NODE_KIND_MOBILE) for n in sorted(runtime.sessions) if n != session.node]
-        await runtime.queue.put(("join", session))
-        runtime.notify_peers(session.node, types_pb2.NOTICE_KIND_PEER_JOINED)
-        if self.server.mqtt is not None:
-            self.server.mqtt.team_joined(team, session.node)
-        log.info("session %s: %s joined team %s at %.3g Hz", session.session_id[:8], session.node, team, rate)
-        reader = asyncio.get_running_loop().create_task(self._read(session, runtime, request_iterator))
+        reader: asyncio.Task | None = None
+        joined = False
+        # From here on the session is registered: whatever ends the call (the client cancelling while the
+        # join waits on a busy team's queue included) must unregister it, or its id could never join again.
         try:
+            peers = [types_pb2.NodeAnnouncement(node_id=n, kind=types_pb2.NODE_KIND_MOBILE) for n in sorted(runtime.sessions) if n != session.node]
+            await runtime.queue.put(("join", session))
+            joined = True
+            runtime.notify_peers(session.node, types_pb2.NOTICE_KIND_PEER_JOINED)
+            if self.server.mqtt is not None:
+                self.server.mqtt.team_joined(team, session.node)
+            log.info("session %s: %s joined team %s at %.3g Hz", session.session_id[:8], session.node, team, rate)
+            reader = asyncio.get_running_loop().create_task(self._read(session, runtime, request_iterator))
             await context.write(
                 svc_pb2.SessionResponse(
                     joined=svc_pb2.SessionJoined(
@@ -507,19 +522,21 @@ class LocalizationServicer(svc_grpc.LocalizationServiceServicer):
             )
             await self._write_loop(session, context)
         finally:
-            reader.cancel()
+            if reader is not None:
+                reader.cancel()
             session.finished = True
             if runtime.sessions.get(session.node) is session:
                 del runtime.sessions[session.node]
             counters.connected = False
-            try:
-                runtime.queue.put_nowait(("leave", session))
-            except asyncio.QueueFull:
-                asyncio.get_running_loop().create_task(runtime.queue.put(("leave", session)))
-            runtime.notify_peers(session.node, types_pb2.NOTICE_KIND_PEER_LEFT)
-            if self.server.mqtt is not None:
-                self.server.mqtt.team_left(team, session.node)
-            log.info("session %s: %s left team %s", session.session_id[:8], session.node, team)
+            if joined:
+                try:
+                    runtime.queue.put_nowait(("leave", session))
+                except asyncio.QueueFull:
+                    asyncio.get_running_loop().create_task(runtime.queue.put(("leave", session)))
+                runtime.notify_peers(session.node, types_pb2.NOTICE_KIND_PEER_LEFT)
+                if self.server.mqtt is not None:
+                    self.server.mqtt.team_left(team, session.node)
+                log.info("session %s: %s left team %s", session.session_id[:8], session.node, team)
         if session.abort is not None:
             await context.abort(session.abort.code, session.abort.details)
 
@@ -547,7 +564,7 @@ class LocalizationServicer(svc_grpc.LocalizationServiceServicer):
                 elif case == "range":
                     event = self._accept_range(session, runtime, request.range)
                 elif case == "announcement":
-                    if self._accept_announcement(session, request.announcement):
+                    if self._accept_announcement(session, runtime, request.announcement):
                         await runtime.queue.put(("static", request.announcement.node_id))
                     continue
                 elif case == "leave":
@@ -564,6 +581,9 @@ class LocalizationServicer(svc_grpc.LocalizationServiceServicer):
             return
         except asyncio.CancelledError:
             raise
+        except DecodeError as err:  # bytes that are no SessionRequest: the client must hear why it was cut
+            session.fail(SessionAbort(grpc.StatusCode.INVALID_ARGUMENT, f"message: not a valid SessionRequest ({err})"))
+            return
         except Exception as err:  # noqa: BLE001 - the stream broke (client gone); end quietly
             log.debug("session %s: read ended: %s", session.session_id[:8], err)
         session.finished = True
@@ -595,8 +615,20 @@ class LocalizationServicer(svc_grpc.LocalizationServiceServicer):
         if t < latest - window:
             self._drop(session, LocarInputError(field, f"{t:.6f} s is {latest - t:.3f} s older than this stream's newest sample (reorder window {window:g} s)"), late=True)
             return False
-        team_clock = runtime.state.team_clock(exclude=session.node)
         skew = self.server.config.max_clock_skew_s
+        # A jump far ahead of the stream's own clock is taken only once the samples after it confirm it: a
+        # single glitched stamp would otherwise become the newest sample and make every later one "old".
+        # (A phone alone in its team has no team clock to catch it.) A real pause of the app is confirmed
+        # by the samples that follow it.
+        if latest > -math.inf and t > latest + skew:  # (a stream's first sample has nothing to jump from)
+            held = session.clock_jumps.get(field)
+            count = held[1] + 1 if held is not None and held[0] <= t <= held[0] + skew else 1
+            if count < CLOCK_JUMP_CONFIRMATIONS:
+                session.clock_jumps[field] = (t, count)
+                self._drop(session, LocarInputError(field, f"{t:.6f} s is {t - latest:.1f} s ahead of this stream's newest sample ({latest:.3f} s; max_clock_skew_s {skew:g}): dropped until {CLOCK_JUMP_CONFIRMATIONS} samples in a row confirm the jump"))
+                return False
+        session.clock_jumps.pop(field, None)
+        team_clock = runtime.state.team_clock(exclude=session.node)
         if team_clock is not None and abs(t - team_clock) > skew:
             self._drop(session, LocarInputError(field, f"{t:.6f} s is {abs(t - team_clock):.1f} s from the team clock ({team_clock:.3f} s; max_clock_skew_s {skew:g}); every device of a team must stamp samples with one session clock"))
             return False
@@ -604,8 +636,9 @@ class LocalizationServicer(svc_grpc.LocalizationServiceServicer):
 
     def _accept_vio(self, session: PhoneSession, runtime: TeamRuntime, msg: types_pb2.VioSample) -> VioEvent | None:
         session.counters.vio_received += 1
-        if msg.node_id and msg.node_id not in session.speaks_for:
-            raise SessionAbort(grpc.StatusCode.PERMISSION_DENIED, f"vio.node_id: this session speaks for {session.node!r}, not {msg.node_id!r}")
+        # Only the phone itself has VIO: the static tags it speaks for range but never move.
+        if msg.node_id and msg.node_id != session.node:
+            raise SessionAbort(grpc.StatusCode.PERMISSION_DENIED, f"vio.node_id: this session sends the VIO of {session.node!r}, not of {msg.node_id!r}")
         if not msg.node_id:
             msg.node_id = session.node
         try:
@@ -637,7 +670,7 @@ class LocalizationServicer(svc_grpc.LocalizationServiceServicer):
         session.counters.last_time_s = max(session.counters.last_time_s, msg.time_s)
         return convert.range_event(msg)
 
-    def _accept_announcement(self, session: PhoneSession, msg: types_pb2.NodeAnnouncement) -> bool:
+    def _accept_announcement(self, session: PhoneSession, runtime: TeamRuntime, msg: types_pb2.NodeAnnouncement) -> bool:
         """True when ``msg`` declares a new static tag (the team's filters must learn it)."""
         try:
             check_node_id(msg.node_id, "announcement.node_id")
@@ -648,6 +681,11 @@ class LocalizationServicer(svc_grpc.LocalizationServiceServicer):
             return False
         if msg.node_id in session.speaks_for:
             return False
+        # A tag declared by a phone is one it may report ranges of: declaring a teammate (a phone of the
+        # team, or a device whose data reached it) would let the phone forge that teammate's ranges.
+        if msg.node_id in runtime.sessions or msg.node_id in runtime.state.sources:
+            raise SessionAbort(grpc.StatusCode.PERMISSION_DENIED,
+                               f"announcement.node_id: {msg.node_id!r} is a mobile node of team {session.team!r}, not a static tag")
         if len(session.speaks_for) > self.server.config.max_phones_per_team:
             self._drop(session, LocarInputError("announcement.node_id", f"too many static tags in one session (max {self.server.config.max_phones_per_team})"))
             return False

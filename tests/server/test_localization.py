@@ -118,6 +118,10 @@ def join(team="team-a", node="mallory", **kw):
     return svc_pb2.SessionRequest(join=svc_pb2.SessionJoin(team_id=team, node_id=node, **kw))
 
 
+def announce(node, kind=types_pb2.NODE_KIND_STATIC):
+    return svc_pb2.SessionRequest(announcement=types_pb2.NodeAnnouncement(node_id=node, kind=kind))
+
+
 def vio(node, t, x=0.0, w=1.0):
     return svc_pb2.SessionRequest(vio=types_pb2.VioSample(node_id=node, time_s=t, position_m=types_pb2.Vec3(x=x, y=1.3, z=0.0),
                                                           orientation=types_pb2.Quaternion(w=w)))
@@ -146,6 +150,11 @@ def test_auth_and_protocol_errors_end_only_the_offending_session():
                 ("token-a", [join(), svc_pb2.SessionRequest(range=types_pb2.RangeSample(
                     initiator_id="alice", responder_id="bob", time_s=100.0, distance_m=2.0))],
                  grpc.StatusCode.PERMISSION_DENIED, "range.initiator_id"),
+                # Declaring a teammate a static tag (which would let the session report its ranges), and
+                # VIO sent for a tag the session did announce: tags never move.
+                ("token-a", [join(), announce("alice")], grpc.StatusCode.PERMISSION_DENIED, "announcement.node_id"),
+                ("token-a", [join(), announce("tag9"), vio("tag9", 100.0)], grpc.StatusCode.PERMISSION_DENIED,
+                 "vio.node_id"),
             ]
             for token, requests, code, needle in cases:
                 got_code, details = await session_error(port, token, requests)
@@ -230,6 +239,100 @@ def test_out_of_order_and_off_clock_samples_are_dropped_and_counted():
             assert not dave.call.done()
             await pair.progress()
             await dave.close()
+            await pair.stop()
+
+    run(main())
+
+
+def test_one_far_future_stamp_does_not_move_a_lone_phones_clock_and_a_confirmed_jump_does():
+    """A phone alone in its team has no team clock to compare with: one glitched stamp 1e9 s ahead must be
+    dropped (else it becomes the stream's newest sample and every correct one after it is "old"), while
+    a real pause of the app, which the samples after it confirm, is taken."""
+    async def main():
+        async with serving() as (server, port):
+            alice = PhoneClient(f"127.0.0.1:{port}", "team-a", "alice", "token-a")
+            await alice.join()
+            for k in range(60):
+                await alice.send(vio("alice", 100.0 + k / 60))
+            await alice.send(vio("alice", 1e9))
+            for k in range(60, 120):
+                await alice.send(vio("alice", 100.0 + k / 60))
+            counters = server.teams["team-a"].counters["alice"]
+            await eventually(lambda: counters.vio_received == 121)
+            assert counters.dropped_invalid == 1 and counters.dropped_late == 0
+            assert counters.last_time_s == pytest.approx(100.0 + 119 / 60)
+            await eventually(lambda: any("ahead of this stream's newest sample" in n.message for n in alice.notices))
+            # A pause of 100 s: its first two samples wait for confirmation, the third confirms it.
+            for k in range(5):
+                await alice.send(vio("alice", 202.0 + k / 60))
+            await eventually(lambda: counters.vio_received == 126)
+            assert counters.dropped_invalid == 3 and counters.last_time_s == pytest.approx(202.0 + 4 / 60)
+            assert not alice.call.done()
+            await alice.close()
+
+    run(main())
+
+
+def test_undecodable_bytes_end_the_session_with_invalid_argument_and_spare_the_team():
+    async def raw_session(port, frames):
+        channel = grpc.aio.insecure_channel(f"127.0.0.1:{port}")
+        call = channel.stream_stream("/locar.v1.LocalizationService/Session", request_serializer=lambda b: b,
+                                     response_deserializer=svc_pb2.SessionResponse.FromString)(
+            metadata=[("authorization", "Bearer token-a")])
+        with contextlib.suppress(grpc.aio.AioRpcError):
+            for frame in frames:
+                await call.write(frame)
+            while (await call.read()) is not grpc.aio.EOF:
+                pass
+        code, details = await call.code(), await call.details()
+        await channel.close()
+        return code, details
+
+    async def main():
+        async with serving() as (server, port):
+            pair = await HealthyPair(port).start()
+            garbage = b"\x0a\xff\xff\xff\xff\x0f"  # a field whose length runs past the message
+            t = pair.clients[0].latest_time()
+            for frames in ([garbage], [join().SerializeToString(), vio("mallory", t).SerializeToString(), garbage]):
+                code, details = await raw_session(port, frames)
+                assert code == grpc.StatusCode.INVALID_ARGUMENT and "not a valid SessionRequest" in details, details
+                await pair.progress(batches=1)
+            assert sorted(server.teams["team-a"].sessions) == ["alice", "bob"]
+            await pair.stop()
+
+    run(main())
+
+
+def test_a_phone_that_gives_up_while_its_join_waits_on_a_busy_team_can_join_again():
+    """The session is registered before its join is queued; a client cancelling while the team's queue is
+    full must not leave it registered (its id would be taken for good)."""
+    async def main():
+        async with serving(team_queue_items=2) as (server, port):
+            pair = await HealthyPair(port).start()
+            runtime = server.teams["team-a"]
+            blocker = asyncio.Event()
+            real_put = runtime.queue.put
+
+            async def stalled_put(item):  # the team's queue is full and stays full while carol waits
+                if item[0] == "join" and item[1].node == "carol":
+                    await blocker.wait()
+                await real_put(item)
+
+            runtime.queue.put = stalled_put
+            channel = grpc.aio.insecure_channel(f"127.0.0.1:{port}")
+            call = svc_grpc.LocalizationServiceStub(channel).Session(metadata=[("authorization", "Bearer token-a")])
+            await call.write(join(node="carol"))
+            await eventually(lambda: "carol" in runtime.sessions)
+            call.cancel()
+            await channel.close()
+            await eventually(lambda: "carol" not in runtime.sessions)
+            del runtime.queue.put
+            carol = PhoneClient(f"127.0.0.1:{port}", "team-a", "carol", "token-a")
+            await carol.join()
+            await carol.send(vio("carol", pair.clients[0].latest_time() + 0.1))
+            await pair.progress()
+            assert not carol.call.done()
+            await carol.close()
             await pair.stop()
 
     run(main())
