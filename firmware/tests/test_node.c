@@ -4,6 +4,7 @@
 #include <string.h>
 
 #include "harness.h"
+#include "locar/advert.h"
 #include "locar/node.h"
 
 typedef struct {
@@ -222,6 +223,54 @@ static void binary_format_wraps_replies_in_frames(void **state)
     assert_int_equal(f.payload[5], RESET_PIN);
 }
 
+/* A reply longer than one frame (AT+NEIGHBORS with a full table, about 1.3 KB) must reach the host
+ * whole in the binary formats: several REPLY frames, each within FRAME_MAX_PAYLOAD and holding whole
+ * lines, whose payloads together are the text reply and whose last one ends in OK. */
+static void long_binary_replies_span_frames_of_whole_lines(void **state)
+{
+    fake.now = 1000000;
+    for (int i = 0; i < NT_CAPACITY; i++) {
+        advert_t a = {.id = (uint16_t)(60000 + i), .flags = ADV_FLAG_UWB_ON, .panid = 0xDECA};
+        uint8_t adv[32];
+        size_t n = advert_build(&a, adv, sizeof adv);
+        locar_node_on_ble_advert(&node, adv, n, (int8_t)(-40 - i));
+    }
+    fake.now = 123456789012ull; /* up for ~34 h: long "ms since heard" fields */
+    static char text[REPLY_MAX];
+    snprintf(text, sizeof text, "%s", cmd("AT+NEIGHBORS"));
+    size_t text_len = strlen(text);
+    assert_true(text_len > 2 * FRAME_MAX_PAYLOAD); /* needs at least three frames */
+    assert_string_equal(text + text_len - 6, "\r\nOK\r\n");
+
+    static const char *const formats[] = {"AT+FORMAT 2", "AT+FORMAT 3"};
+    for (size_t k = 0; k < sizeof formats / sizeof formats[0]; k++) {
+        cmd(formats[k]);
+        cmd("AT+NEIGHBORS");
+        frame_decoder_t d;
+        frame_decoder_init(&d);
+        frame_t f;
+        static char joined[REPLY_MAX];
+        size_t joined_len = 0;
+        int frames = 0;
+        for (size_t i = 0; i < fake.uart_len; i++) {
+            if (!frame_decoder_feed(&d, (uint8_t)fake.uart[i], &f)) continue;
+            frames++;
+            assert_int_equal(f.type, FRAME_REPLY);
+            assert_true(f.len >= 2 && f.len <= FRAME_MAX_PAYLOAD);
+            assert_memory_equal(f.payload + f.len - 2, "\r\n", 2); /* no line is split across frames */
+            assert_true(joined_len + f.len <= sizeof joined);
+            memcpy(joined + joined_len, f.payload, f.len);
+            joined_len += f.len;
+        }
+        assert_int_equal(d.crc_errors, 0);
+        assert_true(frames >= 3);
+        assert_int_equal(joined_len, text_len);
+        assert_memory_equal(joined, text, text_len); /* every line arrives, in order */
+        assert_memory_equal(f.payload + f.len - 4, "OK\r\n", 4);
+        assert_true(f.len == 4 || f.payload[f.len - 5] == '\n');
+    }
+}
+
 int main(void)
 {
     const struct CMUnitTest tests[] = {
@@ -231,6 +280,7 @@ int main(void)
         cmocka_unit_test_setup(actions_and_power_states, setup),
         cmocka_unit_test_setup(corrupt_settings_are_announced_at_boot, setup),
         cmocka_unit_test_setup(binary_format_wraps_replies_in_frames, setup),
+        cmocka_unit_test_setup(long_binary_replies_span_frames_of_whole_lines, setup),
     };
     return cmocka_run_group_tests(tests, NULL, NULL);
 }

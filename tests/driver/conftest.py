@@ -110,6 +110,7 @@ class FakeLocarBoard(PtyDevice):
         self.mute = False  # stop answering commands (a hung board)
         self.reply_delay_s = 0.0
         self.stale_peers: set[int] = set()  # STREAMMODE 0: these peers' last range is repeated as is
+        self.reply_frames = 0  # REPLY frames written (binary format)
         self._stale_t: dict[int, int] = {}
         self._line = bytearray()
         self._emit_lock = threading.Lock()
@@ -136,7 +137,16 @@ class FakeLocarBoard(PtyDevice):
 
     def reply(self, lines: list[str]) -> None:
         if self.fmt == 2:
-            self.write(framing.encode_reply_frame(lines))
+            # as the firmware: a reply longer than one frame goes out as several frames of whole lines
+            frame: list[str] = []
+            for line in lines:
+                if frame and sum(len(t) + 2 for t in frame + [line]) > framing.FRAME_MAX_PAYLOAD:
+                    self.write(framing.encode_reply_frame(frame))
+                    self.reply_frames += 1
+                    frame = []
+                frame.append(line)
+            self.write(framing.encode_reply_frame(frame))
+            self.reply_frames += 1
         else:
             self.write(b"".join(framing.encode_text(framing.ReplyLine(text)) for text in lines))
 

@@ -68,6 +68,19 @@ def test_typed_commands_send_the_documented_lines_and_parse_replies(fake_board, 
     assert link.board_time_ms() >= 0
 
 
+def test_a_binary_reply_spanning_several_frames_is_collected_until_ok(fake_board, link_to):
+    # 32 neighbours: AT+NEIGHBORS is about 1.3 KB, more than two 512-byte REPLY frames
+    board = fake_board(peers={60000 + i: 1.0 + i for i in range(32)})
+    link = link_to(board)
+    link.set_format("binary")
+    before = board.reply_frames
+    neighbours = link.neighbors()
+    assert board.reply_frames - before >= 3
+    assert [n.node for n in neighbours] == [f"0x{60000 + i:04X}" for i in range(32)] + ["0x002C"]
+    assert [n.range_m for n in neighbours[:32]] == [1.0 + i for i in range(32)]
+    assert link.command("AT") == []  # the link is still in step: nothing of the long reply is left over
+
+
 def test_error_replies_and_silence_raise_command_error(fake_board, link_to):
     board = fake_board()
     link = link_to(board)

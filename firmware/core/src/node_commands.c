@@ -328,12 +328,32 @@ done:
     return ok;
 }
 
+/* Length of the next REPLY frame's payload: as many whole lines of `text` as fit in one frame. A reply
+ * may be up to REPLY_MAX bytes (AT+NEIGHBORS with a full table is about 1.3 KB) but a frame carries at
+ * most FRAME_MAX_PAYLOAD, so a long reply goes out as several frames; cutting at line ends lets a host
+ * parse every frame on its own and keeps the OK/ERROR line whole in the last frame. Only a single line
+ * longer than a frame (no command writes one: the longest, +STATUS, is about 330 bytes) is cut. */
+static size_t reply_frame_len(const char *text, size_t len)
+{
+    if (len <= FRAME_MAX_PAYLOAD) return len;
+    for (size_t end = FRAME_MAX_PAYLOAD; end > 0; end--)
+        if (text[end - 1] == '\n') return end;
+    return FRAME_MAX_PAYLOAD;
+}
+
 static void reply(locar_node_t *n)
 {
     size_t len = strlen(n->reply);
     if (len == 0) return;
-    if (node_binary(n)) node_emit_frame(n, FRAME_REPLY, (const uint8_t *)n->reply, len > FRAME_MAX_PAYLOAD ? FRAME_MAX_PAYLOAD : len);
-    else node_emit_text(n, n->reply, len);
+    if (!node_binary(n)) {
+        node_emit_text(n, n->reply, len);
+        return;
+    }
+    for (size_t at = 0; at < len;) {
+        size_t chunk = reply_frame_len(n->reply + at, len - at);
+        node_emit_frame(n, FRAME_REPLY, (const uint8_t *)n->reply + at, chunk);
+        at += chunk;
+    }
 }
 
 void locar_node_on_uart_rx(locar_node_t *n, const uint8_t *data, size_t len)

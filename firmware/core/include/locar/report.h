@@ -23,7 +23,7 @@
 #define FRAME_MAX_PAYLOAD 512
 
 enum {
-    FRAME_REPLY = 0x01, /* command reply: the reply text, lines separated by "\r\n", last is OK/ERROR */
+    FRAME_REPLY = 0x01, /* command reply text, whole "\r\n" lines; a long reply spans several, the last ends in OK/ERROR */
     FRAME_RANGE = 0x02, /* range updates */
     FRAME_DROP = 0x03,  /* neighbour dropped */
     FRAME_BOOT = 0x04,  /* boot banner */

@@ -14,7 +14,8 @@ three at once:
   protobuf ``locar.v1.Envelope`` records (``AT+FORMAT 3``; ids in decimal, times since boot).
 
 Command replies (``+NAME:...`` lines, then ``OK`` or ``ERROR ...``) are plain text in the text and
-JSON formats and a type-1 frame in the binary format; both come out as :class:`ReplyLine` items.
+JSON formats and type-1 frames in the binary format (a long reply spans several frames of whole
+lines; only the last ends in ``OK``/``ERROR``); all come out as :class:`ReplyLine` items, one per line.
 
 Resynchronisation: a text line never contains the bytes ``'@' 0x01`` (0x01 is not printable), so a
 frame header is recognised anywhere; a frame whose CRC fails gives back all its bytes but the ``'@'``
