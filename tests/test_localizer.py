@@ -403,6 +403,50 @@ def test_property_any_rejected_input_leaves_the_state_untouched(primed, node, t,
         # Accepted input may change the state; either way nothing else may escape.
 
 
+def test_one_far_future_stamp_is_dropped_and_leaves_every_estimate_as_without_it():
+    """A glitched stamp 1e6 s ahead would become the newest time: the reorder window would close behind
+    it, and processed last it would read as days of motion. It is dropped and counted, and the filter's
+    estimates are those of the same stream without it, to the bit."""
+    events = _world(duration=12.0).events(np.random.default_rng(3), vio_every=2)
+    cut = len(events) // 2
+    clean = _run(events)
+    glitched = RelativeLocalizer("D", config=SMALL, seed=0)
+    glitched.add_static_peer("T")
+    feed(glitched, events[:cut])
+    glitched.add_vio("B", events[cut][1] + 1e6, [0.0, 0.0, 0.0], UNIT_Q)
+    glitched.add_range("T", events[cut][1] + 1e6, 3.0)  # two of them: still fewer than three in a row
+    feed(glitched, events[cut:])
+    glitched.flush()
+    s = glitched.stats()
+    assert s["clock_jumps_dropped"] == 2 and s["late_dropped"] == clean.stats()["late_dropped"]
+    assert s["events_processed"] == clean.stats()["events_processed"]
+    for peer in ("B", "T"):
+        np.testing.assert_array_equal(glitched.estimate(peer).position, clean.estimate(peer).position)
+    # a teammate's estimate stamped as far ahead is not kept (it would make every real one stale)
+    future = PeerEstimate("D", glitched.stats()["processed_until"] + 1e6, np.zeros(3), 0.1, np.eye(3), 0.05,
+                          False, None, target_vio_position=np.zeros(3))
+    glitched.add_teammate_estimates("B", [future])
+    assert glitched.stats()["teammate_estimates_unusable"] == 1
+
+
+def test_a_real_jump_of_the_clock_is_taken_once_three_events_in_a_row_confirm_it():
+    """The app paused for 100 s: its first events after the pause wait for confirmation, then the stream
+    goes on at the new time."""
+    events = _world(duration=12.0).events(np.random.default_rng(3), vio_every=2)
+    loc = RelativeLocalizer("D", config=SMALL, seed=0)
+    loc.add_static_peer("T")
+    feed(loc, events)
+    later = [(e[0], e[1] + 100.0, *e[2:]) for e in events[-60:]]
+    processed_alone = _run(events).stats()["events_processed"]
+    feed(loc, later)
+    loc.flush()
+    s = loc.stats()
+    assert s["clock_jumps_dropped"] == 2
+    assert s["processed_until"] == later[-1][1]
+    assert s["events_processed"] == processed_alone + len(later) - 2  # every other event went through
+    assert loc.estimate("B").t == later[-1][1]
+
+
 def test_teammate_ranges_beyond_the_budget_are_counted_and_dropped():
     """A burst of 100 teammate ranges within 1 s: the token bucket (3/s; it starts with one second's worth
     and holds at most two) lets 3 + 0.99 s x 3/s of them through."""

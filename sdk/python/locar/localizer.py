@@ -14,7 +14,8 @@ teammates' shared ranges; ask it where each peer is relative to the display::
 
 Events may arrive out of order: they wait in a reorder buffer and are processed in timestamp order once
 older than (newest time seen - reorder_window_s). An event older than what was already processed is
-dropped and counted (``stats()["late_dropped"]``). Bad input raises LocarInputError naming the field and
+dropped and counted (``stats()["late_dropped"]``); so is one more than ``MAX_CLOCK_JUMP_S`` ahead of the
+newest time until the events after it confirm the jump (``stats()["clock_jumps_dropped"]``). Bad input raises LocarInputError naming the field and
 leaves the state untouched (every check happens before anything is stored).
 """
 
@@ -56,6 +57,11 @@ _RECENT_DIRECT = 8  # direct ranges remembered per peer for the duplicate check
 # or oversized team can make it hold.
 MAX_TEAMMATES = 256
 MAX_TEAMMATE_TARGETS = 256
+# An event (or a teammate's estimate) more than MAX_CLOCK_JUMP_S ahead of the newest event time is taken
+# only when CLOCK_JUMP_CONFIRMATIONS events in a row, each within MAX_CLOCK_JUMP_S of the one before,
+# confirm the jump; until then it is dropped and counted (stats()["clock_jumps_dropped"]).
+MAX_CLOCK_JUMP_S = 30.0
+CLOCK_JUMP_CONFIRMATIONS = 3
 
 _VIO, _RANGE, _PEER_RANGE = 0, 1, 2  # processing order for equal timestamps: VIO first, then ranges
 
@@ -158,6 +164,7 @@ class RelativeLocalizer:
         self._queue: list[tuple] = []
         self._seq = 0
         self._newest = -math.inf
+        self._clock_jump: tuple[float, int] | None = None  # a jump ahead being confirmed: (newest t, events)
         self._processed_until = -math.inf
         self._display_baseline = 0.0
         self._counts = {
@@ -165,6 +172,7 @@ class RelativeLocalizer:
             "ranges_before_vio": 0, "ranges_ignored": 0, "peer_ranges_received": 0, "peer_ranges_unused": 0,
             "peer_ranges_over_budget": 0, "duplicate_ranges": 0,
             "teammate_estimates_received": 0, "teammate_estimates_stale": 0, "teammate_estimates_unusable": 0,
+            "clock_jumps_dropped": 0,
         }
         # teammate -> target -> the frame alignment its newest published estimate implies (team fusion)
         self._teammate_views = TeamViews()
@@ -368,6 +376,10 @@ class RelativeLocalizer:
             if previous_t is not None and t <= previous_t:
                 self._counts["teammate_estimates_stale"] += 1
                 continue
+            if self._newest > -math.inf and t > self._newest + MAX_CLOCK_JUMP_S:
+                # kept, a far-future estimate would make every real one after it stale
+                self._counts["teammate_estimates_unusable"] += 1
+                continue
             row = alignment_row_from_floats(t, position, covariance, yaw, spread, target_vio,
                                             static=est.target in self._static)
             if row is None or (previous_t is None and views.targets_of(teammate) >= MAX_TEAMMATE_TARGETS):
@@ -385,6 +397,17 @@ class RelativeLocalizer:
         if t < self._processed_until:
             self._counts["late_dropped"] += 1
             return
+        if self._newest > -math.inf and t > self._newest + MAX_CLOCK_JUMP_S:
+            # One glitched stamp far ahead would become the newest time: the reorder window would close
+            # behind it and the glitch, processed last, would read as hours of motion. A real jump (the
+            # app paused) is confirmed by the events that follow it.
+            held = self._clock_jump
+            count = held[1] + 1 if held is not None and held[0] <= t <= held[0] + MAX_CLOCK_JUMP_S else 1
+            if count < CLOCK_JUMP_CONFIRMATIONS:
+                self._clock_jump = (t, count)
+                self._counts["clock_jumps_dropped"] += 1
+                return
+        self._clock_jump = None
         self._seq += 1
         heapq.heappush(self._queue, (t, kind, node, self._seq, payload))
         if t > self._newest:
