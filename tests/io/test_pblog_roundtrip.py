@@ -9,7 +9,15 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from locar.errors import FramingError, NonUnitQuaternionError, TimeOrderError, UnknownNodeError
+from locar.errors import (
+    BadValueError,
+    FramingError,
+    NonUnitQuaternionError,
+    RecordingError,
+    TimeOrderError,
+    UnknownNodeError,
+)
+from locar.io.convert import convert
 from locar.io.delimited import read_delimited_file, write_delimited_file
 from locar.io.model import NodeInfo, PoseTable, RangeTable, Recording
 from locar.io.pblog import envelopes_to_recording, read_pblog, recording_to_envelopes, write_pblog
@@ -190,3 +198,66 @@ def test_truncated_log_is_a_framing_error(tmp_path):
     path.write_bytes(path.read_bytes()[:-3])
     with pytest.raises(FramingError):
         read_pblog(path)
+
+
+# A log must hold only what a recording directory can: read_pblog used to accept these, then
+# converting to a directory failed with an AttributeError (or wrote a meta.toml the reader refuses).
+
+
+def _beacon(position: types_pb2.Vec3 | None, node_id: str = "c") -> envelope_pb2.Envelope:
+    a = types_pb2.NodeAnnouncement(node_id=node_id, kind=types_pb2.NODE_KIND_BEACON)
+    if position is not None:
+        a.position_m.CopyFrom(position)
+    return envelope_pb2.Envelope(announcement=a)
+
+
+@pytest.mark.parametrize(
+    "mutate, line, fragment",
+    [
+        (lambda envs: envs.insert(3, _beacon(types_pb2.Vec3(x=math.nan))), 4, "position must be [x, y, z] (finite metres)"),
+        (lambda envs: envs.insert(3, _beacon(types_pb2.Vec3(z=math.inf))), 4, "position must be [x, y, z] (finite metres)"),
+        (lambda envs: envs.insert(3, _beacon(None)), 4, "beacon 'c' needs position"),
+        (lambda envs: envs.insert(3, _beacon(types_pb2.Vec3(), node_id=" c")), 4, "id must be a non-empty string"),
+        (lambda envs: envs.insert(3, _beacon(types_pb2.Vec3(), node_id="a")), 4, "node 'a' is declared twice"),
+        (lambda envs: envs[0].recording_header.__setattr__("extra_meta_json", "[1, 2]"), 1, "must be a JSON object"),
+        (lambda envs: envs[0].recording_header.__setattr__("extra_meta_json", '{"name": "x"}'), 1, "reserved"),
+        (lambda envs: envs[0].recording_header.__setattr__("extra_meta_json", "[" * 100_000 + "]" * 100_000), 1,
+         "extra_meta_json is not valid JSON"),
+        (lambda envs: envs[0].recording_header.__setattr__("name", ""), 1, "recording_header.name is empty"),
+    ],
+    ids=["nan-position", "inf-position", "beacon-without-position", "id-with-space", "duplicate-id",
+         "meta-not-an-object", "meta-reserved-key", "meta-nested-deeply", "empty-name"],
+)
+def test_log_content_a_recording_directory_refuses_is_refused(tmp_path, mutate, line, fragment):
+    path = _log_with(tmp_path, mutate)
+    with pytest.raises(BadValueError) as info:
+        read_pblog(path)
+    assert info.value.line == line and fragment in str(info.value), info.value
+    with pytest.raises(BadValueError):
+        convert(path, tmp_path / "out")
+
+
+def test_meta_too_deep_for_toml_is_refused_on_conversion(tmp_path):
+    def mutate(envs):
+        envs[0].recording_header.extra_meta_json = '{"k": ' + "[" * 900 + "]" * 900 + "}"
+    path = _log_with(tmp_path, mutate)
+    with pytest.raises(RecordingError, match="nested too deeply"):  # by the JSON reader or the TOML writer
+        convert(path, tmp_path / "out")
+
+
+def test_log_without_announcements_refuses_an_empty_node_id(tmp_path):
+    envelopes = [e for e in recording_to_envelopes(_simple()) if e.WhichOneof("payload") == "vio"]
+    envelopes[1].vio.node_id = ""  # message 2
+    path = tmp_path / "live.pblog"
+    write_delimited_file(path, envelopes)
+    with pytest.raises(BadValueError) as info:
+        read_pblog(path)
+    assert info.value.line == 2 and "id must be a non-empty string" in str(info.value), info.value
+
+
+def test_directory_given_for_a_log_is_a_recording_error(tmp_path):
+    (tmp_path / "dir.pblog").mkdir()
+    with pytest.raises(RecordingError, match="is a directory"):
+        read_pblog(tmp_path / "dir.pblog")
+    with pytest.raises(RecordingError, match="is a directory"):
+        write_pblog(_simple(), tmp_path / "dir.pblog")

@@ -298,6 +298,37 @@ def test_meta_bad_position(tmp_path):
     expect(tmp_path, BadValueError, "meta.toml", 19, "position", meta=META.replace("[1.0, 2.0, 3.0]", "[1.0, 2.0]"))
 
 
+
+def test_meta_position_beyond_the_double_range(tmp_path):
+    # TOML integers are unbounded; math.isfinite on 10**400 raised OverflowError.
+    meta = META.replace("[1.0, 2.0, 3.0]", "[1.0, 2.0, 1" + "0" * 400 + "]")
+    expect(tmp_path, BadValueError, "meta.toml", 19, "position must be [x, y, z] (finite metres)", meta=meta)
+
+
+def test_meta_not_utf8(tmp_path):
+    root = make_dir(tmp_path)
+    (root / "meta.toml").write_bytes(META.replace("tiny", "t\xfcny").encode("latin-1"))
+    with pytest.raises(RecordingError, match="meta.toml: not a UTF-8 text file"):
+        read_recording(root)
+
+
+def test_meta_is_a_directory(tmp_path):
+    root = make_dir(tmp_path, meta=None)
+    (root / "meta.toml").mkdir()
+    with pytest.raises(RecordingError, match="cannot read meta.toml"):
+        read_recording(root)
+
+
+def test_meta_nested_too_deeply(tmp_path):
+    meta = META.replace('seed = 3\n', "seed = " + "[" * 2000 + "]" * 2000 + "\n")
+    expect(tmp_path, RecordingError, "meta.toml", None, "nested too deeply", meta=meta)
+
+
+def test_cell_beyond_the_csv_field_limit(tmp_path):
+    vio = replace(VIO, 4, f'0.1,"{"a" * 200_000}",0.1,0,0,0,0,0,1')
+    expect(tmp_path, BadValueError, "vio.csv", 4, "field larger than field limit", vio=vio)
+
+
 # ---------------------------------------------------------------------------- z up
 
 

@@ -83,6 +83,7 @@ def _write(tmp_path: Path, data: dict) -> Path:
         (lambda d: d.__setitem__("name", 3), "name", "string"),
         (lambda d: d.__setitem__("building", 3), "building", "table"),
         (lambda d: d["uwb"].__setitem__("sigma_m", -0.1), "uwb.sigma_m", "out of range"),
+        (lambda d: d["uwb"].__setitem__("sigma_m", 10**400), "uwb.sigma_m", "too large for a float"),
         (lambda d: d["uwb"].__setitem__("outlier_rate", 1.5), "uwb.outlier_rate", "out of range"),
         (lambda d: d.__setitem__("duration_s", 0.0), "duration_s", "out of range"),
         (lambda d: d["building"].__setitem__("floors", 0), "building.floors", "out of range"),
@@ -119,6 +120,23 @@ def test_unreadable_and_malformed_files_are_scenario_errors(tmp_path):
     bad.write_text("name = \n")
     with pytest.raises(ScenarioError, match="not valid TOML"):
         load_scenario(bad)
+
+
+@pytest.mark.parametrize(
+    "content, key, words",
+    [
+        (REFERENCE.read_text().replace('name = "', 'name = "b\u00fcro-').encode("latin-1"), "<file>", "not a UTF-8 text file"),
+        (("x = " + "[" * 2000 + "]" * 2000 + "\n" + REFERENCE.read_text()).encode(), "<toml>", "nested too deeply"),
+        (("seed = " + "9" * 5000 + "\n").encode(), "<toml>", "not valid TOML"),
+    ],
+    ids=["latin-1", "deeply-nested", "integer-too-long"],
+)
+def test_undecodable_files_are_scenario_errors(tmp_path, content, key, words):
+    path = tmp_path / "s.toml"
+    path.write_bytes(content)
+    with pytest.raises(ScenarioError) as err:
+        load_scenario(path)
+    assert err.value.key == key and words in str(err.value) and str(path) in str(err.value), err.value
 
 
 def test_rewritten_reference_round_trips(tmp_path):
@@ -164,6 +182,8 @@ def test_every_key_rejects_wrong_types_and_out_of_range_values(section, f):
     wrong = {"int": "7", "float": "7.0", "str": 7}[f.type]
     refused(wrong)
     refused([1, 2])
+    if f.type == "float":
+        assert "too large for a float" in str(refused(10**400))  # TOML integers are unbounded
     meta = f.metadata
     if meta.get("lo") is not None:
         assert "out of range" in str(refused(meta["lo"] - 1 if f.type == "int" else meta["lo"] - 0.5))

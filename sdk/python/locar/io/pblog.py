@@ -12,7 +12,8 @@ Lossless both ways: floats travel as doubles, range extras as ``rssi_dbm`` / ``q
 or the ``extras`` map (NaN = "not reported" = absent). The log is always y-up.
 
 Reading validates like the CSV reader (finite numbers, unit quaternions, declared nodes, time order
-per stream, duplicates); errors carry ``line`` = the 1-based index of the offending message.
+per stream, duplicates; announcements like meta.toml's [[nodes]], extra_meta_json must be a JSON
+object); errors carry ``line`` = the 1-based index of the offending message.
 A log without header or announcements (e.g. captured from a live session) is accepted: the name
 comes from the file name and every node seen becomes a mobile node. Payloads that are not part of
 a recording (estimates, check-ins, notices) are skipped and counted.
@@ -31,7 +32,7 @@ import numpy as np
 from locar.errors import BadValueError, RecordingError, UnknownNodeError
 from locar.io.delimited import DEFAULT_MAX_MESSAGE_BYTES, iter_delimited, write_delimited_file
 from locar.io.model import NodeInfo, PoseTable, RangeTable, Recording
-from locar.io.recording import check_stream_order, check_unit_quaternions, _codes
+from locar.io.recording import _RESERVED_META_KEYS, _codes, check_node, check_stream_order, check_unit_quaternions
 
 logger = logging.getLogger(__name__)
 
@@ -107,7 +108,13 @@ def recording_to_envelopes(rec: Recording) -> Iterator:
 
 def write_pblog(rec: Recording, path: str | Path) -> int:
     """Writes ``rec`` as a delimited Envelope log; returns the number of messages."""
-    return write_delimited_file(path, recording_to_envelopes(rec))
+    path = Path(path)
+    if path.is_dir():
+        raise RecordingError(path, "is a directory; give the path of the .pblog file to write")
+    try:
+        return write_delimited_file(path, recording_to_envelopes(rec))
+    except OSError as err:
+        raise RecordingError(path, f"cannot write: {err.strerror or err}") from err
 
 
 class _PoseRows:
@@ -128,7 +135,9 @@ class _PoseRows:
 def envelopes_to_recording(envelopes: Iterable, *, source: str | Path = "<log>") -> Recording:
     """Builds and validates a Recording from Envelopes (see the module docstring)."""
     header = None
+    header_message = None
     nodes: list[NodeInfo] = []
+    announced: set[str] = set()
     vio, gt = _PoseRows(), _PoseRows()
     ranges: list = []
     range_messages: list[int] = []
@@ -143,11 +152,11 @@ def envelopes_to_recording(envelopes: Iterable, *, source: str | Path = "<log>")
         elif which == "ground_truth":
             gt.add(env.ground_truth, k)
         elif which == "announcement":
-            nodes.append(_node_from_announcement(env.announcement, source, k))
+            nodes.append(_node_from_announcement(env.announcement, announced, source, k))
         elif which == "recording_header":
             if header is not None:
                 raise BadValueError(source, "a second recording_header; a log holds one recording", line=k)
-            header = env.recording_header
+            header, header_message = env.recording_header, k
         else:
             skipped += 1
     if skipped:
@@ -155,24 +164,26 @@ def envelopes_to_recording(envelopes: Iterable, *, source: str | Path = "<log>")
 
     if header is not None:
         name = header.name
+        if not name:
+            raise BadValueError(source, "recording_header.name is empty; give the recording a name", line=header_message)
         source_up_axis = header.source_up_axis or "y"
         if source_up_axis not in ("y", "z"):
             raise BadValueError(source, f"recording_header.source_up_axis = {source_up_axis!r}; must be y or z")
-        try:
-            meta = json.loads(header.extra_meta_json) if header.extra_meta_json else {}
-        except json.JSONDecodeError as err:
-            raise BadValueError(source, f"recording_header.extra_meta_json is not JSON: {err}") from err
+        meta = _meta_from_json(header.extra_meta_json, source, header_message)
         extra_columns = list(header.range_extra_columns)
     else:
         name, source_up_axis, meta = Path(str(source)).stem, "y", {}
         extra_columns = sorted({n for r in ranges for n in r.extras} | {f for f in _OPTIONAL_RANGE_FIELDS if any(r.HasField(f) for r in ranges)})
 
-    ids = [n.id for n in nodes]
-    if len(set(ids)) != len(ids):
-        raise BadValueError(source, "a node is announced twice; announce each node once")
     if not nodes:
-        seen = dict.fromkeys(vio.node + gt.node + [x for r in ranges for x in (r.initiator_id, r.responder_id)])
-        nodes = [NodeInfo(id=i) for i in seen]
+        # Every node seen becomes a mobile node, validated like an announced one at its first message.
+        first_seen: dict[str, int] = {}
+        for node_id, message in [
+            *zip(vio.node, vio.message), *zip(gt.node, gt.message),
+            *((x, m) for r, m in zip(ranges, range_messages) for x in (r.initiator_id, r.responder_id)),
+        ]:
+            first_seen.setdefault(node_id, message)
+        nodes = [check_node({"id": i}, set(), source, m, f"message {m}: node of a sample") for i, m in first_seen.items()]
     known = {n.id for n in nodes}
 
     vio_table = _pose_table(vio, known, source, "vio")
@@ -184,15 +195,37 @@ def envelopes_to_recording(envelopes: Iterable, *, source: str | Path = "<log>")
     )
 
 
-def _node_from_announcement(a, source, k: int) -> NodeInfo:
+def _node_from_announcement(a, announced: set[str], source, k: int) -> NodeInfo:
+    """The announced node, validated like a meta.toml [[nodes]] table (``announced``: ids so far)."""
     kind = _PROTO_TO_KIND.get(a.kind)
     if kind is None:
         raise BadValueError(source, f"announcement of {a.node_id!r} has kind {a.kind}; use MOBILE, STATIC or BEACON", line=k)
-    if not a.node_id:
-        raise BadValueError(source, "announcement without node_id", line=k)
-    position = (a.position_m.x, a.position_m.y, a.position_m.z) if a.HasField("position_m") else None
-    scored = a.scored if a.HasField("scored") else True
-    return NodeInfo(id=a.node_id, kind=kind, position=position, scored=scored)
+    entry = {"id": a.node_id, "kind": kind}
+    if a.HasField("position_m"):
+        entry["position"] = [a.position_m.x, a.position_m.y, a.position_m.z]
+    if a.HasField("scored"):
+        entry["scored"] = a.scored
+    return check_node(entry, announced, source, k, f"message {k}: announcement")
+
+
+def _meta_from_json(text: str, source, k: int | None) -> dict:
+    """``recording_header.extra_meta_json`` -> the further meta.toml keys (a JSON object; "" = none)."""
+    if not text:
+        return {}
+    try:
+        meta = json.loads(text)
+    except ValueError as err:  # JSONDecodeError, or an integer of more digits than int() converts
+        raise BadValueError(source, f"recording_header.extra_meta_json is not valid JSON: {err}", line=k) from err
+    except RecursionError:
+        raise BadValueError(source, "recording_header.extra_meta_json is not valid JSON: nested too deeply", line=k) from None
+    if not isinstance(meta, dict):
+        raise BadValueError(source, f"recording_header.extra_meta_json must be a JSON object ({{\"key\": value, ...}}), "
+                            f"got {text[:40]!r}", line=k)
+    reserved = sorted(_RESERVED_META_KEYS & set(meta))
+    if reserved:
+        raise BadValueError(source, f"recording_header.extra_meta_json: key(s) {', '.join(reserved)} are reserved "
+                            "(name and up_axis have their own fields, nodes are announced); rename them", line=k)
+    return meta
 
 
 def _check_known(ids: np.ndarray, known: set[str], source, messages: list[int], what: str) -> None:
@@ -273,10 +306,14 @@ def read_pblog(
     from locar.v1 import envelope_pb2
 
     path = Path(path)
+    if path.is_dir():
+        raise RecordingError(path, "is a directory, not a .pblog file; a recording directory is read with read_recording")
     try:
         stream = open(path, "rb")
     except FileNotFoundError:
         raise RecordingError(path, "file not found") from None
+    except OSError as err:
+        raise RecordingError(path, f"cannot open: {err.strerror or err}") from err
     with stream:
         envelopes = iter_delimited(stream, envelope_pb2.Envelope, max_message_bytes=max_message_bytes, lenient=lenient)
         return envelopes_to_recording(envelopes, source=path)

@@ -121,10 +121,12 @@ class _CsvFile:
             raise RecordingError(path, "file not found; every recording needs it (see design.md 6.2)") from None
         except UnicodeDecodeError as err:
             raise RecordingError(path, f"not a UTF-8 text file: {err}") from err
+        except OSError as err:
+            raise RecordingError(path, f"cannot read: {err.strerror or err}; it must be a CSV file") from err
         first_line = self.text.split("\n", 1)[0]
         if not first_line.strip():
             raise MissingColumnError(path, "empty first line: the first line must be the header", line=1)
-        self.header = [h.strip() for h in next(csv.reader([first_line]))]
+        self.header = [h.strip() for h in self._csv_rows([first_line])[0]]
         seen = set()
         for name in self.header:
             if name in seen:
@@ -150,8 +152,19 @@ class _CsvFile:
             return None  # the slow path names the offending line
         return int(newlines.size)
 
+    def _csv_rows(self, lines) -> list[list[str]]:
+        """``csv.reader`` rows; its errors (a cell over the field size limit...) as BadValueError."""
+        reader = csv.reader(lines)
+        try:
+            return list(reader)
+        except csv.Error as err:
+            raise BadValueError(
+                self.path, f"not valid CSV: {err}; cells are numbers or node ids, check the quotes on this line",
+                line=reader.line_num,
+            ) from err
+
     def _parse_slow(self) -> None:
-        rows = list(csv.reader(io.StringIO(self.text)))
+        rows = self._csv_rows(io.StringIO(self.text))
         while rows and not rows[-1]:
             rows.pop()
         body = rows[1:]
@@ -388,6 +401,54 @@ def _meta_line(text: str, pattern: str, index: int = 0) -> int | None:
     return None
 
 
+def _is_finite_number(value) -> bool:
+    """An int or float (not a bool) that is a finite double; TOML integers beyond the double range are not."""
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        return False
+    try:
+        return math.isfinite(value)
+    except OverflowError:
+        return False
+
+
+def check_node(entry: dict, seen: set[str], path: Path | str, line: int | None, where: str) -> NodeInfo:
+    """Validates one node declaration -> NodeInfo: a meta.toml [[nodes]] table, or a log's NodeAnnouncement.
+
+    ``entry`` holds the [[nodes]] keys (id, kind, position, scored; absent ones take their defaults);
+    ``seen`` the ids declared so far, to which this id is added. ``where`` (e.g. "[[nodes]] #2") starts
+    every message. Raises BadValueError at ``path``:``line``.
+    """
+    node_id = entry.get("id")
+    if (
+        not isinstance(node_id, str)
+        or not node_id.strip()
+        or node_id != node_id.strip()
+        or any(ord(c) < 32 for c in node_id)
+    ):
+        raise BadValueError(path, f"{where}: id must be a non-empty string without surrounding "
+                            f"spaces or control characters, got {node_id!r}", line=line)
+    if node_id in seen:
+        raise BadValueError(path, f"{where}: node {node_id!r} is declared twice; declare each node once", line=line)
+    seen.add(node_id)
+    kind = entry.get("kind", "mobile")
+    if kind not in NODE_KINDS:
+        raise BadValueError(path, f"{where}: node {node_id!r}: kind = {kind!r}; use one of {', '.join(NODE_KINDS)}",
+                            line=line)
+    position = entry.get("position")
+    if position is not None:
+        if not isinstance(position, (list, tuple)) or len(position) != 3 or not all(map(_is_finite_number, position)):
+            raise BadValueError(path, f"{where}: node {node_id!r}: position must be [x, y, z] (finite metres), "
+                                f"got {position!r}", line=line)
+        position = tuple(float(v) for v in position)
+    elif kind == "beacon":
+        raise BadValueError(path, f"{where}: beacon {node_id!r} needs position = [x, y, z] (world frame, metres)",
+                            line=line)
+    scored = entry.get("scored", True)
+    if not isinstance(scored, bool):
+        raise BadValueError(path, f"{where}: node {node_id!r}: scored must be true or false, got {scored!r}", line=line)
+    return NodeInfo(id=node_id, kind=kind, position=position, scored=scored)
+
+
 def read_meta(path: Path) -> tuple[str, str, tuple[NodeInfo, ...], dict]:
     """Parses meta.toml -> (name, up_axis, nodes (positions as in the file), extra keys)."""
     try:
@@ -396,11 +457,17 @@ def read_meta(path: Path) -> tuple[str, str, tuple[NodeInfo, ...], dict]:
         raise RecordingError(
             path, f"{META_FILE} not found; a recording directory needs it (name, up_axis, [[nodes]])"
         ) from None
+    except UnicodeDecodeError as err:
+        raise RecordingError(path, f"not a UTF-8 text file ({err}); save it as UTF-8") from err
+    except OSError as err:
+        raise RecordingError(path, f"cannot read {META_FILE}: {err.strerror or err}; it must be a TOML file") from err
     try:
         data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as err:
+    except ValueError as err:  # TOMLDecodeError, or an integer of more digits than int() converts
         m = re.search(r"line (\d+)", str(err))
         raise RecordingError(path, f"not valid TOML: {err}", line=int(m.group(1)) if m else None) from err
+    except RecursionError:  # tomllib recurses per nesting level; its traceback would be 1000 frames
+        raise RecordingError(path, "not valid TOML: arrays or tables nested too deeply") from None
     name = data.get("name")
     if not isinstance(name, str) or not name:
         raise BadValueError(path, "key 'name' (a non-empty string) is required, e.g. name = \"office-run-1\"",
@@ -422,37 +489,7 @@ def read_meta(path: Path) -> tuple[str, str, tuple[NodeInfo, ...], dict]:
             raise BadValueError(
                 path, f"[[nodes]] #{k + 1}: unknown key(s) {', '.join(sorted(unknown))}; allowed: "
                 f"{', '.join(sorted(_NODE_KEYS))}", line=line)
-        node_id = entry.get("id")
-        if (
-            not isinstance(node_id, str)
-            or not node_id.strip()
-            or node_id != node_id.strip()
-            or any(ord(c) < 32 for c in node_id)
-        ):
-            raise BadValueError(path, f"[[nodes]] #{k + 1}: id must be a non-empty string without surrounding "
-                                f"spaces or control characters, got {node_id!r}", line=line)
-        if node_id in seen:
-            raise BadValueError(path, f"node {node_id!r} is declared twice; keep one [[nodes]] table", line=line)
-        seen.add(node_id)
-        kind = entry.get("kind", "mobile")
-        if kind not in NODE_KINDS:
-            raise BadValueError(path, f"node {node_id!r}: kind = {kind!r}; use one of {', '.join(NODE_KINDS)}", line=line)
-        position = entry.get("position")
-        if position is not None:
-            if (
-                not isinstance(position, list)
-                or len(position) != 3
-                or not all(isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) for v in position)
-            ):
-                raise BadValueError(path, f"node {node_id!r}: position must be [x, y, z] (finite metres), "
-                                    f"got {position!r}", line=line)
-            position = tuple(float(v) for v in position)
-        elif kind == "beacon":
-            raise BadValueError(path, f"beacon {node_id!r} needs position = [x, y, z] (world frame, metres)", line=line)
-        scored = entry.get("scored", True)
-        if not isinstance(scored, bool):
-            raise BadValueError(path, f"node {node_id!r}: scored must be true or false, got {scored!r}", line=line)
-        nodes.append(NodeInfo(id=node_id, kind=kind, position=position, scored=scored))
+        nodes.append(check_node(entry, seen, path, line, f"[[nodes]] #{k + 1}"))
     extra = {k: v for k, v in data.items() if k not in _RESERVED_META_KEYS}
     return name, up_axis, tuple(nodes), extra
 
@@ -496,9 +533,13 @@ def write_recording(rec: Recording, path: str | Path, *, up_axis: str = "y") -> 
     root = Path(path)
     if root.exists() and not root.is_dir():
         raise RecordingError(root, "exists and is not a directory; choose another output path")
+    try:
+        meta_text = _meta_toml(rec, up_axis, root / META_FILE)
+    except RecursionError:  # _toml_value recurses per level of nesting of a meta value
+        raise RecordingError(root / META_FILE, "meta values are nested too deeply to write as TOML; flatten them") from None
     root.mkdir(parents=True, exist_ok=True)
     z_up = up_axis == "z"
-    (root / META_FILE).write_text(_meta_toml(rec, up_axis, root / META_FILE), encoding="utf-8")
+    (root / META_FILE).write_text(meta_text, encoding="utf-8")
     _write_poses(root / VIO_FILE, rec.vio, z_up)
     _write_ranges(root / RANGES_FILE, rec.ranges)
     _write_poses(root / GROUNDTRUTH_FILE, rec.groundtruth, z_up)

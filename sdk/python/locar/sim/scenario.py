@@ -227,7 +227,10 @@ def _check_value(key: str, value: Any, ftype: Any, meta: dict, source: Any) -> A
     elif type_name == "float":
         if isinstance(value, bool) or not isinstance(value, (int, float)):
             raise ScenarioError(key, f"expected a number, got {type(value).__name__} {value!r}", source=source)
-        value = float(value)
+        try:
+            value = float(value)
+        except OverflowError:  # TOML integers are unbounded
+            raise ScenarioError(key, "expected a finite number, got an integer too large for a float", source=source) from None
         if not math.isfinite(value):
             raise ScenarioError(key, f"expected a finite number, got {value!r}", source=source)
     elif type_name == "str":
@@ -314,12 +317,17 @@ def load_scenario(path: str | Path) -> Scenario:
     path = Path(path)
     try:
         text = path.read_text(encoding="utf-8")
+    except UnicodeDecodeError as err:
+        raise ScenarioError("<file>", f"not a UTF-8 text file ({err}); save it as UTF-8", source=path) from err
     except OSError as err:
         raise ScenarioError("<file>", f"cannot read scenario: {err.strerror or err}", source=path) from err
     try:
         data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as err:
+    except ValueError as err:  # TOMLDecodeError, or an integer of more digits than int() converts
         raise ScenarioError("<toml>", f"not valid TOML: {err}", source=path) from err
+    except RecursionError:  # tomllib recurses per nesting level; its traceback would be 1000 frames
+        raise ScenarioError("<toml>", "arrays or tables nested too deeply; a scenario is one level of "
+                            "[section] tables holding numbers and strings", source=path) from None
     return Scenario.from_dict(data, source=path, require=True)
 
 
