@@ -351,6 +351,12 @@ BAD_CALLS = [
     ("add_range", ("B", float("inf"), 3.0), {}, "t"),
     ("add_range", ("B", 1.0, 3.0), {"rssi_dbm": float("nan")}, "rssi_dbm"),
     ("add_range", ("B", 1.0, 3.0), {"quality": 10**400}, "quality"),  # an int beyond the float range
+    ("add_range", ("B", 1.0, 3.0), {"nlos_hint": "maybe"}, "nlos_hint"),
+    ("add_range", ("B", 1.0, 3.0), {"nlos_hint": np.zeros(2)}, "nlos_hint"),
+    ("add_range", ("B", "1.0", 3.0), {}, "t"),  # text is not a time, even when it reads as one
+    ("add_range", ("B", 1.0, "3.0"), {}, "distance_m"),
+    ("own_estimate", (["B"],), {}, "peer"),
+    ("estimate", (7,), {}, "peer"),
     ("add_range", ("B", 1e300, 3.0), {}, "t"),
     ("add_range_between", ("B", "T", 1e300, 3.0), {}, "t"),
     ("add_range_between", ("B", "T", 1.0, 3.0), {"rssi_dbm": 10**400}, "rssi_dbm"),

@@ -64,5 +64,20 @@ def test_feed_envelopes_into_a_localizer():
     with pytest.raises(LocarInputError) as err:
         feed(loc, types_pb2.VioSample(node_id="bob", time_s=0.2))  # unset orientation: not a unit quaternion
     assert err.value.field == "orientation"
+    with pytest.raises(LocarInputError) as err:
+        feed(loc, 5)  # nothing a localizer takes
+    assert err.value.field == "item"
     loc.flush()
     assert loc.estimate("bob") is not None
+
+
+def test_every_reader_of_the_contract_takes_an_unknown_tracking_state_as_no_pose():
+    """A tracking state this contract does not know (a newer one's) gives no usable pose, like
+    NOT_AVAILABLE: the MQTT peer exchange reads it through the same rule as convert."""
+    from locar.convert import tracking_usable
+
+    unknown = max(types_pb2.TrackingState.values()) + 7
+    assert not tracking_usable(unknown) and not tracking_usable(types_pb2.TRACKING_STATE_NOT_AVAILABLE)
+    assert tracking_usable(types_pb2.TRACKING_STATE_NORMAL) and tracking_usable(types_pb2.TRACKING_STATE_RELOCALIZED)
+    msg = types_pb2.VioSample(node_id="bob", time_s=1.0, orientation=types_pb2.Quaternion(w=1.0), tracking_state=unknown)
+    assert not from_proto(msg).tracking

@@ -15,6 +15,7 @@ import numpy as np
 
 from locar.core.estimate import PeerEstimate
 from locar.core.samples import RangeSample, VioSample
+from locar.errors import LocarInputError
 from locar.v1 import envelope_pb2, types_pb2
 
 _TRACKING_USABLE = {
@@ -23,6 +24,14 @@ _TRACKING_USABLE = {
     types_pb2.TRACKING_STATE_LIMITED,
     types_pb2.TRACKING_STATE_RELOCALIZED,
 }
+
+
+def tracking_usable(state: int) -> bool:
+    """Whether a VIO sample of ``TrackingState`` ``state`` gives a usable pose: an unknown value (a newer
+    contract's) does not, as NOT_AVAILABLE does not. Every reader of the contract decides the same."""
+    return state in _TRACKING_USABLE
+
+
 _NLOS_TO_PROTO = {None: types_pb2.NLOS_HINT_UNSPECIFIED, "los": types_pb2.NLOS_HINT_LOS, "nlos": types_pb2.NLOS_HINT_NLOS}
 _NLOS_FROM_PROTO = {v: k for k, v in _NLOS_TO_PROTO.items()}
 
@@ -103,7 +112,7 @@ def vio_from_proto(msg: types_pb2.VioSample) -> VioSample:
         t=float(msg.time_s),
         position=_array3(msg.position_m),
         orientation=np.array([q.x, q.y, q.z, q.w], dtype=np.float64),
-        tracking=msg.tracking_state in _TRACKING_USABLE,
+        tracking=tracking_usable(msg.tracking_state),
         relocalized=msg.tracking_state == types_pb2.TRACKING_STATE_RELOCALIZED,
     )
 
@@ -185,4 +194,5 @@ def feed(localizer: Any, item: Any) -> bool:
         quality = {k: v for k, v in (("rssi_dbm", item.rssi_dbm), ("quality", item.quality)) if v is not None}
         return localizer.add_range_between(item.initiator, item.responder, item.t, item.distance_m,
                                            reported_by=reported_by, **quality)
-    raise TypeError(f"cannot feed {type(item).__name__} to a localizer")
+    raise LocarInputError("item", f"cannot feed {type(item).__name__} to a localizer; expected a VioSample, "
+                          "a RangeSample (domain object or locar.v1 message) or an Envelope carrying one")

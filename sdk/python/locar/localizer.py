@@ -73,8 +73,8 @@ def _check_node(field: str, node: Any) -> str:
 
 
 def _number(field: str, value: Any, what: str) -> float:
-    """``float(value)``; bools and non-numbers raise LocarInputError(field, "<what>, got ...")."""
-    if isinstance(value, bool):
+    """``float(value)``; bools, text and non-numbers raise LocarInputError(field, "<what>, got ...")."""
+    if isinstance(value, (bool, str, bytes, bytearray)):  # float("5") would take text for a number
         raise LocarInputError(field, f"{what}, got {value!r}")
     try:
         return float(value)
@@ -126,6 +126,9 @@ def _check_quality(quality: dict) -> None:
             if not isinstance(value, (int, float, np.floating, np.integer)) or not math.isfinite(
                     _number(key, value, "must be a finite number")):
                 raise LocarInputError(key, f"must be a finite number, got {value!r}")
+    hint = quality.get("nlos_hint")
+    if hint is not None and not (isinstance(hint, str) and hint in ("los", "nlos")):
+        raise LocarInputError("nlos_hint", f"must be None, 'los' or 'nlos', got {hint!r}")
 
 
 class RelativeLocalizer:
@@ -537,6 +540,7 @@ class RelativeLocalizer:
     def own_estimate(self, peer: str) -> PeerEstimate | None:
         """This display's filter's estimate of ``peer``, without team fusion (None before its first
         processed range): what a display publishes to its teammates."""
+        _check_node("peer", peer)
         sets = self._sets_of(peer)
         if not sets:
             return None

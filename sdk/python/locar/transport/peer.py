@@ -28,7 +28,7 @@ import math
 import threading
 from typing import Any
 
-from locar.convert import estimate_from_proto, estimate_to_proto
+from locar.convert import estimate_from_proto, estimate_to_proto, tracking_usable
 from locar.errors import LocarInputError
 from locar.transport.mqtt import MqttMessage, MqttTransport
 from locar.transport.topics import check_topic_level, subscription
@@ -191,7 +191,7 @@ class PeerExchange:
                     self.localizer.add_vio(
                         v.node_id, v.time_s, (v.position_m.x, v.position_m.y, v.position_m.z),
                         (v.orientation.x, v.orientation.y, v.orientation.z, v.orientation.w),
-                        tracking=v.tracking_state != types_pb2.TRACKING_STATE_NOT_AVAILABLE, **extra,
+                        tracking=tracking_usable(v.tracking_state), **extra,
                     )
                     self._counts["peer_vio"] += 1
             elif message.kind == "range":
