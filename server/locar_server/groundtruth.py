@@ -89,7 +89,9 @@ class GroundTruthConfig:
     active_window_s: a node seen within this window counts as active. telemetry_flush_s: telemetry
     batches are committed this often. broker_*: MQTT bridge (optional); server_id: this server's node
     id in round topics. tls_cert/tls_key (PEM paths): serve TLS (with tls_client_ca: require client
-    certificates). max_message_bytes: largest request (image check-ins).
+    certificates). max_message_bytes: largest request (image check-ins). max_nodes_per_team: nodes a
+    team's telemetry and check-ins may make known; data of further new ids is dropped and counted
+    (``telemetry_dropped_nodes``), since every known active node joins the team's rounds.
     """
 
     tag_map: str = ""
@@ -103,6 +105,7 @@ class GroundTruthConfig:
     active_window_s: float = 30.0
     telemetry_flush_s: float = 0.2
     max_telemetry_buffer: int = 100_000
+    max_nodes_per_team: int = 1024
     broker_url: str = ""
     broker_username: str = ""
     broker_password: str = ""
@@ -121,6 +124,10 @@ class GroundTruthConfig:
                 raise ConfigError(name, f"must be a finite number >= 0, got {value!r}")
         if self.round_duration_s <= 0:
             raise ConfigError("round_duration_s", "must be > 0")
+        for name in ("max_telemetry_buffer", "max_nodes_per_team"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+                raise ConfigError(name, f"must be a whole number >= 1, got {value!r}")
         if bool(self.tls_cert) != bool(self.tls_key):
             raise ConfigError("tls_cert", "TLS needs both tls_cert and tls_key")
         if self.synchronous.upper() not in ("FULL", "NORMAL", "EXTRA"):
@@ -206,6 +213,18 @@ class GroundTruthCore:
             self.rounds[round_id] = Round.from_proto(msg)
         self._restore_tracks()
 
+    def _track(self, team: str, node: str) -> NodeTrack | None:
+        """``node``'s track, made if new; None (dropped, counted) when the team has ``max_nodes_per_team``
+        nodes already: ids in telemetry are cheap to invent, and every known node joins the rounds."""
+        track = self.tracks.get((team, node))
+        if track is None:
+            known = sum(1 for (t, _node) in self.tracks if t == team)
+            if known >= self.config.max_nodes_per_team:
+                self.stats["telemetry_dropped_nodes"] += 1
+                return None
+            track = self.tracks[(team, node)]
+        return track
+
     def _restore_tracks(self) -> None:
         """After a restart: last accepted check-in position per node (VIO history is gone)."""
         for row in self.store.check_ins():
@@ -265,8 +284,9 @@ class GroundTruthCore:
         )
         solution = await self._solve(msg, prior)
         # Only a well-formed check-in makes a node known (and active): garbage must not join rounds.
-        track = self.tracks[(team, msg.node_id)]
-        track.last_seen_s = max(track.last_seen_s, self.clock())
+        track = self._track(team, msg.node_id)
+        if track is not None:
+            track.last_seen_s = max(track.last_seen_s, self.clock())
         self.stats["check_ins"] += 1
         self.stats["accepted" if solution.accepted else "rejected"] += 1
         return await self._record(team, msg, solution, vio_pose)
@@ -371,8 +391,8 @@ class GroundTruthCore:
             if updated is not None and inserted:
                 self.rounds[updated.round_id] = updated
                 self._notify(updated)
-        if solution.accepted:
-            track = self.tracks[(team, msg.node_id)]
+        track = self.tracks.get((team, msg.node_id)) if solution.accepted else None
+        if track is not None:  # (None: a node beyond max_nodes_per_team; its check-in is stored all the same)
             track.last_check_in_position = solution.position
             if vio_pose is not None:
                 track.align(solution.position, solution.rotation, vio_pose[0], vio_pose[1])
@@ -548,8 +568,10 @@ class GroundTruthCore:
                 v = envelope.vio
                 validate.check_vio(v)
                 p, q = v.position_m, v.orientation
+                track = self._track(team, v.node_id)
+                if track is None:
+                    return False
                 buf["vio"].append((team, v.node_id, v.time_s, p.x, p.y, p.z, q.x, q.y, q.z, q.w, int(v.tracking_state)))
-                track = self.tracks[(team, v.node_id)]
                 track.last_seen_s = max(track.last_seen_s, now)
                 if v.tracking_state != types_pb2.TRACKING_STATE_NOT_AVAILABLE:
                     track.add_vio(v.time_s, (p.x, p.y, p.z), (q.x, q.y, q.z, q.w))
@@ -586,8 +608,10 @@ class GroundTruthCore:
                     validate.check_vec3(a.position_m, "announcement.position_m")
                     position = node_position_json(_vec(a.position_m))
                 scored = a.scored if a.HasField("scored") else True
+                track = self._track(team, a.node_id)
+                if track is None:
+                    return False
                 buf["nodes"].append((team, a.node_id, kind, position, int(scored), now))
-                track = self.tracks[(team, a.node_id)]
                 track.kind = kind or track.kind
                 track.last_seen_s = max(track.last_seen_s, now)
             else:

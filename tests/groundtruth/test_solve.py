@@ -158,6 +158,14 @@ def test_bad_intrinsics_raise_input_errors(wall_tag_map):
     assert err.value.field.startswith("intrinsics")
     with pytest.raises(LocarInputError):
         solve_check_in([[0, 0], [1, 0], [1, 1], [0, 1]], Intrinsics(700, 700, float("nan"), 270), wall_tag_map.tags[7])
+    # positive but absurd: the solver's arithmetic degenerates (a NaN "ambiguous" verdict otherwise)
+    for k, field in ((Intrinsics(1e-300, 1e-300, 480, 270), "intrinsics.fx_px"),
+                     (Intrinsics(1.0, 1.0, 0.5, 0.5), "intrinsics.fx_px"),  # normalised units, not pixels
+                     (Intrinsics(700, 1e9, 480, 270), "intrinsics.fx_px"),
+                     (Intrinsics(700, 700, 1e300, 270), "intrinsics.cx_px")):
+        with pytest.raises(LocarInputError) as err:
+            solve_check_in([[0, 0], [1, 0], [1, 1], [0, 1]], k, wall_tag_map.tags[7])
+        assert err.value.field == field
 
 
 def test_app_solved_camera_from_tag(wall_tag_map):

@@ -296,6 +296,25 @@ def test_telemetry_stream_drops_invalid_envelopes_and_counts_them(client, config
     assert _rows(config.db, "SELECT count(*) FROM ranges")[0][0] == 1
 
 
+def test_telemetry_of_more_new_ids_than_a_team_may_know_is_dropped_and_counted(tmp_path):
+    """Every known active node joins its team's rounds, and ids in telemetry are free to invent: past
+    max_nodes_per_team a new id's data is dropped (and counted) instead of growing the rounds."""
+    config = GroundTruthConfig(tag_map=write_tag_map(tmp_path / "tags.json"), db=str(tmp_path / "gt.sqlite"),
+                               tokens=TOKENS, active_window_s=60.0, max_nodes_per_team=5)
+    with GroundTruthServerThread(config) as srv:
+        c = Client(srv.port)
+        envelopes = [vio_envelope(f"phone-{k}", 1.0 + k, [0, 1, 0], np.eye(3)) for k in range(8)]
+        envelopes.append(envelope_pb2.Envelope(announcement=types_pb2.NodeAnnouncement(
+            node_id="tag-x", kind=types_pb2.NODE_KIND_STATIC)))
+        envelopes.append(vio_envelope("phone-0", 20.0, [0, 1, 0], np.eye(3)))  # a known node still logs
+        result = c.log(envelopes)
+        c.close()
+        assert (result.logged_count, result.dropped_count) == (6, 4)
+        core = srv.server.core
+        assert sorted(node for team, node in core.tracks if team == "alpha") == [f"phone-{k}" for k in range(5)]
+        assert core.stats["telemetry_dropped_nodes"] == 4
+
+
 def test_health_reflection_size_limit_and_watch_auth(server, client):
     from grpc_health.v1 import health_pb2, health_pb2_grpc
 

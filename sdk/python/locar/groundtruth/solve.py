@@ -41,6 +41,11 @@ REASON_NOT_DETECTED = "no_tag_detected"
 REASON_UNKNOWN_TAG = "unknown_tag"
 REASON_SOLVER = "solver_failed"
 
+#: Focal lengths accepted, px: a phone camera's is 500-6000 px; a value of about 1 is a normalised focal
+#: length given by mistake, and beyond these bounds the pose solver's arithmetic degenerates.
+MIN_FOCAL_PX = 10.0
+MAX_FOCAL_PX = 1.0e6
+
 _UP = np.array([0.0, 1.0, 0.0])
 
 
@@ -62,8 +67,12 @@ class Intrinsics:
             value = getattr(self, name)
             if not math.isfinite(value):
                 raise LocarInputError(f"intrinsics.{name}_px", f"must be finite, got {value}")
-        if self.fx <= 0 or self.fy <= 0:
-            raise LocarInputError("intrinsics.fx_px", f"focal lengths must be positive, got {self.fx}, {self.fy}")
+        if not (MIN_FOCAL_PX <= self.fx <= MAX_FOCAL_PX and MIN_FOCAL_PX <= self.fy <= MAX_FOCAL_PX):
+            raise LocarInputError("intrinsics.fx_px", f"focal lengths must be within {MIN_FOCAL_PX:g}-{MAX_FOCAL_PX:g} px "
+                                  f"(pixels, not normalised units), got {self.fx}, {self.fy}")
+        if max(abs(self.cx), abs(self.cy)) > MAX_FOCAL_PX:
+            raise LocarInputError("intrinsics.cx_px", f"the principal point must be within +-{MAX_FOCAL_PX:g} px, "
+                                  f"got {self.cx}, {self.cy}")
         if self.width < 0 or self.height < 0:
             raise LocarInputError("intrinsics.width_px", "image size cannot be negative")
         if not all(math.isfinite(k) for k in self.distortion):
