@@ -435,6 +435,24 @@ def test_one_far_future_stamp_is_dropped_and_leaves_every_estimate_as_without_it
     assert glitched.stats()["teammate_estimates_unusable"] == 1
 
 
+def test_a_far_future_stamp_that_arrives_first_is_dropped_once_the_stream_behind_it_is_confirmed():
+    """The first event sets the clock, so a glitch that comes first (a retained MQTT message) has no
+    newest time to be compared with: the events far behind it, three in a row, show it up. It is dropped
+    and the estimates are those of the clean stream, to the bit."""
+    events = _world(duration=12.0).events(np.random.default_rng(3), vio_every=2)
+    clean = _run(events)
+    loc = RelativeLocalizer("D", config=SMALL, seed=0)
+    loc.add_static_peer("T")
+    loc.add_vio("B", 9e9, [0.0, 0.0, 0.0], UNIT_Q)
+    feed(loc, events)
+    loc.flush()
+    s = loc.stats()
+    assert s["clock_jumps_dropped"] == 1 and s["processed_until"] == clean.stats()["processed_until"]
+    assert s["events_processed"] == clean.stats()["events_processed"]
+    for peer in ("B", "T"):
+        np.testing.assert_array_equal(loc.estimate(peer).position, clean.estimate(peer).position)
+
+
 def test_a_real_jump_of_the_clock_is_taken_once_three_events_in_a_row_confirm_it():
     """The app paused for 100 s: its first events after the pause wait for confirmation, then the stream
     goes on at the new time."""

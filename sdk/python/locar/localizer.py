@@ -168,6 +168,7 @@ class RelativeLocalizer:
         self._seq = 0
         self._newest = -math.inf
         self._clock_jump: tuple[float, int] | None = None  # a jump ahead being confirmed: (newest t, events)
+        self._clock_behind: tuple[float, int] | None = None  # events far behind the newest time: (t, events)
         self._processed_until = -math.inf
         self._display_baseline = 0.0
         self._counts = {
@@ -411,11 +412,33 @@ class RelativeLocalizer:
                 self._counts["clock_jumps_dropped"] += 1
                 return
         self._clock_jump = None
+        if t < self._newest - MAX_CLOCK_JUMP_S:
+            self._behind_newest(t)
+        else:
+            self._clock_behind = None
         self._seq += 1
         heapq.heappush(self._queue, (t, kind, node, self._seq, payload))
         if t > self._newest:
             self._newest = t
         self._drain(self._newest - self.config.reorder_window_s)
+
+    def _behind_newest(self, t: float) -> None:
+        """An event far behind the newest time but not late: nothing was processed past it, so the newest
+        time came from events alone far ahead (a glitched stamp that arrived first, e.g. a retained MQTT
+        message). Once CLOCK_JUMP_CONFIRMATIONS such events in a row agree, those events are the glitch:
+        they are dropped and counted, and the newest time is taken again from what is left."""
+        held = self._clock_behind
+        count = held[1] + 1 if held is not None and abs(t - held[0]) <= MAX_CLOCK_JUMP_S else 1
+        if count < CLOCK_JUMP_CONFIRMATIONS:
+            self._clock_behind = (t, count)
+            return
+        self._clock_behind = None
+        horizon = t + MAX_CLOCK_JUMP_S
+        kept = [event for event in self._queue if event[0] <= horizon]
+        self._counts["clock_jumps_dropped"] += len(self._queue) - len(kept)
+        heapq.heapify(kept)
+        self._queue = kept
+        self._newest = max([t, self._processed_until] + [event[0] for event in kept])
 
     def _drain(self, limit: float) -> None:
         queue = self._queue
