@@ -76,6 +76,12 @@ def test_codec_rejects_payload_of_the_wrong_kind():
         codec.decode("range", env.SerializeToString())
     with pytest.raises(LocarInputError):
         codec.decode("vio", b"\xff\xff\xff\xff")
+    # A well-formed VIO envelope past the size limit (a 1 MB node id) is not even parsed.
+    huge = envelope_pb2.Envelope(vio=env.vio)
+    huge.vio.node_id = "p" * codec.MAX_PAYLOAD_BYTES
+    with pytest.raises(LocarInputError) as err:
+        codec.decode("vio", huge.SerializeToString())
+    assert "at most" in str(err.value)
 
 
 def test_publish_subscribe_and_malformed_payloads_are_counted(mosquitto_broker):

@@ -29,6 +29,13 @@ PAYLOAD_CASES: dict[str, tuple[str, ...]] = {
 }
 
 
+#: Largest payload decoded per kind, bytes. A check-in may carry a camera image (the ground-truth
+#: server's gRPC limit is 16 MiB); anything else is small (an estimate batch of 256 nodes is ~40 kB),
+#: so a bigger one is garbage, and parsing it would hold up the network thread.
+MAX_PAYLOAD_BYTES = 1 << 20
+MAX_CHECK_IN_PAYLOAD_BYTES = 17 << 20
+
+
 def payload_case(envelope: envelope_pb2.Envelope) -> str | None:
     return envelope.WhichOneof("payload")
 
@@ -46,6 +53,9 @@ def encode(kind: str, envelope: envelope_pb2.Envelope) -> bytes:
 
 def decode(kind: str, payload: bytes) -> envelope_pb2.Envelope:
     """Parse one MQTT payload; LocarInputError("payload") when it is not an Envelope for ``kind``."""
+    limit = MAX_CHECK_IN_PAYLOAD_BYTES if kind == "checkin" else MAX_PAYLOAD_BYTES
+    if len(payload) > limit:
+        raise LocarInputError("payload", f"{len(payload)} bytes on a {kind!r} topic; at most {limit} are read")
     envelope = envelope_pb2.Envelope()
     try:
         envelope.ParseFromString(payload)
