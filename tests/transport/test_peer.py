@@ -73,6 +73,10 @@ def test_two_devices_exchange_vio_and_ranges(make_mosquitto_broker):
                     display_id="alice", target_id="bob", time_s=t, position_m=types_pb2.Vec3(x=1.0),
                     position_covariance_m2=[1.0, 0, 0, 0, 1.0, 0, 0, 0, 1.0])])
                 rogue.publish("team-a", "bob", "estimate", envelope_pb2.Envelope(estimate_batch=forged))
+                # A notice on bob's status topic that is no status (a DROPPED notice): refused, and bob
+                # stays online for alice
+                rogue.publish("team-a", "bob", "status", envelope_pb2.Envelope(notice=types_pb2.SessionNotice(
+                    kind=types_pb2.NOTICE_KIND_DROPPED, node_id="bob")))
         # Let the last QoS 0 messages land: wait until both counters stop moving (loopback: milliseconds).
         deadline = time.monotonic() + 10
         previous = None
@@ -85,6 +89,7 @@ def test_two_devices_exchange_vio_and_ranges(make_mosquitto_broker):
         elapsed = duration
         stats = {n: exchanges[n].stats() for n in nodes}
         estimates = {n: exchanges[n].estimates() for n in nodes}
+        alice_sees_bob = exchanges["alice"].peers().get("bob")
     finally:
         rogue.close()
         outsider.close()
@@ -102,7 +107,8 @@ def test_two_devices_exchange_vio_and_ranges(make_mosquitto_broker):
         # Team fusion: each published its filter's own estimate once a second, and the other fused it
         assert s["estimates_published"] == pytest.approx(duration, abs=1)
         assert s["teammate_estimates"] >= 2 and estimates[n][other].sources == 2
-    assert stats["alice"]["invalid"] == 3  # the NaN and the forged estimates on bob's topic, mallory's spoof of alice
+    # the NaN, the forged estimates and the false status on bob's topics, mallory's spoof of alice
+    assert stats["alice"]["invalid"] == 4 and alice_sees_bob is True
     assert stats["bob"]["invalid"] == 1  # the spoof (bob ignores samples on his own topic)
     assert stats["alice"]["malformed"] == 1 and stats["bob"]["malformed"] == 1  # undecodable, on both
     # One neighbour link (alice -> bob: VIO at 10 Hz + alice's ranges), payload bytes per second.

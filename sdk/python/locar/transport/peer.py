@@ -32,7 +32,12 @@ from locar.convert import estimate_from_proto, estimate_to_proto, tracking_usabl
 from locar.errors import LocarInputError
 from locar.transport.mqtt import MqttMessage, MqttTransport
 from locar.transport.topics import check_topic_level, subscription
-from locar.transport.validate import check_published_estimate, check_published_range, check_published_vio
+from locar.transport.validate import (
+    check_published_estimate,
+    check_published_range,
+    check_published_status,
+    check_published_vio,
+)
 from locar.v1 import envelope_pb2, types_pb2
 
 log = logging.getLogger(__name__)
@@ -221,6 +226,7 @@ class PeerExchange:
             elif message.kind == "status":
                 from locar.transport.codec import is_online
 
+                check_published_status(envelope.notice, message.node)
                 with self._lock:
                     self._peers[message.node] = is_online(envelope)
         except LocarInputError as err:

@@ -12,6 +12,7 @@ import math
 from locar.errors import LocarInputError
 from locar.limits import MAX_ABS_POSITION_M, MAX_ABS_TIME_S
 from locar.transport.topics import check_topic_level
+from locar.v1 import types_pb2
 
 #: Longest range accepted, m (UWB reaches ~300 m at most; anything longer is garbage).
 MAX_RANGE_M = 1000.0
@@ -86,6 +87,15 @@ def check_published_vio(msg, node: str) -> None:
     check_vio(msg)
     if msg.node_id != node:
         raise LocarInputError("vio.node_id", f"{msg.node_id!r} published on {node!r}'s topic")
+
+
+def check_published_status(notice, node: str) -> None:
+    """A ``status`` topic's SessionNotice: online (PEER_JOINED) or offline (PEER_LEFT), of ``node`` itself
+    (its ``node_id``, when set, names the topic's node): any other notice there is not a status."""
+    if notice.kind not in (types_pb2.NOTICE_KIND_PEER_JOINED, types_pb2.NOTICE_KIND_PEER_LEFT):
+        raise LocarInputError("notice.kind", f"a status is PEER_JOINED or PEER_LEFT, got {notice.kind}")
+    if notice.node_id and notice.node_id != node:
+        raise LocarInputError("notice.node_id", f"{notice.node_id!r} published on {node!r}'s status topic")
 
 
 def check_published_range(msg, node: str) -> None:
