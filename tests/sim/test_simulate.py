@@ -184,3 +184,40 @@ def test_plot_plan_writes_a_png(detail, tmp_path):
 
     out = plot_plan(detail, tmp_path / "plan.png", dpi=40)
     assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_a_scenario_the_simulator_cannot_honour_is_refused_naming_the_key(reference):
+    """Found by a QA pass: more beacons than the building has spots for were written at the origin with a
+    zero quaternion (a recording eval then refused); a --duration override skipped the file's one-day
+    bound (447 GiB asked for); a negative seed failed inside numpy; a 200 x 200 m, 20-floor building
+    asked for a 366 GiB route table."""
+    import dataclasses
+
+    from locar.errors import ScenarioError
+
+    short_ref = reference.replace(duration_s=2.0)
+    tiny = dataclasses.replace(short_ref, building=dataclasses.replace(reference.building, floors=1, width_m=12.0,
+                                                                     depth_m=12.0))
+    for scenario, kwargs, key in (
+        (tiny, {}, "beacons.count"),
+        (short_ref, {"duration_s": 1e9}, "duration_s"),
+        (short_ref, {"duration_s": float("inf")}, "duration_s"),
+        (short_ref, {"seed": -1}, "seed"),
+        (dataclasses.replace(short_ref, building=dataclasses.replace(reference.building, floors=20, width_m=200.0,
+                                                                   depth_m=200.0, layout="open")), {}, "building"),
+    ):
+        with pytest.raises(ScenarioError) as err:
+            simulate(scenario, **kwargs)
+        assert err.value.key == key, err.value
+
+
+def test_vio_slower_than_the_groundtruth_rate_still_gives_a_readable_recording(reference, tmp_path):
+    """At 2 Hz VIO the 10 Hz ground-truth instants fell on the same VIO samples: duplicate rows."""
+    import dataclasses
+
+    s = dataclasses.replace(reference.replace(duration_s=5.0), vio=dataclasses.replace(reference.vio, rate_hz=2.0))
+    rec = simulate(s)
+    write_recording(rec, tmp_path / "rec")
+    back = read_recording(tmp_path / "rec")
+    u1 = back.groundtruth.for_node("u1").t
+    assert len(u1) == 11 and np.all(np.diff(u1) > 0)  # one row per VIO sample, 0 to 5 s

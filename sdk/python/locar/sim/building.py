@@ -26,6 +26,7 @@ from functools import cached_property
 import numpy as np
 from numba import njit
 
+from locar.errors import ScenarioError
 from locar.sim.scenario import BuildingSpec
 
 log = logging.getLogger(__name__)
@@ -40,6 +41,9 @@ _DOOR_WIDTH_M = 1.0
 _MARGIN_M = 0.6  # walkers and tags keep this far from every wall (shoulders, furniture)
 _WAYPOINT_SPACING_M = 3.0
 _EPS = 1e-6
+# Walk-graph nodes a building may have: its all-pairs route table takes 12 n^2 bytes (6000: 0.4 GB, about
+# 10 s to build). The reference building has 729.
+MAX_GRAPH_NODES = 6000
 
 
 @dataclass(frozen=True)
@@ -217,6 +221,12 @@ class Building:
             high = add_node(cx, (r.floor + 1) * h, z_near, above)
             for a, b in ((low, landing), (landing, high)):
                 edges.append((a, b, stair_cost * float(np.linalg.norm(np.subtract(nodes[a], nodes[b])))))
+        if len(nodes) > MAX_GRAPH_NODES:  # refused before the pairs below (the edges alone take minutes)
+            n = len(nodes)
+            # the all-pairs route table would hold 12 n^2 bytes (the reference building: 729 nodes, 6 MB)
+            raise ScenarioError("building", f"too large to simulate: {n} walk-graph nodes, at most {MAX_GRAPH_NODES} "
+                                f"({12 * n * n / 2**30:.1f} GiB of routes); use fewer floors, smaller floors or more "
+                                f"walls (open floors need the most nodes)")
         # every pair of nodes inside one (convex) region is joined by a straight corridor of air
         for members in region_nodes:
             for i, a in enumerate(members):

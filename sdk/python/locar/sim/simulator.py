@@ -22,6 +22,7 @@ from locar.sim.walkers import Trajectories, simulate_walkers
 log = logging.getLogger(__name__)
 
 GROUNDTRUTH_RATE_HZ = 10.0
+MAX_DURATION_S = 86_400.0  # as a scenario file's duration_s: a --duration override gets the same bound
 _MAC_GRID_S = 0.5  # channel state (distance, walls) for the MAC's failure draws, refreshed every 0.5 s
 
 
@@ -87,10 +88,12 @@ def simulate_detailed(scenario: Scenario, *, seed: int | None = None, duration_s
     started = time.perf_counter()
     seed = scenario.seed if seed is None else int(seed)
     duration = scenario.duration_s if duration_s is None else float(duration_s)
-    if not duration > 0:
-        from locar.errors import ScenarioError
+    from locar.errors import ScenarioError
 
-        raise ScenarioError("duration_s", f"must be > 0, got {duration!r}")
+    if not 0 < duration <= MAX_DURATION_S:  # NaN fails it too
+        raise ScenarioError("duration_s", f"must be > 0 and at most {MAX_DURATION_S:g} s (a day), got {duration!r}")
+    if seed < 0:
+        raise ScenarioError("seed", f"must be >= 0, got {seed}")
     streams = np.random.SeedSequence(seed).spawn(8)
     rng_walk, rng_tags, rng_vio, rng_ble, rng_mac, rng_uwb, rng_antenna, rng_rssi = (np.random.default_rng(s) for s in streams)
     building = building_for(scenario.building)
@@ -121,6 +124,9 @@ def simulate_detailed(scenario: Scenario, *, seed: int | None = None, duration_s
         static_pos.append(p)
         static_quat.append(quat_about_axis(rng_tags.uniform(-np.pi, np.pi), 1))
     beacon_pos = building.beacon_positions(n_beacons, scenario.beacons.height_m, floors)
+    if len(beacon_pos) < n_beacons:
+        raise ScenarioError("beacons.count", f"this building has spots for {len(beacon_pos)} beacons on the floors "
+                            f"used, {n_beacons} asked; lower beacons.count or enlarge the building")
     for p in beacon_pos:
         static_pos.append(p)
         static_quat.append(quat_about_axis(0.0, 1))
@@ -198,8 +204,10 @@ def simulate_detailed(scenario: Scenario, *, seed: int | None = None, duration_s
         vp.append(track.position[sel])
         vq.append(track.orientation[sel])
     vio = _pose_table(vt, vn, vp, vq)
-    t_gt = np.arange(0.0, duration + 1e-9, 1.0 / GROUNDTRUTH_RATE_HZ)
-    gi = np.clip(np.round(t_gt * rate).astype(np.int64), 0, t.size - 1)
+    # Ground truth at GROUNDTRUTH_RATE_HZ on the VIO grid: with VIO slower than that, one row per VIO sample
+    # (several ground-truth instants would land on the same sample: duplicate rows).
+    t_gt = np.arange(0.0, duration + 1e-9, 1.0 / min(GROUNDTRUTH_RATE_HZ, rate))
+    gi = np.unique(np.clip(np.round(t_gt * rate).astype(np.int64), 0, t.size - 1))
     gt_t = [t[gi]] * n
     gt = _pose_table(gt_t, [np.full(gi.size, ids[k], dtype=object) for k in range(n)],
                      [world_pos[k, gi] for k in range(n)], [world_quat[k, gi] for k in range(n)])
