@@ -141,12 +141,12 @@ class FakeLocarBoard(PtyDevice):
             frame: list[str] = []
             for line in lines:
                 if frame and sum(len(t) + 2 for t in frame + [line]) > framing.FRAME_MAX_PAYLOAD:
+                    self.reply_frames += 1  # counted before it is written: the host may return before we count
                     self.write(framing.encode_reply_frame(frame))
-                    self.reply_frames += 1
                     frame = []
                 frame.append(line)
-            self.write(framing.encode_reply_frame(frame))
             self.reply_frames += 1
+            self.write(framing.encode_reply_frame(frame))
         else:
             self.write(b"".join(framing.encode_text(framing.ReplyLine(text)) for text in lines))
 

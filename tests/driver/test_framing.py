@@ -1,6 +1,9 @@
 """The LocAR firmware's report decoder: byte strings built from the documented encodings
 (firmware/core/include/locar/report.h, firmware/core/src/report.c), every split point, garbage."""
 
+import logging
+import math
+import random
 import struct
 
 import pytest
@@ -276,3 +279,199 @@ def _pieces(stream: bytes) -> list[bytes]:
         out.append(stream[i:end])
         i = end
     return out
+
+
+# --------------------------------------------------------------------------- poison reports (QA round 2)
+# Numbers that Python parses but cannot turn into the report's integers (1e400 and Infinity are float
+# infinities: int() raises OverflowError, not ValueError) used to escape feed() and stay at the front of
+# its buffer, so every later line end raised again: one bad line and the link read nothing more.
+
+_JSON_RANGE = '{"v":1,"type":"range","t_ms":%s,"self":%s,"peer":%s,"range_m":%s,"rssi":%s,"role":"I"}'
+
+
+@pytest.mark.parametrize(
+    "line",
+    [
+        _JSON_RANGE % ("1e400", 2, 3, 1.0, -80),
+        _JSON_RANGE % ("-1e400", 2, 3, 1.0, -80),
+        _JSON_RANGE % ("Infinity", 2, 3, 1.0, -80),
+        _JSON_RANGE % ("NaN", 2, 3, 1.0, -80),
+        _JSON_RANGE % (1, "1e999", 3, 1.0, -80),
+        _JSON_RANGE % (1, 2, "-Infinity", 1.0, -80),
+        _JSON_RANGE % (1, 2, 3, 1.0, "1e400"),
+        _JSON_RANGE % (1, 2, 3, "1e400", -80),  # range infinite
+        _JSON_RANGE % (1, 2, 3, "1" + "0" * 400, -80),  # an integer too big for a float
+        _JSON_RANGE % (1, 2, 3, 1.0, 1.5),
+        _JSON_RANGE % (1, "true", 3, 1.0, -80),
+        _JSON_RANGE % (1, '"2"', 3, 1.0, -80),
+        _JSON_RANGE % (1, 2, 3, 1e7, -80),  # 10 000 km: beyond int32 millimetres
+        '{"v":1,"type":"drop","t_ms":1e999,"peer":3,"reason":"timeout"}',
+        '{"v":1,"type":"error","t_ms":1,"code":1e400,"text":"x"}',
+        '{"v":1,"type":"error","t_ms":1,"code":300,"text":"x"}',  # codes are uint8
+        '{"v":1,"type":"boot","t_ms":Infinity,"id":2,"fw":"1.0.0","reset":"x","settings":"y"}',
+        '{"v":true,"type":"drop","t_ms":1,"peer":3,"reason":"timeout"}',
+        '{"a":' + "[" * 1015,  # nested deeper than the interpreter's stack: RecursionError
+        "+RANGE:1,1_000,2,3,1.000,-80,I",  # int() takes underscores and a '+': the firmware writes neither
+        "+RANGE:1,+5,2,3,1.000,-80,I",
+    ],
+)
+def test_a_poison_line_is_dropped_and_counted_and_the_stream_goes_on(line):
+    decoder = FrameDecoder()
+    good = framing.encode_text(RangeReport(2, 3, 4.2, -80, 100, True))
+    first = list(decoder.feed(line.encode() + b"\r\n" + good))
+    later = list(decoder.feed(b"+ID:2\r\n"))  # a later chunk: the bad line must not stay buffered
+    assert first == [RangeReport(2, 3, 4.2, -80, 100, True)] and later == [ReplyLine("+ID:2")]
+    assert decoder.bad_lines == 1 and decoder.skipped_bytes == len(line)
+
+
+def _envelope(sender="2", initiator="2", responder="3", t=1.0, d=1.5, rssi=None) -> bytes:
+    from locar.v1 import envelope_pb2
+
+    env = envelope_pb2.Envelope(sender_id=sender)
+    env.range.initiator_id, env.range.responder_id = initiator, responder
+    env.range.time_s, env.range.distance_m = t, d
+    if rssi is not None:
+        env.range.rssi_dbm = rssi
+    body = env.SerializeToString()
+    return bytes([len(body)]) + body
+
+
+@pytest.mark.parametrize(
+    "bad",
+    [
+        dict(t=math.inf), dict(t=-math.inf), dict(t=math.nan), dict(t=-5.0), dict(t=1e12),
+        dict(rssi=math.inf), dict(rssi=math.nan), dict(rssi=-500.0),
+        dict(d=math.nan), dict(d=math.inf), dict(d=-1e9),
+        dict(sender="70000", initiator="70000"), dict(responder="65536"),
+        dict(sender="0x2", initiator="0x2"), dict(responder=" 3"), dict(responder="3_0"), dict(responder="٣"),
+    ],
+    ids=repr,
+)
+def test_a_bad_format3_record_is_dropped_and_counted_and_its_frame_kept(bad):
+    good = _envelope(t=2.0, d=3.25, rssi=-70.0)
+    frame = framing.encode_frame(framing.FRAME_RANGE_PB, _envelope(**bad) + good)
+    after = framing.encode_drop_frame(DropReport(3, "timeout", 2100))
+    decoder = FrameDecoder()
+    items = list(decoder.feed(frame)) + list(decoder.feed(after))
+    assert items == [RangeReport(2, 3, 3.25, -70, 2000, True), DropReport(3, "timeout", 2100)]
+    assert decoder.bad_records == 1 and decoder.bad_frames == 0 and decoder.skipped_bytes == 0
+
+
+def test_format3_values_at_the_edges_of_the_binary_ranges_are_kept():
+    frame = framing.encode_frame(framing.FRAME_RANGE_PB, _envelope(responder="65535", t=0.0, d=-5.0, rssi=-128.0)
+                                 + _envelope(t=4294967.295, d=100.0, rssi=127.0))
+    items, decoder = _decode(frame)
+    assert items == [RangeReport(2, 65535, -5.0, -128, 0, True), RangeReport(2, 3, 100.0, 127, 0xFFFFFFFF, True)]
+    assert decoder.bad_records == 0
+
+
+# --------------------------------------------------------------------------- seeded mutation fuzzing
+
+
+def _valid(item) -> bool:
+    """Every report that leaves the decoder fits the binary format's field ranges."""
+    if isinstance(item, ReplyLine):
+        return True
+    ids_ok = all(0 <= getattr(item, name, 0) <= 0xFFFF for name in ("board", "peer"))
+    time_ok = 0 <= item.t_ms <= 0xFFFFFFFF
+    if isinstance(item, RangeReport):
+        return ids_ok and time_ok and math.isfinite(item.range_m) and -128 <= item.rssi_dbm <= 127
+    if isinstance(item, ErrorReport):
+        return time_ok and 0 <= item.code <= 0xFF
+    return ids_ok and time_ok
+
+
+def _fuzz_seeds() -> list[bytes]:
+    rng = RangeReport(2, 3, 1.5, -80, 100, True)
+    return [
+        framing.encode_text(rng), framing.encode_text(rng, json_lines=True),
+        framing.encode_text(BootReport(2, "1.0.0", "power-on", "loaded", 5), json_lines=True),
+        framing.encode_text(ErrorReport(3, "x", 7), json_lines=True),
+        framing.encode_range_frame(2, 100, [RangeReport(2, 3, 1.5, -80, 100, True, True)]),
+        framing.encode_boot_frame(BootReport(2, "1.0.0", "power-on", "loaded", 5)),
+        framing.encode_reply_frame(["+ID:2", "OK"]),
+        framing.encode_frame(framing.FRAME_RANGE_PB, _envelope() + _envelope(t=2.0)),
+        b"+BOOT:1,5,2,1.0.0,power-on,loaded\r\n",
+    ]
+
+
+# the QA cases that killed the link, fed as they are: each must be dropped and counted
+_POISON = [
+    (_JSON_RANGE % ("1e400", 2, 3, 1.0, -80)).encode() + b"\r\n",
+    b'{"v":1,"type":"error","t_ms":1,"code":Infinity,"text":"x"}\r\n',
+    framing.encode_frame(framing.FRAME_RANGE_PB, _envelope(t=math.inf)),
+    framing.encode_frame(framing.FRAME_RANGE_PB, _envelope(rssi=math.inf)),
+    framing.encode_frame(framing.FRAME_RANGE_PB, _envelope(d=math.nan)),
+    b'{"a":' + b"[" * 1015 + b"\r\n",
+]
+
+
+def _mutate(rnd: random.Random, data: bytes) -> bytes:
+    b = bytearray(data)
+    for _ in range(rnd.randint(1, 4)):
+        op = rnd.random()
+        if op < 0.4 and b:
+            b[rnd.randrange(len(b))] = rnd.randrange(256)
+        elif op < 0.6:
+            b.insert(rnd.randrange(len(b) + 1), rnd.randrange(256))
+        elif op < 0.8 and b:
+            del b[rnd.randrange(len(b))]
+        else:
+            b += rnd.choice([b"1e400", b"Infinity", b"NaN", b"-", b"99999999999", b"@\x01", b"[" * 1020])
+    return bytes(b)
+
+
+def _drops(decoder: FrameDecoder) -> int:
+    return decoder.skipped_bytes + decoder.crc_errors + decoder.bad_lines + decoder.bad_frames + decoder.bad_records
+
+
+def test_mutated_streams_never_raise_never_leak_bad_values_and_never_stop_the_decoder(caplog):
+    rnd = random.Random(20240611)
+    seeds = _fuzz_seeds()
+    good_line, good_frame = b"+ID:2\r\n", framing.encode_drop_frame(DropReport(1, "timeout", 2))
+    caplog.set_level(logging.WARNING, logger="locar.driver.framing")
+    decoder = FrameDecoder()
+    for n in range(1500):
+        pieces = [_mutate(rnd, rnd.choice(seeds)) for _ in range(3)]
+        if n % 50 == 0:
+            pieces.append(rnd.choice(_POISON))
+        data = b"".join(pieces)
+        before = _drops(decoder)
+        cut = rnd.randrange(len(data) + 1)
+        items = list(decoder.feed(data[:cut])) + list(decoder.feed(data[cut:]))
+        assert all(_valid(item) for item in items), items
+        # a good line and a good frame after the garbage still decode (idle bytes flush a false header)
+        tail = list(decoder.feed(b"\r\n" + good_line + good_frame + b"\x00" * 600))
+        assert tail[-2:] == [ReplyLine("+ID:2"), DropReport(1, "timeout", 2)], (n, data)
+        if data not in seeds and not items:
+            assert _drops(decoder) > before, (n, data)  # what was lost was counted
+    # no parser failed in a way it does not expect (the decoder's safety net logs those as warnings)
+    assert not [r for r in caplog.records if r.levelno >= logging.WARNING]
+
+
+def test_every_poison_case_is_counted_once_without_a_warning(caplog):
+    caplog.set_level(logging.WARNING, logger="locar.driver.framing")
+    for poison in _POISON:
+        decoder = FrameDecoder()
+        assert list(decoder.feed(poison)) == []
+        assert decoder.bad_lines + decoder.bad_frames + decoder.bad_records == 1, poison
+    assert not caplog.records
+
+
+def test_the_pans_decoders_never_raise_on_mutated_streams():
+    from locar.driver.pans_serial import LecParser
+    from locar.driver.pans_tlv import PansTlvDecoder, encode_loc_get_response
+
+    rnd = random.Random(7)
+    seeds = [encode_loc_get_response([(0x0C1D, 4.321, 90)]), encode_loc_get_response([(5, 1.0, 9)], anchor=True),
+             b"DIST,2,AN0,0C1D,1.00,2.00,0.50,3.14,AN1,00A1,0.00,0.00,0.00,12.05,POS,0.50,0.60,0.70,55\r\n",
+             b"DIST,1,AN0,12345,0,0,0,nan\r\n"]
+    tlv, lec = PansTlvDecoder(), LecParser()
+    for _ in range(1500):
+        data = b"".join(_mutate(rnd, rnd.choice(seeds)) for _ in range(3))
+        for response in tlv.feed(data):
+            assert all(0 <= d.node_address <= 0xFFFF and math.isfinite(d.distance_m) for d in response.distances)
+        for distances in lec.feed(data):
+            assert all(0 <= d.node_address <= 0xFFFF and 0 <= d.distance_m < math.inf for d in distances)
+    assert list(lec.feed(b"\r\nDIST,1,AN0,0001,0,0,0,0.99\r\n"))[-1][0].distance_m == 0.99
+    assert lec.skipped_lines + lec.bad_distances > 0

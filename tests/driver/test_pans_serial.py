@@ -89,3 +89,32 @@ def test_the_locar_backend_on_a_pans_board_says_which_backend_to_use(fake_pans_b
     board = fake_pans_board(distances=[(5, 2.0, 100)])
     with pytest.raises(CommandError, match="--backend pans"):
         SerialLink(str(board.link), command_timeout_s=0.3).open(timeout_s=2)
+
+
+def test_lec_entries_with_bad_values_are_dropped_and_counted_and_the_rest_of_the_line_kept():
+    parser = LecParser()
+    stream = (b"DIST,3,AN0,1A2B,0,0,0,nan,AN1,0002,0,0,0,2.50,AN2,0003,0,0,0,inf,POS,0,0,0,50\r\n"
+              b"DIST,2,AN0,12345,0,0,0,2.0,AN1,0004,0,0,0,-1.0\r\n"  # a 17-bit address, a negative distance
+              b"DIST,1,AN0,0005,nan,0,0,1.0\r\n"  # a NaN anchor position
+              b"DIST,1,AN0,0x06,0,0,0,1.0\r\n"  # not hex as PANS prints it: the whole line is malformed
+              b"DIST,1,AN0,0007,0,0,0,7.0\r\n")
+    got = [[(d.node_address, d.distance_m) for d in g] for g in parser.feed(stream)]
+    assert got == [[(2, 2.5)], [], [], [(7, 7.0)]]
+    assert parser.bad_distances == 5 and parser.skipped_lines == 1
+
+
+def test_lec_bad_entries_do_not_take_the_rest_of_the_chunk_along(fake_pans_board):
+    # an address beyond 16 bits used to raise in board_node_id inside the decoding loop: the rest of the
+    # chunk was lost (and a NaN distance was delivered as a reading)
+    board = fake_pans_board(distances=[])
+    link = PansSerialLink(str(board.link), mode="lec", own_id="me")
+    link.open(timeout_s=3)
+    try:
+        time.sleep(0.3)
+        board.write(b"DIST,1,AN0,1A2B,0,0,0,nan\r\nDIST,1,AN0,12345,0,0,0,2.0\r\n"
+                    b"DIST,1,AN0,0003,0,0,0,3.0\r\nDIST,1,AN0,0004,0,0,0,4.0\r\n")
+        ranges = [e for e in _collect(link, 0.5) if isinstance(e, RangeReading)]
+    finally:
+        link.close()
+    assert [(r.responder, r.distance_m) for r in ranges] == [("0x0003", 3.0), ("0x0004", 4.0)]
+    assert link.lec.bad_distances == 2 and link.handler_errors == 0

@@ -289,3 +289,101 @@ def test_line_noise_on_the_port_is_skipped_and_counted_not_fatal(fake_board, lin
     assert ranges and all(r.distance_m == 2.0 for r in ranges)  # noise never turns into a range
     assert link.decoder.skipped_bytes > 0 and link.handler_errors == 0
     assert link.get_id() == 7  # and commands still work
+
+
+def _format3_frame(t_s: float, distance_m: float = 1.0) -> bytes:
+    from locar.driver import framing
+    from locar.v1 import envelope_pb2
+
+    env = envelope_pb2.Envelope(sender_id="7")
+    env.range.initiator_id, env.range.responder_id = "7", "3"
+    env.range.time_s, env.range.distance_m = t_s, distance_m
+    record = env.SerializeToString()
+    return framing.encode_frame(framing.FRAME_RANGE_PB, bytes([len(record)]) + record)
+
+
+def test_a_poison_report_neither_kills_the_link_nor_takes_its_chunk_along(fake_board, link_to):
+    # A FORMAT 3 range at time_s=inf and a JSON line with t_ms=1e400 used to raise OverflowError out of
+    # the decoder: the rest of the chunk was lost uncounted, and the bad bytes stayed at the front of the
+    # decoder's buffer, so nothing (ranges or command replies) was ever decoded again.
+    from locar.driver import framing
+
+    board = fake_board(board_id=7, peers={})
+    link = link_to(board)
+
+    def good(t_ms):
+        return framing.encode_text(framing.RangeReport(7, 3, 4.2, -80, t_ms, True))
+
+    poison_json = b'{"v":1,"type":"range","t_ms":1e400,"self":7,"peer":3,"range_m":1.0,"rssi":-80,"role":"I"}\r\n'
+    board.write(good(1000) + _format3_frame(float("inf")) + good(1100) + poison_json + good(1200))
+    board.write(_format3_frame(2.5, 2.0) + good(1300))
+    ranges = _ranges(_collect(link, 0.5))
+    assert [(r.board_time_s, r.distance_m) for r in ranges] == [(1.0, 4.2), (1.1, 4.2), (1.2, 4.2), (2.5, 2.0), (1.3, 4.2)]
+    assert link.decoder.bad_records == 1 and link.decoder.bad_lines == 1 and link.handler_errors == 0
+    assert link.get_id() == 7  # replies still decode
+
+
+class _Replies:
+    """Make a fake board answer some commands with the given reply lines."""
+
+    def __init__(self, board, replies: dict[str, list[str]]):
+        self.board, self.replies, self.execute = board, replies, board.execute
+        board.execute = self
+
+    def __call__(self, line: str) -> None:
+        if line in self.replies:
+            return self.board.reply(self.replies[line])
+        return self.execute(line)
+
+
+@pytest.mark.parametrize(
+    "command, reply, call",
+    [
+        ("AT+ID", "+ID:banana", lambda link: link.get_id()),
+        ("AT+ID", "+ID:70000", lambda link: link.get_id()),
+        ("AT+TIME", "+TIME:soon", lambda link: link.board_time_ms()),
+        ("AT+TIME", "+TIME:-5", lambda link: link.board_time_ms()),
+        ("AT+NEIGHBORS", "+NEIGHBOR:x,-80,1.0,5,1,3,0", lambda link: link.neighbors()),
+        ("AT+NEIGHBORS", "+NEIGHBOR:70000,-80,1.0,5,1,3,0", lambda link: link.neighbors()),
+        ("AT+NEIGHBORS", "+NEIGHBOR:3,-80,far,5,1,3,0", lambda link: link.neighbors()),
+        ("AT+NEIGHBORS", "+NEIGHBOR:3,-80,nan,5,1,3,0", lambda link: link.neighbors()),
+        ("AT+NEIGHBORS", "+NEIGHBOR:3,-80,1.0,5,1,3,1e9", lambda link: link.neighbors()),
+    ],
+)
+def test_a_malformed_reply_raises_command_error_naming_command_and_reply(fake_board, link_to, command, reply, call):
+    board = fake_board(board_id=7)
+    link = link_to(board)
+    _Replies(board, {command: [reply, "OK"]})
+    with pytest.raises(CommandError) as info:
+        call(link)
+    assert info.value.command == command and reply in info.value.reply
+    board.execute = board.execute.execute
+    assert link.get_id() == 7  # the link is still in step
+
+
+def test_open_closes_the_link_when_the_probe_reply_is_malformed(fake_board):
+    board = fake_board(board_id=7)
+    _Replies(board, {"AT+ID": ["+ID:banana", "OK"]})
+    link = SerialLink(str(board.link), command_timeout_s=1.0)
+    with pytest.raises(CommandError, match="'AT\\+ID' failed: malformed reply '\\+ID:banana'"):
+        link.open(timeout_s=2)
+    assert link._thread is None
+    second = SerialLink(str(board.link), probe=False)  # the port is free again (it is opened exclusively)
+    second.open(timeout_s=2)
+    second.close()
+
+
+def test_open_closes_the_link_whatever_the_probe_raises(fake_board, monkeypatch):
+    board = fake_board(board_id=7)
+    link = SerialLink(str(board.link), command_timeout_s=1.0)
+
+    def broken_probe():
+        raise RuntimeError("a bug in the probe")
+
+    monkeypatch.setattr(link, "get_id", broken_probe)
+    with pytest.raises(RuntimeError, match="a bug in the probe"):
+        link.open(timeout_s=2)
+    assert link._thread is None
+    second = SerialLink(str(board.link), probe=False)
+    second.open(timeout_s=2)
+    second.close()

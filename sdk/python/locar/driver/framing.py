@@ -24,6 +24,13 @@ bytes between lines are skipped; a non-printable byte inside a line discards the
 line was corrupted); lines that parse as nothing known are discarded. Every discarded byte is
 counted in :attr:`FrameDecoder.skipped_bytes` (line terminators excepted) and logged at debug level;
 nothing here ever raises on input bytes.
+
+Validation: every report, whatever format it came in, must fit the binary format's field ranges
+(16-bit ids, 32-bit millisecond times, int8 RSSI, uint8 error codes, a finite range that fits int32
+millimetres): text, JSON and protobuf can carry any number, and a NaN, an infinity or a 17-bit id
+must not reach the link. A FORMAT 3 frame is a list of records: a record that fails on its own
+(does not parse, carries no range, values out of range) is left out and counted in
+:attr:`FrameDecoder.bad_records`, and the frame's other records are kept.
 """
 
 from __future__ import annotations
@@ -31,6 +38,7 @@ from __future__ import annotations
 import json
 import logging
 import math
+import re
 import struct
 from dataclasses import dataclass, field
 from typing import Iterator, Union
@@ -55,6 +63,9 @@ _RANGE_ENTRY = struct.Struct("<HiBBI")  # rssi is int8: unpacked as B and sign-f
 _BOOT = struct.Struct("<HBBBBBBI")
 _DROP = struct.Struct("<IHB")
 _ERROR_HEAD = struct.Struct("<IB")
+# a range must fit the binary format's int32 millimetres (the firmware itself reports -5 m .. 100 m)
+RANGE_MIN_M, RANGE_MAX_M = -(2**31) / 1000.0, (2**31 - 1) / 1000.0
+_INT_TEXT = re.compile(r"-?[0-9]{1,20}")  # as the firmware prints them: no sign '+', spaces or '_'
 
 
 def crc16_ccitt(data: bytes) -> int:
@@ -137,31 +148,61 @@ class _BadLine(ValueError):
 
 
 def _int(text: str) -> int:
-    try:
-        return int(text)
-    except ValueError as err:
-        raise _BadLine(f"{text!r} is not an integer") from err
+    if not _INT_TEXT.fullmatch(text):
+        raise _BadLine(f"{text!r} is not an integer")
+    return int(text)
 
 
 def _checked(report: Report) -> Report:
-    """Text and JSON carry numbers of any size: keep the binary format's field ranges."""
+    """Text, JSON and protobuf carry numbers of any size: keep the binary format's field ranges."""
+    if isinstance(report, ReplyLine):
+        return report
     for name in ("board", "peer"):
         value = getattr(report, name, 0)
         if not 0 <= value <= 0xFFFF:
             raise _BadLine(f"{name} id {value} is not a 16-bit value")
     if not 0 <= report.t_ms <= 0xFFFFFFFF:
         raise _BadLine(f"t_ms {report.t_ms} is not a 32-bit millisecond count")
+    if isinstance(report, ErrorReport) and not 0 <= report.code <= 0xFF:
+        raise _BadLine(f"error code {report.code} is not a uint8")
     if isinstance(report, RangeReport):
         if not -128 <= report.rssi_dbm <= 127:
             raise _BadLine(f"rssi {report.rssi_dbm} dBm is not an int8")
         if not math.isfinite(report.range_m):
-            raise _BadLine("range is not finite")
+            raise _BadLine(f"range {report.range_m} is not finite")
+        if not RANGE_MIN_M <= report.range_m <= RANGE_MAX_M:
+            raise _BadLine(f"range {report.range_m} m does not fit int32 millimetres")
     return report
 
 
 def _version(v) -> None:
-    if v != REPORT_VERSION:
-        raise _BadLine(f"report format version {v} (this driver reads version {REPORT_VERSION})")
+    if isinstance(v, bool) or v != REPORT_VERSION:
+        raise _BadLine(f"report format version {v!r} (this driver reads version {REPORT_VERSION})")
+
+
+def _json_int(obj: dict, key: str) -> int:
+    """An integer field of a JSON report. ``1e400`` and ``Infinity`` parse as float infinities and
+    ``int()`` of those raises OverflowError, not ValueError: refuse every non-integer up front."""
+    value = obj[key]
+    if isinstance(value, int) and not isinstance(value, bool):
+        return value
+    if isinstance(value, float) and value.is_integer():  # False for inf and NaN
+        return int(value)
+    raise _BadLine(f"{key} {value!r} is not an integer")
+
+
+def _json_float(obj: dict, key: str) -> float:
+    value = obj[key]
+    if isinstance(value, (int, float)) and not isinstance(value, bool):
+        return float(value)  # a JSON integer too big for a float raises OverflowError here
+    raise _BadLine(f"{key} {value!r} is not a number")
+
+
+def _json_str(obj: dict, key: str) -> str:
+    value = obj[key]
+    if not isinstance(value, str):
+        raise _BadLine(f"{key} {value!r} is not a string")
+    return value
 
 
 def parse_text_line(line: str) -> Report:
@@ -208,7 +249,7 @@ def parse_text_line(line: str) -> Report:
 def _parse_json_line(line: str) -> Report:
     try:
         obj = json.loads(line)
-    except ValueError as err:
+    except (ValueError, RecursionError) as err:  # RecursionError: "[[[[..." nested deeper than the stack
         raise _BadLine(f"bad JSON: {err}") from err
     if not isinstance(obj, dict):
         raise _BadLine("a JSON report must be an object")
@@ -218,20 +259,36 @@ def _parse_json_line(line: str) -> Report:
         if kind == "range":
             if obj["role"] not in ("I", "R"):
                 raise _BadLine(f"role {obj['role']!r}")
-            return _checked(RangeReport(int(obj["self"]), int(obj["peer"]), float(obj["range_m"]), int(obj["rssi"]), int(obj["t_ms"]), obj["role"] == "I"))
+            return _checked(RangeReport(_json_int(obj, "self"), _json_int(obj, "peer"), _json_float(obj, "range_m"),
+                                        _json_int(obj, "rssi"), _json_int(obj, "t_ms"), obj["role"] == "I"))
         if kind == "boot":
-            return _checked(BootReport(int(obj["id"]), str(obj["fw"]), str(obj["reset"]), str(obj["settings"]), int(obj["t_ms"])))
+            return _checked(BootReport(_json_int(obj, "id"), _json_str(obj, "fw"), _json_str(obj, "reset"),
+                                       _json_str(obj, "settings"), _json_int(obj, "t_ms")))
         if kind == "drop":
-            return _checked(DropReport(int(obj["peer"]), str(obj["reason"]), int(obj["t_ms"])))
+            return _checked(DropReport(_json_int(obj, "peer"), _json_str(obj, "reason"), _json_int(obj, "t_ms")))
         if kind == "error":
-            return _checked(ErrorReport(int(obj["code"]), str(obj["text"]), int(obj["t_ms"])))
-    except (KeyError, TypeError, ValueError) as err:
-        raise _BadLine(f"JSON report lacks or mistypes a field: {err}") from err
+            return _checked(ErrorReport(_json_int(obj, "code"), _json_str(obj, "text"), _json_int(obj, "t_ms")))
+    except KeyError as err:
+        raise _BadLine(f"JSON report lacks the field {err}") from err
+    except (TypeError, ValueError, OverflowError) as err:
+        raise _BadLine(f"JSON report mistypes a field: {err}") from err
     raise _BadLine(f"unknown JSON report type {kind!r}")
 
 
 def parse_frame(kind: int, payload: bytes) -> list[Report]:
-    """The items of one CRC-checked binary frame; raises ValueError when the payload is malformed."""
+    """The items of one CRC-checked binary frame; raises ValueError when the payload is malformed.
+    A FORMAT 3 record that is malformed on its own is left out (:class:`FrameDecoder` counts those)."""
+    return _parse_frame(kind, payload)[0]
+
+
+def _parse_frame(kind: int, payload: bytes) -> tuple[list[Report], list[str]]:
+    """The items of one frame, and why each FORMAT 3 record left out of them was left out."""
+    if kind == FRAME_RANGE_PB:
+        return _parse_envelopes(payload)
+    return [_checked(item) for item in _parse_fixed_frame(kind, payload)], []
+
+
+def _parse_fixed_frame(kind: int, payload: bytes) -> list[Report]:
     if kind == FRAME_REPLY:
         text = payload.decode("ascii", errors="replace")
         return [ReplyLine(line) for line in text.split("\r\n") if line]
@@ -263,8 +320,6 @@ def parse_frame(kind: int, payload: bytes) -> list[Report]:
             raise _BadLine("error frame shorter than its header")
         t_ms, code = _ERROR_HEAD.unpack_from(payload)
         return [ErrorReport(code, payload[_ERROR_HEAD.size :].decode("ascii", errors="replace"), t_ms)]
-    if kind == FRAME_RANGE_PB:
-        return _parse_envelopes(payload)
     raise _BadLine(f"unknown frame type {kind}")
 
 
@@ -281,36 +336,60 @@ def _varint(data: bytes, pos: int) -> tuple[int, int]:
             return value, pos
 
 
-def _parse_envelopes(payload: bytes) -> list[Report]:
-    """FORMAT 3 range frames: ``locar.v1.Envelope`` records, each behind its varint length."""
-    from google.protobuf.message import DecodeError
+def _parse_envelopes(payload: bytes) -> tuple[list[Report], list[str]]:
+    """FORMAT 3 range frames: ``locar.v1.Envelope`` records, each behind its varint length.
 
-    from locar.v1 import envelope_pb2  # lazy: protobuf only for boards set to FORMAT 3
-
+    A broken length prefix loses the frame (the next record cannot be found: raises); a record that
+    is bad on its own is left out, with the reason, and the others are kept."""
     out: list[Report] = []
+    rejected: list[str] = []
     pos = 0
     while pos < len(payload):
         length, pos = _varint(payload, pos)
         if pos + length > len(payload):
             raise _BadLine(f"envelope record of {length} bytes overruns the frame")
-        env = envelope_pb2.Envelope()
-        try:
-            env.ParseFromString(payload[pos : pos + length])
-        except DecodeError as err:
-            raise _BadLine(f"envelope record does not parse: {err}") from err
+        record = payload[pos : pos + length]
         pos += length
-        if env.WhichOneof("payload") != "range":
-            raise _BadLine(f"a FORMAT 3 record carries {env.WhichOneof('payload')!r}, not a range")
-        r = env.range
         try:
-            board, a, b = int(env.sender_id), int(r.initiator_id), int(r.responder_id)
-        except ValueError as err:
-            raise _BadLine(f"board ids must be decimal numbers: {err}") from err
-        if board not in (a, b):
-            raise _BadLine(f"board {board} is neither end of the range {a} -> {b}")
-        rssi = round(r.rssi_dbm) if r.HasField("rssi_dbm") else -128
-        out.append(RangeReport(board, b if board == a else a, r.distance_m, rssi, round(r.time_s * 1000), board == a))
-    return out
+            out.append(_envelope_range(record))
+        except _BadLine as err:
+            rejected.append(str(err))
+    return out, rejected
+
+
+def _decimal_id(name: str, text: str) -> int:
+    # int() would also take " 7", "+7", "7_0" and non-ASCII digits; the firmware writes plain decimals
+    if not (text.isascii() and text.isdigit() and len(text) <= 5):
+        raise _BadLine(f"{name} {text[:20]!r} is not a decimal 16-bit board id")
+    return int(text)
+
+
+def _envelope_range(record: bytes) -> RangeReport:
+    from google.protobuf.message import DecodeError
+
+    from locar.v1 import envelope_pb2  # lazy: protobuf only for boards set to FORMAT 3
+
+    env = envelope_pb2.Envelope()
+    try:
+        env.ParseFromString(record)
+    except DecodeError as err:
+        raise _BadLine(f"envelope record does not parse: {err}") from err
+    if env.WhichOneof("payload") != "range":
+        raise _BadLine(f"a FORMAT 3 record carries {env.WhichOneof('payload')!r}, not a range")
+    r = env.range
+    board = _decimal_id("sender_id", env.sender_id)
+    a, b = _decimal_id("initiator_id", r.initiator_id), _decimal_id("responder_id", r.responder_id)
+    if board not in (a, b):
+        raise _BadLine(f"board {board} is neither end of the range {a} -> {b}")
+    # round() of an infinity raises OverflowError and of a NaN ValueError: check before converting
+    if not math.isfinite(r.time_s) or not 0 <= r.time_s <= 0xFFFFFFFF / 1000.0:
+        raise _BadLine(f"time_s {r.time_s} is not a 32-bit millisecond count")
+    rssi = -128
+    if r.HasField("rssi_dbm"):
+        if not -128 <= r.rssi_dbm <= 127:  # False for NaN
+            raise _BadLine(f"rssi {r.rssi_dbm} dBm is not an int8")
+        rssi = round(r.rssi_dbm)
+    return _checked(RangeReport(board, b if board == a else a, r.distance_m, rssi, round(r.time_s * 1000), board == a))
 
 
 # ----------------------------------------------------------------------------------------------- decoder
@@ -326,14 +405,21 @@ class FrameDecoder:
 
     Counters: ``skipped_bytes`` (bytes that belonged to nothing decodable), ``crc_errors``,
     ``bad_lines`` (complete lines that parsed as nothing), ``bad_frames`` (CRC-valid frames with a
-    malformed payload), ``items`` (decoded). Deterministic: the items do not depend on how the
-    stream was split into chunks.
+    malformed payload), ``bad_records`` (FORMAT 3 records left out of a frame whose other records
+    were kept), ``items`` (decoded). Deterministic: the items do not depend on how the stream was
+    split into chunks.
+
+    :meth:`feed` never raises on input bytes: the parsers raise ValueError for what they refuse, and
+    any other exception a parser might still raise on some input drops that line or frame too
+    (counted the same way, logged as a warning with its traceback: it is a parser bug to fix), so
+    one bad report can never stop the bytes after it from being decoded.
     """
 
     skipped_bytes: int = 0
     crc_errors: int = 0
     bad_lines: int = 0
     bad_frames: int = 0
+    bad_records: int = 0
     items: int = 0
     _buf: bytearray = field(default_factory=bytearray)
     _line: bytearray = field(default_factory=bytearray)
@@ -416,12 +502,21 @@ class FrameDecoder:
             return "no", 0, []
         payload = body[4:]
         try:
-            return "frame", total, parse_frame(kind, payload)
+            items, rejected = _parse_frame(kind, payload)
         except ValueError as err:
             self.bad_frames += 1
             self.skipped_bytes += total
             log.debug("dropping a type-%d frame: %s", kind, err)
             return "frame", total, []
+        except Exception:  # a parser bug: the frame is lost, the stream must not be
+            self.bad_frames += 1
+            self.skipped_bytes += total
+            log.warning("dropping a type-%d frame the parser failed on: %s", kind, payload.hex(), exc_info=True)
+            return "frame", total, []
+        for why in rejected:
+            self.bad_records += 1
+            log.debug("dropping a record of a type-%d frame: %s", kind, why)
+        return "frame", total, items
 
     def _skip(self, count: int, why: str) -> None:
         self.skipped_bytes += count
@@ -447,6 +542,11 @@ class FrameDecoder:
         except ValueError as err:
             self.bad_lines += 1
             self._discard_line(str(err))
+            return None
+        except Exception:  # a parser bug: the line is lost, the stream must not be
+            self.bad_lines += 1
+            log.warning("the line parser failed on %r", text[:80], exc_info=True)
+            self._discard_line("the parser failed")
             return None
         self._line.clear()
         return item

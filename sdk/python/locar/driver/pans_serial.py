@@ -17,6 +17,8 @@ it in these answers); it defaults to the port path.
 from __future__ import annotations
 
 import logging
+import math
+import re
 import time
 from dataclasses import dataclass, field
 from typing import Any, Callable, Iterator
@@ -31,6 +33,9 @@ log = logging.getLogger(__name__)
 PANS_MAX_RATE_HZ = 10.0
 SHELL_ENTER = b"\r\r"
 LEC_COMMAND = b"lec\r"
+# the TLV API's field ranges, kept for the shell too: 16-bit addresses, uint32 millimetres
+_LEC_HEX = re.compile(r"[0-9A-Fa-f]+")  # int(text, 16) would also take "0x1A", " 1A" and "1_A"
+LEC_MAX_DISTANCE_M = 0xFFFFFFFF / 1000.0
 
 
 @dataclass(frozen=True)
@@ -43,9 +48,13 @@ class LecDistance:
 @dataclass
 class LecParser:
     """Pure incremental parser of the PANS shell ``lec`` stream; other shell lines (prompt, echo,
-    banners) are skipped and counted in ``skipped_lines``. Never raises on input bytes."""
+    banners, malformed ``DIST`` lines) are skipped and counted in ``skipped_lines``. An anchor entry
+    of a well-formed line whose values are out of range (an address beyond 16 bits, a NaN, infinite
+    or negative distance, a non-finite position) is left out and counted in ``bad_distances``; the
+    line's other entries are kept. Never raises on input bytes."""
 
     skipped_lines: int = 0
+    bad_distances: int = 0
     _line: bytearray = field(default_factory=bytearray)
 
     def feed(self, chunk: bytes) -> Iterator[tuple[LecDistance, ...]]:
@@ -62,26 +71,36 @@ class LecParser:
             if len(self._line) < 2048:
                 self._line.append(byte)
 
-    @staticmethod
-    def _parse(line: str) -> tuple[LecDistance, ...] | None:
+    def _parse(self, line: str) -> tuple[LecDistance, ...] | None:
         start = line.find("DIST,")
         if start < 0:
             return None
         fields = line[start:].strip().split(",")
         try:
             count = int(fields[1])
-            out = []
+            if not 0 <= count <= (len(fields) - 2) // 6:
+                return None
+            entries = []
             for k in range(count):
                 base = 2 + 6 * k
                 if not fields[base].startswith("AN"):
                     return None
+                if not _LEC_HEX.fullmatch(fields[base + 1]):
+                    return None
                 x, y, z, dist = (float(v) for v in fields[base + 2 : base + 6])
-                out.append(LecDistance(int(fields[base + 1], 16), dist, (x, y, z)))
+                entries.append((int(fields[base + 1], 16), dist, (x, y, z)))
             tail = fields[2 + 6 * count :]
             if tail and tail[0] != "POS":
                 return None
         except (IndexError, ValueError):
             return None
+        out = []
+        for address, dist, position in entries:
+            if not 0 <= address <= 0xFFFF or not 0 <= dist <= LEC_MAX_DISTANCE_M or not all(map(math.isfinite, position)):
+                self.bad_distances += 1  # NaN fails every comparison: refused by the range check
+                log.debug("dropping a lec entry: anchor 0x%X, distance %r, position %r", address, dist, position)
+                continue
+            out.append(LecDistance(address, dist, position))
         return tuple(out)
 
 
@@ -137,16 +156,21 @@ class PansSerialLink(PortLink):
             self._send(LOC_GET_REQUEST)
 
     def _on_bytes(self, data: bytes) -> None:
+        # decode the whole chunk first, then hand out each reading on its own: a failure on one
+        # (a bug) must neither stop the decoder mid-chunk nor take the chunk's other readings along
         now = self._clock()
         if self.mode == "tlv":
-            for response in self.tlv.feed(data):
+            for response in list(self.tlv.feed(data)):
                 if response.error:
                     self.error_responses += 1
                     log.debug("dwm_loc_get answered error %d (%s)", response.error, response.error_text)
                     continue
                 for d in response.distances:
-                    self._emit(RangeReading(now, self.node_id, board_node_id(d.node_address), d.distance_m, quality=float(d.quality)))
+                    self._guard(self._emit_distance, now, d.node_address, d.distance_m, float(d.quality))
         else:
-            for distances in self.lec.feed(data):
+            for distances in list(self.lec.feed(data)):
                 for d in distances:
-                    self._emit(RangeReading(now, self.node_id, board_node_id(d.node_address), d.distance_m))
+                    self._guard(self._emit_distance, now, d.node_address, d.distance_m, None)
+
+    def _emit_distance(self, now: float, address: int, distance_m: float, quality: float | None) -> None:
+        self._emit(RangeReading(now, self.node_id, board_node_id(address), distance_m, quality=quality))

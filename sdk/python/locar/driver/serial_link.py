@@ -21,7 +21,9 @@ boards' 16-bit ids as :func:`~locar.driver.base.board_node_id` strings (``"0x000
 from __future__ import annotations
 
 import logging
+import math
 import queue
+import re
 import threading
 import time
 from dataclasses import dataclass
@@ -65,6 +67,29 @@ def _number(text: str):
             return float(text)
         except ValueError:
             return text
+
+
+_DECIMAL = re.compile(r"-?[0-9]{1,20}")  # as the firmware prints integers (int() would take " 7", "+7", "7_0")
+
+
+def _reply_int(command: str, text: str, value: str, low: int, high: int) -> int:
+    """An integer field of the reply line ``text`` to ``command``, or CommandError naming both."""
+    if not _DECIMAL.fullmatch(value):
+        raise CommandError(command, f"malformed reply {text!r}: {value[:40]!r} is not an integer")
+    number = int(value)
+    if not low <= number <= high:
+        raise CommandError(command, f"malformed reply {text!r}: {number} is outside {low}..{high}")
+    return number
+
+
+def _reply_float(command: str, text: str, value: str) -> float:
+    try:
+        number = float(value)
+    except ValueError:
+        number = float("nan")
+    if not math.isfinite(number):
+        raise CommandError(command, f"malformed reply {text!r}: {value[:40]!r} is not a finite number")
+    return number
 
 
 def _line_name(text: str) -> str | None:
@@ -158,7 +183,8 @@ class SerialLink(PortLink):
                 self.close()
                 raise CommandError(err.command, f"{err.reply}; is the board running the LocAR firmware? (boards as shipped run "
                                    "PANS: use PansSerialLink, or locar device ranges --backend pans)") from err
-            except DeviceError:
+            except BaseException:
+                # whatever failed (even a bug, or Ctrl-C): never leave the reader thread holding the port
                 self.close()
                 raise
 
@@ -371,16 +397,24 @@ class SerialLink(PortLink):
                 self._out_of_step = False
                 return
 
-    def _value(self, line: str, name: str) -> str:
+    def _reply_line(self, line: str, name: str) -> str:
         prefix = f"+{name}:"
         for text in self.command(line):
             if text.startswith(prefix):
-                return text[len(prefix) :]
+                return text
         raise CommandError(line, f"reply lacks a {prefix} line")
+
+    def _value(self, line: str, name: str) -> str:
+        return self._reply_line(line, name)[len(name) + 2 :]
+
+    def _int_value(self, line: str, name: str, low: int, high: int) -> int:
+        text = self._reply_line(line, name)
+        return _reply_int(line, text, text[len(name) + 2 :], low, high)
 
     # -- typed settings (validated before they are sent; persisted in the board's flash) --------------
     def get_id(self) -> int:
-        board = int(self._value("AT+ID", "ID"))
+        """The board's 16-bit id; CommandError when the reply is not one."""
+        board = self._int_value("AT+ID", "ID", 0, 0xFFFF)
         self._set_board(board)
         return board
 
@@ -493,19 +527,24 @@ class SerialLink(PortLink):
         return out
 
     def board_time_ms(self) -> int:
-        return int(self._value("AT+TIME", "TIME"))
+        """Milliseconds since the board booted (a uint32); CommandError when the reply is not one."""
+        return self._int_value("AT+TIME", "TIME", 0, 0xFFFFFFFF)
 
     def neighbors(self) -> list[NeighbourInfo]:
+        """``AT+NEIGHBORS``; CommandError naming the line when a row is malformed."""
+        command = "AT+NEIGHBORS"
         out = []
-        for text in self.command("AT+NEIGHBORS"):
+        for text in self.command(command):
             if not text.startswith("+NEIGHBOR:"):
                 continue
             f = text[len("+NEIGHBOR:") :].split(",")
-            if len(f) != 7:
-                raise CommandError("AT+NEIGHBORS", f"malformed neighbour line {text!r}")
-            address = int(f[0])
+            if len(f) != 7 or f[4] not in ("0", "1"):
+                raise CommandError(command, f"malformed neighbour line {text!r} (expected id,rssi,range_m|-,age_ms,0|1,ok,failed)")
+            address = _reply_int(command, text, f[0], 0, 0xFFFF)
+            u32 = [_reply_int(command, text, v, 0, 0xFFFFFFFF) for v in (f[3], f[5], f[6])]
             out.append(
-                NeighbourInfo(board_node_id(address), address, int(f[1]), None if f[2] == "-" else float(f[2]),
-                              int(f[3]), f[4] == "1", int(f[5]), int(f[6]))
+                NeighbourInfo(board_node_id(address), address, _reply_int(command, text, f[1], -128, 127),
+                              None if f[2] == "-" else _reply_float(command, text, f[2]),
+                              u32[0], f[4] == "1", u32[1], u32[2])
             )
         return out
