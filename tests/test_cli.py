@@ -31,3 +31,150 @@ def test_every_registered_command_has_add_arguments_and_run():
         mod = import_module(module)
         assert callable(mod.add_arguments), name
         assert callable(mod.run), name
+
+
+# -- errors end in one line on stderr, exit 1 (usage errors: 2), never a traceback ---------------------
+
+import sqlite3
+from pathlib import Path
+
+import pytest
+
+REPO = Path(__file__).resolve().parents[1]
+SCENARIO = str(REPO / "scenarios" / "collab-1user-1tags.toml")
+
+
+def run_cli(argv: list[str], capsys) -> tuple[int, str]:
+    """(exit code, stderr) of ``locar ARGV`` run in-process; argparse's SystemExit gives its code."""
+    try:
+        code = main(argv)
+    except SystemExit as exit_:
+        code = exit_.code
+    return code, capsys.readouterr().err
+
+
+def assert_error_line(code: int, err: str, *needles: str, expected: int = 1) -> None:
+    """Exit ``expected``, no traceback, and the message (the last line; usage errors print the usage
+    first) names every one of ``needles``; an exit-1 error is the only line on stderr."""
+    assert code == expected, err
+    assert "Traceback" not in err, err
+    lines = err.strip().splitlines()
+    if expected == 1:
+        assert len(lines) == 1, err
+    assert lines[-1].startswith("locar ") and "error: " in lines[-1], err
+    for needle in needles:
+        assert needle in lines[-1], (needle, err)
+
+
+@pytest.fixture(scope="module")
+def recording(tmp_path_factory) -> str:
+    """20 s of the one-user scenario, with ground truth."""
+    out = tmp_path_factory.mktemp("cli-errors") / "rec"
+    assert main(["simulate", SCENARIO, "--out", str(out), "--duration", "20", "--seed", "1"]) == 0
+    return str(out)
+
+
+@pytest.fixture
+def blocker(tmp_path) -> Path:
+    """A regular file: ``blocker / "sub"`` can be neither a file nor a directory (like /proc/x)."""
+    path = tmp_path / "blocker"
+    path.write_text("not a directory\n")
+    return path
+
+
+_EVAL = ["eval", SCENARIO, "--duration", "5", "--methods", "vio-only"]
+
+
+@pytest.mark.parametrize("argv, option, path", [  # BAD: under a regular file (like /proc/x); DIR: a directory
+    (["simulate", SCENARIO, "--out", "BAD", "--duration", "1"], "--out", "BAD"),
+    (_EVAL + ["--json", "DIR"], "--json", "DIR"),
+    (_EVAL + ["--report", "BAD"], "--report", "BAD"),
+    (_EVAL + ["--tum", "BAD"], "--tum", "BAD"),
+    (["demo", "--duration", "5", "--methods", "vio-only", "--out", "FILE"], "--out", "FILE"),
+    (["fit-range-model", "REC", "--out", "BAD/fit.toml"], "--out", "BAD/fit.toml"),
+    (["fit-range-model", "REC", "--json", "BAD/fit.json"], "--json", "BAD/fit.json"),
+    (["calibrate", "REC", "--with-groundtruth", "--out", "DIR"], "--out", "DIR"),
+    (["calibrate", "REC", "--with-groundtruth", "--json", "BAD/cal.json"], "--json", "BAD/cal.json"),
+    (["device", "ranges", "replay:REC#u1", "--duration", "0.5", "--record", "BAD"], "--record", "BAD"),
+], ids=lambda v: v[0] if isinstance(v, list) else None)
+def test_unwritable_output_paths_are_one_line_errors(argv, option, path, tmp_path, blocker, recording, capsys):
+    def fill(text: str) -> str:
+        return (text.replace("REC", recording).replace("BAD", str(blocker / "sub"))
+                .replace("FILE", str(blocker)).replace("DIR", str(tmp_path)))
+
+    code, err = run_cli([fill(a) for a in argv], capsys)
+    assert_error_line(code, err, f"{option} {fill(path)}")
+    assert blocker.read_text() == "not a directory\n"  # the checks leave the paths as they were
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["blocker"]
+
+
+def test_an_os_error_the_command_did_not_expect_is_one_line(monkeypatch, capsys):
+    import locar.cli.convert
+
+    def run(args):
+        raise PermissionError(13, "Permission denied", "/somewhere/file")
+
+    monkeypatch.setattr(locar.cli.convert, "run", run)
+    code, err = run_cli(["convert", "a", "b"], capsys)
+    assert_error_line(code, err, "/somewhere/file: Permission denied")
+
+
+def test_missing_tls_ca_of_round_command(tmp_path, capsys):
+    missing = str(tmp_path / "missing-ca.pem")
+    code, err = run_cli(["groundtruth", "round", "status", "--server", "127.0.0.1:1", "--team", "a", "--token", "b",
+                         "--tls-ca", missing, "--round-id", "r"], capsys)
+    assert_error_line(code, err, "--tls-ca", missing)
+
+
+@pytest.mark.parametrize("argv", [
+    ["simulate", SCENARIO, "--out", "OUT", "--duration", "1", "--seed", "-1"],
+    ["eval", SCENARIO, "--duration", "5", "--methods", "vio-only", "--seed", "-1"],
+    ["demo", "--duration", "5", "--methods", "vio-only", "--out", "OUT", "--seed", "-1"],
+    ["eval", SCENARIO, "--duration", "5", "--methods", "vio-only", "--workers", "0"],
+    ["demo", "--duration", "5", "--methods", "vio-only", "--out", "OUT", "--workers", "-2"],
+])
+def test_negative_seeds_and_worker_counts_below_one_are_usage_errors(argv, tmp_path, capsys):
+    argv = [str(tmp_path / "out") if a == "OUT" else a for a in argv]
+    option = "--seed" if "--seed" in argv else "--workers"
+    code, err = run_cli(argv, capsys)
+    assert_error_line(code, err, f"argument {option}", expected=2)
+    assert not (tmp_path / "out").exists()
+
+
+def test_negative_filter_seeds_are_refused(capsys):
+    code, err = run_cli(["eval", SCENARIO, "--duration", "5", "--methods", "vio-only", "--filter-seeds", "1,-2"], capsys)
+    assert_error_line(code, err, "--filter-seeds", "-2")
+
+
+@pytest.mark.parametrize("value", ["inf", "1e300", "nan", "86401"])
+def test_durations_must_be_finite_and_at_most_a_day(value, tmp_path, capsys):
+    for argv in (["simulate", SCENARIO, "--out", str(tmp_path / "o"), "--duration", value],
+                 ["eval", SCENARIO, "--methods", "vio-only", "--duration", value]):
+        code, err = run_cli(argv, capsys)
+        assert_error_line(code, err, "--duration", "86400")
+
+
+def test_a_file_that_is_not_a_groundtruth_database(tmp_path, capsys):
+    text = tmp_path / "passwd"
+    text.write_text("root:x:0:0:root:/root:/bin/bash\n" * 50)
+    other = tmp_path / "other.sqlite"
+    with sqlite3.connect(other) as conn:
+        conn.execute("CREATE TABLE t (x)")
+    conn.close()
+    for db in (text, other):
+        code, err = run_cli(["groundtruth", "export", "--db", str(db), "--out", str(tmp_path / "out")], capsys)
+        assert_error_line(code, err, str(db), "not a ground-truth database")
+
+
+@pytest.mark.parametrize("error", [FileNotFoundError(2, "No such file or directory"), RuntimeError("No Bluetooth adapters found.")])
+def test_ble_ranges_without_an_adapter(error, monkeypatch, capsys):
+    import locar.driver.ble
+
+    async def no_adapter(*args, **kwargs):
+        raise error
+
+    monkeypatch.setattr(locar.driver.ble, "scan_boards", no_adapter)
+    for argv in (["device", "ranges", "DW1234", "--backend", "ble", "--duration", "1"],
+                 ["device", "ranges", "ble:DW1234", "--duration", "1"]):
+        code, err = run_cli(argv, capsys)
+        assert_error_line(code, err, "DW1234", "BLE scan unavailable")

@@ -778,22 +778,14 @@ class GroundTruthServer:
         reflection.enable_server_reflection(
             (gt_pb2.DESCRIPTOR.services_by_name["GroundTruthService"].full_name, reflection.SERVICE_NAME), server
         )
+        from locar_server.binding import add_port, check_listen_address, server_credentials
+
         c = self.config
-        if c.tls_cert:
-            try:
-                client_ca = Path(c.tls_client_ca).read_bytes() if c.tls_client_ca else None
-                credentials = grpc.ssl_server_credentials(
-                    [(Path(c.tls_key).read_bytes(), Path(c.tls_cert).read_bytes())],
-                    root_certificates=client_ca,
-                    require_client_auth=client_ca is not None,
-                )
-            except OSError as err:
-                raise ConfigError("tls_cert", f"cannot read the TLS files: {err}") from err
-            self.port = server.add_secure_port(address or c.address, credentials)
-        else:
-            self.port = server.add_insecure_port(address or c.address)
-        if not self.port:
-            raise ConfigError("address", f"cannot listen on {address or self.config.address}")
+        check_listen_address(address or c.address)
+        if c.tls_cert and not c.tls_key:
+            raise ConfigError("tls_key", "TLS needs both tls_cert and tls_key")
+        credentials = server_credentials(c.tls_cert, c.tls_key, c.tls_client_ca) if c.tls_cert else None
+        self.port = add_port(server, address or c.address, credentials)
         await self.core.start()
         await server.start()
         status = health_pb2.HealthCheckResponse.SERVING

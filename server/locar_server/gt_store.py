@@ -127,6 +127,11 @@ def connect(path: str | Path, *, synchronous: str = "FULL", read_only: bool = Fa
             if not p.exists():
                 raise StoreError(f"{p}: no such ground-truth database")
             conn = sqlite3.connect(f"file:{p}?mode=ro", uri=True, check_same_thread=False)
+            try:  # SQLite reads the file only now: a text file, or a database of another program, fails here
+                conn.execute("SELECT value FROM meta WHERE key = 'schema_version'").fetchone()
+            except sqlite3.DatabaseError as err:
+                conn.close()
+                raise StoreError(f"{p}: not a ground-truth database (one written by 'locar groundtruth serve'): {err}") from err
         else:
             p.parent.mkdir(parents=True, exist_ok=True)
             conn = sqlite3.connect(str(p), check_same_thread=False, isolation_level=None)

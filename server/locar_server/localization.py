@@ -38,7 +38,6 @@ import uuid
 from collections.abc import AsyncIterator
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
-from pathlib import Path
 from typing import Any
 
 import grpc
@@ -48,7 +47,7 @@ from grpc_health.v1.health import aio as health_aio
 from grpc_reflection.v1alpha import reflection
 
 from locar.convert import estimate_from_proto
-from locar.errors import LocarInputError, TransportError
+from locar.errors import LocarInputError
 from locar.transport.validate import (
     check_node_id, check_published_estimate, check_published_range, check_published_vio, check_range, check_vio,
 )
@@ -842,19 +841,15 @@ class LocalizationServer:
         ]
 
     def bind(self, address: str) -> int:
+        """Listen on ``address``; a ConfigError names a bad address, an unusable TLS file or a failed bind."""
+        from locar_server.binding import add_port, check_listen_address, server_credentials
+
         c = self.config
+        check_listen_address(address)
+        credentials = None
         if c.tls_cert is not None and c.tls_key is not None:
-            client_ca = Path(c.tls_client_ca).read_bytes() if c.tls_client_ca else None
-            credentials = grpc.ssl_server_credentials(
-                [(Path(c.tls_key).read_bytes(), Path(c.tls_cert).read_bytes())],
-                root_certificates=client_ca,
-                require_client_auth=client_ca is not None,
-            )
-            port = self.grpc_server.add_secure_port(address, credentials)
-        else:
-            port = self.grpc_server.add_insecure_port(address)
-        if port == 0:
-            raise TransportError(f"cannot bind {address!r}")
+            credentials = server_credentials(c.tls_cert, c.tls_key, c.tls_client_ca)
+        port = add_port(self.grpc_server, address, credentials)
         self.port = port
         return port
 

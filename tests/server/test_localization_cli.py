@@ -55,3 +55,123 @@ def test_token_options_group_by_team_and_refuse_malformed_pairs():
     for bad in ("alpha", "=tok", "alpha=", ""):
         with pytest.raises(ConfigError, match="TEAM=TOKEN"):
             team_tokens([bad])
+
+
+# -- bad addresses and files end in one line on stderr, exit 1 (usage errors: 2), never a traceback -----
+
+
+def _run_cli(argv: list[str], capsys) -> tuple[int, str]:
+    from locar.cli.main import main
+
+    try:
+        code = main(argv)
+    except SystemExit as exit_:
+        code = exit_.code
+    return code, capsys.readouterr().err
+
+
+def _assert_error_line(code: int, err: str, *needles: str, expected: int = 1) -> None:
+    assert code == expected, err
+    assert "Traceback" not in err, err
+    lines = err.strip().splitlines()
+    if expected == 1:
+        assert len(lines) == 1, err
+    for needle in needles:
+        assert needle in lines[-1], (needle, err)
+
+
+@pytest.fixture
+def no_start(monkeypatch):
+    """Every case below must fail before the server starts (no filter warm-up, no listening forever)."""
+    from locar_server.localization import LocalizationServer
+
+    async def start(self):
+        raise AssertionError(f"the server started on port {self.port}")
+
+    monkeypatch.setattr(LocalizationServer, "start", start)
+
+
+SERVE = ["serve", "--allow-anonymous"]
+
+
+@pytest.mark.parametrize("address, needle", [
+    ("bogus", "'bogus' is not HOST:PORT"),
+    ("127.0.0.1:99999", "port 99999"),
+    ("127.0.0.1", "is not HOST:PORT"),
+    (":0", "has no host"),
+    ("no-such-host.invalid:50051", "does not resolve"),
+])
+def test_serve_refuses_bad_addresses(address, needle, no_start, capsys):
+    code, err = _run_cli(SERVE + ["--address", address], capsys)
+    _assert_error_line(code, err, address, needle)
+
+
+def test_serve_refuses_a_port_in_use(no_start, capsys):
+    import socket
+
+    with socket.socket() as busy:
+        busy.bind(("127.0.0.1", 0))
+        busy.listen()
+        address = f"127.0.0.1:{busy.getsockname()[1]}"
+        code, err = _run_cli(SERVE + ["--address", address], capsys)
+    _assert_error_line(code, err, f"cannot listen on {address!r}")
+
+
+def test_serve_names_unusable_files(tmp_path, no_start, capsys):
+    missing = str(tmp_path / "missing.pem")
+    text = tmp_path / "text.pem"
+    text.write_text("root:x:0:0:root:/root:/bin/bash\n")
+    blocker = tmp_path / "blocker"
+    blocker.write_text("")
+    local = SERVE + ["--address", "127.0.0.1:0"]
+    cases = [
+        (local + ["--tls-cert", missing, "--tls-key", missing], ["tls_cert", missing]),
+        (local + ["--tls-cert", str(text), "--tls-key", str(text)], ["tls_cert", str(text), "not a PEM certificate"]),
+        (local + ["--broker", "mqtts://127.0.0.1:1", "--broker-ca", missing], ["--broker-ca", missing]),
+        (local + ["--broker", "mqtts://127.0.0.1:1", "--broker-ca", str(text)], ["--broker-ca", str(text), "PEM"]),
+        (local + ["--port-file", str(blocker / "port")], ["--port-file", str(blocker / "port")]),
+        (local + ["--port-file", str(tmp_path)], ["--port-file", str(tmp_path), "is a directory"]),
+    ]
+    for argv, needles in cases:
+        code, err = _run_cli(argv, capsys)
+        _assert_error_line(code, err, *needles)
+
+
+def test_serve_names_a_key_that_is_not_the_certificates(tmp_path, no_start, capsys):
+    import shutil
+
+    if shutil.which("openssl") is None:
+        pytest.skip("openssl is not installed")
+    for name in ("a", "b"):
+        subprocess.run(["openssl", "req", "-x509", "-newkey", "rsa:2048", "-nodes", "-keyout", str(tmp_path / f"{name}.key"),
+                        "-out", str(tmp_path / f"{name}.crt"), "-days", "1", "-subj", "/CN=localhost"],
+                       check=True, capture_output=True)
+    key = str(tmp_path / "b.key")
+    code, err = _run_cli(SERVE + ["--address", "127.0.0.1:0", "--tls-cert", str(tmp_path / "a.crt"), "--tls-key", key], capsys)
+    _assert_error_line(code, err, "tls_key", key)
+
+
+@pytest.mark.parametrize("option, value", [("--seed", "-1"), ("--workers", "0"), ("--workers", "-3")])
+def test_serve_refuses_bad_numbers_at_parsing(option, value, no_start, capsys):
+    code, err = _run_cli(SERVE + ["--address", "127.0.0.1:0", option, value], capsys)
+    _assert_error_line(code, err, f"argument {option}", expected=2)
+
+
+def test_groundtruth_serve_names_a_bad_address_and_bad_files(tmp_path, capsys):
+    from gt_helpers import write_tag_map
+
+    text = tmp_path / "text.pem"
+    text.write_text("root:x:0:0:root:/root:/bin/bash\n")
+    blocker = tmp_path / "blocker"
+    blocker.write_text("")
+    base = ["groundtruth", "serve", "--tag-map", write_tag_map(tmp_path / "tags.json"), "--db", str(tmp_path / "gt.sqlite"),
+            "--allow-anonymous"]
+    cases = [
+        (base + ["--address", "bogus"], ["'bogus' is not HOST:PORT"]),
+        (base + ["--address", "127.0.0.1:70000"], ["port 70000"]),
+        (base + ["--address", "127.0.0.1:0", "--tls-cert", str(text), "--tls-key", str(text)], ["tls_cert", str(text)]),
+        (base + ["--address", "127.0.0.1:0", "--port-file", str(blocker / "port")], ["--port-file", str(blocker / "port")]),
+    ]
+    for argv, needles in cases:
+        code, err = _run_cli(argv, capsys)
+        _assert_error_line(code, err, *needles)

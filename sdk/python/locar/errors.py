@@ -59,6 +59,22 @@ class RecordingError(LocarError):
         self.reason = message
 
 
+class FileAccessError(LocarError):
+    """A file or directory named by the user cannot be read or written (missing, a directory where a
+    file is expected, no permission, read-only filesystem...).
+
+    ``path`` is the offending path, ``option`` the command-line option (or config key) that named it,
+    if any, and ``reason`` what the operating system said.
+    """
+
+    def __init__(self, path: str | Path, message: str, *, option: str | None = None) -> None:
+        where = f"{option} {path}" if option else f"{path}"
+        super().__init__(f"{where}: {message}")
+        self.path = str(path)
+        self.option = option
+        self.reason = message
+
+
 class MissingColumnError(RecordingError):
     """A CSV file lacks a required column."""
 

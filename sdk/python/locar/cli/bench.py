@@ -7,12 +7,14 @@ import json
 import os
 from pathlib import Path
 
+from locar.cli._types import seed
+
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--users", default="2,3,4,5,10,20,50", help="comma-separated user counts (default: %(default)s)")
     parser.add_argument("--duration", type=float, default=60.0, help="session seconds per row (default: %(default)s)")
     parser.add_argument("--method", default="locar", choices=("locar", "independent"))
-    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--seed", type=seed, default=0, help="filter seed, >= 0 (default: %(default)s)")
     parser.add_argument("--config", type=Path, help="TOML/JSON file of FilterConfig overrides")
     parser.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
                         help="one FilterConfig override on top of --config, TOML value syntax (repeatable), "

@@ -13,13 +13,15 @@ import argparse
 import json
 from pathlib import Path
 
+from locar.cli._types import seed
+
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("source", type=Path, help="recording directory or ROS 2 bag")
     parser.add_argument("--with-groundtruth", action="store_true", help="use the ground truth (lab calibration)")
     parser.add_argument("--synthesize-vio", default="arkit-typical", metavar="PRESET",
                         help="for a bag without odometry: VIO preset (default arkit-typical)")
-    parser.add_argument("--seed", type=int, default=0, help="seed of the VIO synthesis for bags (default 0)")
+    parser.add_argument("--seed", type=seed, default=0, help="seed (>= 0) of the VIO synthesis for bags (default 0)")
     parser.add_argument("--static-only", action="store_true", help="geometry mode: ignore moving nodes")
     parser.add_argument("--out", type=Path, default=None, help="write the corrections as TOML")
     parser.add_argument("--json", type=Path, default=None, help="write the corrections and fit as JSON")
@@ -37,9 +39,15 @@ def run(args: argparse.Namespace) -> int:
         groundtruth_pair_error_rms,
         write_to_boards,
     )
+    from locar.cli._files import check_output_dir, check_output_file, writing
     from locar.datasets.range_tables import pairs_from_recording
     from locar.datasets.sources import load_recording
 
+    for option, path in (("--out", args.out), ("--json", args.json)):
+        if path:
+            check_output_file(path, option)
+    if args.apply_to:
+        check_output_dir(args.apply_to, "--apply-to")
     rec = load_recording(args.source, synthesize_vio=args.synthesize_vio, seed=args.seed)
     if args.with_groundtruth:
         cal = calibrate_with_groundtruth(pairs_from_recording(rec))
@@ -59,15 +67,19 @@ def run(args: argparse.Namespace) -> int:
     for note in cal.notes:
         print(f"note: {note}")
     if args.out:
-        args.out.parent.mkdir(parents=True, exist_ok=True)
-        args.out.write_text(cal.to_toml())
+        with writing(args.out, "--out"):
+            args.out.parent.mkdir(parents=True, exist_ok=True)
+            args.out.write_text(cal.to_toml())
     if args.json:
-        args.json.parent.mkdir(parents=True, exist_ok=True)
-        args.json.write_text(json.dumps(cal.to_dict(), indent=2) + "\n")
+        with writing(args.json, "--json"):
+            args.json.parent.mkdir(parents=True, exist_ok=True)
+            args.json.write_text(json.dumps(cal.to_dict(), indent=2) + "\n")
     if args.apply_to:
         from locar.io.recording import write_recording
 
-        write_recording(calibrate_recording(rec, cal), args.apply_to, up_axis=rec.source_up_axis)
+        calibrated = calibrate_recording(rec, cal)
+        with writing(args.apply_to, "--apply-to"):
+            write_recording(calibrated, args.apply_to, up_axis=rec.source_up_axis)
         print(f"wrote the calibrated recording to {args.apply_to}")
     if args.write_to:
         targets = {}

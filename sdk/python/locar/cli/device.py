@@ -8,6 +8,7 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import sys
 import time
@@ -111,10 +112,14 @@ def _int(text: str, flag: str) -> int:
 def _open_link(args):
     from locar.driver.factory import SCHEMES, link_from_spec
 
-    if args.port.partition(":")[0] in SCHEMES:  # a link spec names its backend itself
+    scheme = args.port.partition(":")[0]
+    if scheme in SCHEMES:  # a link spec names its backend itself
         options = {"own_id": args.own_id} if args.own_id and not args.port.startswith(("locar:", "replay:")) else {}
         if args.port.startswith("replay:"):
             options["speed"] = 1.0
+        if scheme == "ble":
+            with _ble_scan_errors(args.port):
+                return link_from_spec(args.port, **options)
         return link_from_spec(args.port, **options)
     if args.backend == "locar":
         from locar.driver.serial_link import SerialLink
@@ -126,7 +131,23 @@ def _open_link(args):
         return PansSerialLink(args.port, mode=args.pans_mode, own_id=args.own_id)
     from locar.driver.ble import BleLink, resolve_board
 
-    return BleLink(resolve_board(args.port), own_id=args.own_id or args.port)
+    with _ble_scan_errors(args.port):
+        address = resolve_board(args.port)
+    return BleLink(address, own_id=args.own_id or args.port)
+
+
+@contextlib.contextmanager
+def _ble_scan_errors(board: str):
+    """The scan that resolves a BLE board name: no adapter, no DBus... end as a DeviceError, as in
+    ``locar device list`` (bleak raises errors of several types there)."""
+    from locar.errors import DeviceError, LocarError
+
+    try:
+        yield
+    except LocarError:
+        raise
+    except Exception as err:  # noqa: BLE001 - bleak's adapter/DBus errors have no common base class
+        raise DeviceError(f"BLE board {board!r}: BLE scan unavailable: {err or type(err).__name__}") from err
 
 
 def _link_node(link) -> str:
@@ -174,6 +195,10 @@ def _ranges(args) -> int:
         from locar.errors import LocarInputError
 
         raise LocarInputError("--team", "--mqtt needs the team id of the topics (--team TEAM)")
+    if args.record:
+        from locar.cli._files import check_output_dir
+
+        check_output_dir(args.record, "--record")  # before recording, not after it
     publisher = _Publisher(args.mqtt, args.team) if args.mqtt else None
     link = _open_link(args)
     try:
@@ -223,11 +248,13 @@ def _ranges(args) -> int:
         skipped = f", {publisher.negative_skipped} negative ranges not published" if publisher.negative_skipped else ""
         print(f"published {publisher.published} ranges on locar/v1/{args.team}/+/range{skipped}")
     if args.record:
+        from locar.cli._files import writing
         from locar.driver.record import readings_to_recording
         from locar.io.recording import write_recording
 
         rec = readings_to_recording(readings, name=f"device-{args.backend}", meta={"source": args.port})
-        path = write_recording(rec, args.record)
+        with writing(args.record, "--record"):
+            path = write_recording(rec, args.record)
         print(f"wrote {len(rec.ranges)} ranges of {len(rec.nodes)} nodes to {path}")
     return 0
 

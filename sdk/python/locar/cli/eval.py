@@ -8,6 +8,8 @@ import json
 import sys
 from pathlib import Path
 
+from locar.cli._types import check_duration, positive_int, seed
+
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("source", nargs="?", help="scenario file (*.toml, simulated on the fly) or recording directory")
@@ -16,18 +18,20 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--json", metavar="FILE", help="write the stable results JSON here ('-' = stdout)")
     parser.add_argument("--report", metavar="DIR", help="write plots, results.json and summary.md here")
     parser.add_argument("--tum", metavar="DIR", help="export estimated and true per-pair relative trajectories (TUM)")
-    parser.add_argument("--seed", type=int, default=None,
-                        help="seed of the simulation and every filter (default: the scenario's seed, 0 for recordings)")
+    parser.add_argument("--seed", type=seed, default=None,
+                        help="seed (>= 0) of the simulation and every filter (default: the scenario's seed, 0 for recordings)")
     parser.add_argument("--filter-seeds", metavar="S1,S2,...", default=None,
                         help="run the filters once per seed on one simulation (seeded by --seed) and pool the "
                              "statistics; prints each seed's median (a single run moves by a few cm with the seed)")
-    parser.add_argument("--duration", type=float, default=None, metavar="S", help="evaluate only the first S seconds")
+    parser.add_argument("--duration", type=float, default=None, metavar="S",
+                        help="evaluate only the first S seconds (at most 86400)")
     parser.add_argument("--warmup", type=float, default=0.0, metavar="S",
                         help="score only instants at least S seconds after the session start (the methods still "
                              "run from the start; default: %(default)s, every instant)")
     parser.add_argument("--interval", type=float, default=5.0, metavar="S",
                         help="ground-truth sampling interval for dense ground truth (default: %(default)s s)")
-    parser.add_argument("--workers", type=int, default=1, help="processes for per-display replays (default: 1)")
+    parser.add_argument("--workers", type=positive_int, default=1,
+                        help="processes (>= 1) for per-display replays (default: 1)")
     parser.add_argument("--filter-config", metavar="FILE", help="TOML file of FilterConfig overrides")
     parser.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
                         help="one FilterConfig override, TOML value syntax (repeatable), e.g. --set target_particles=64")
@@ -88,10 +92,12 @@ def command_line(args: argparse.Namespace) -> str:
 
 
 def run(args: argparse.Namespace) -> int:
+    from locar.cli._files import check_output_dir
     from locar.errors import ConfigError
     from locar.eval.progress import ProgressBar
 
     config = filter_overrides(args.filter_config, args.overrides)
+    check_duration(args.duration)
     if args.sweep and args.filter_seeds is not None:
         raise ConfigError("--filter-seeds", "a sweep runs each scenario once; drop --filter-seeds or --sweep")
     if args.sweep and args.warmup:
@@ -103,6 +109,7 @@ def run(args: argparse.Namespace) -> int:
 
         if not args.report:
             raise ConfigError("--report", "--sweep needs --report DIR for its plots and tables")
+        check_output_dir(args.report, "--report")
         bar = ProgressBar()
         try:
             paths = run_sweeps(args.sweep, Path(args.scenarios), Path(args.report), seed=args.seed,
@@ -119,9 +126,11 @@ def run(args: argparse.Namespace) -> int:
     if args.filter_seeds is not None:
         return _run_seeds(args, config)
 
+    from locar.cli._files import writing
     from locar.eval.report import format_table, write_report
     from locar.eval.runner import evaluate
 
+    _check_outputs(args)
     bar = ProgressBar()
     try:
         result = evaluate(args.source, args.methods, args.seed, args.duration, filter_config=config,
@@ -130,12 +139,14 @@ def run(args: argparse.Namespace) -> int:
         bar.close()
     _print_results(result.to_json(), format_table(result), args.json)
     if args.report:
-        write_report(result, args.report, command=command_line(args))
+        with writing(args.report, "--report"):
+            write_report(result, args.report, command=command_line(args))
         print(f"report written to {args.report}", file=sys.stderr if args.json == "-" else sys.stdout)
     if args.tum:
         from locar.eval.export import export_tum
 
-        files = export_tum(result, args.tum)
+        with writing(args.tum, "--tum"):
+            files = export_tum(result, args.tum)
         print(f"{len(files)} TUM trajectories written to {args.tum}", file=sys.stderr if args.json == "-" else sys.stdout)
     return 0
 
@@ -150,7 +161,21 @@ def parse_seeds(text: str, flag: str = "--filter-seeds") -> list[int]:
         raise ConfigError(flag, f"expected comma-separated integers, got {text!r}") from None
     if not seeds:
         raise ConfigError(flag, f"give at least one seed, e.g. {flag} 1,2,3")
+    negative = [s for s in seeds if s < 0]
+    if negative:
+        raise ConfigError(flag, f"seeds must be integers >= 0, got {negative[0]}")
     return seeds
+
+
+def _check_outputs(args: argparse.Namespace) -> None:
+    """Fail before the (long) evaluation when an output path cannot be written."""
+    from locar.cli._files import check_output_dir, check_output_file
+
+    if args.json and args.json != "-":
+        check_output_file(args.json, "--json")
+    for option, value in (("--report", args.report), ("--tum", args.tum)):
+        if value:
+            check_output_dir(value, option)
 
 
 def _run_seeds(args: argparse.Namespace, config: dict | None) -> int:
@@ -163,6 +188,7 @@ def _run_seeds(args: argparse.Namespace, config: dict | None) -> int:
         if value:
             raise ConfigError(flag, f"{flag} writes one run; drop it, or run without --filter-seeds")
     seeds = parse_seeds(args.filter_seeds)
+    _check_outputs(args)
     bar = ProgressBar()
     try:
         result = evaluate_seeds(args.source, args.methods, seeds, args.seed, args.duration, filter_config=config,
@@ -182,5 +208,9 @@ def _print_results(js: dict, table: str, json_arg: str | None) -> None:
         return
     print(table)
     if json_arg:
-        Path(json_arg).write_text(json.dumps(js, indent=2) + "\n")
+        from locar.cli._files import writing
+
+        with writing(json_arg, "--json"):
+            Path(json_arg).parent.mkdir(parents=True, exist_ok=True)
+            Path(json_arg).write_text(json.dumps(js, indent=2) + "\n")
         print(f"results written to {json_arg}")

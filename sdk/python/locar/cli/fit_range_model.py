@@ -34,8 +34,12 @@ def run(args: argparse.Namespace) -> int:
     from locar.datasets.range_fit import evaluate, fit_range_model, subtract_node_biases
     from locar.datasets.range_tables import RangePairs
     from locar.datasets.sources import load_pairs
+    from locar.cli._files import check_output_file, writing
     from locar.errors import ConfigError
 
+    for option, path in (("--out", args.out if args.evaluate is None else None), ("--json", args.json)):
+        if path is not None:
+            check_output_file(path, option)
     pairs = RangePairs.concat([load_pairs(p) for p in args.sources])
     node_biases = None
     if args.calibrated:
@@ -80,10 +84,12 @@ def run(args: argparse.Namespace) -> int:
     for p in fit.pair_biases:
         print(f"  {p.pair:28s} n={p.n:6d} {p.median_m:+.3f} {p.sigma_m:.3f}")
     if args.out is not None and args.evaluate is None:
-        args.out.parent.mkdir(parents=True, exist_ok=True)
-        args.out.write_text(fit.to_toml())
+        with writing(args.out, "--out"):
+            args.out.parent.mkdir(parents=True, exist_ok=True)
+            args.out.write_text(fit.to_toml())
         print(f"wrote {args.out}")
     if args.json is not None:
-        args.json.parent.mkdir(parents=True, exist_ok=True)
-        args.json.write_text(json.dumps(fit.to_dict(), indent=2) + "\n")
+        with writing(args.json, "--json"):
+            args.json.parent.mkdir(parents=True, exist_ok=True)
+            args.json.write_text(json.dumps(fit.to_dict(), indent=2) + "\n")
     return 0

@@ -75,8 +75,15 @@ def _round_command(args: argparse.Namespace) -> int:
     from locar.v1 import groundtruth_service_pb2 as pb, groundtruth_service_pb2_grpc as pb_grpc
 
     if args.tls_ca:
-        with open(args.tls_ca, "rb") as f:
-            channel = grpc.secure_channel(args.server, grpc.ssl_channel_credentials(root_certificates=f.read()))
+        from locar.cli._files import os_reason
+        from locar.errors import FileAccessError
+
+        try:
+            with open(args.tls_ca, "rb") as f:
+                ca = f.read()
+        except OSError as err:
+            raise FileAccessError(args.tls_ca, f"cannot read the CA certificate: {os_reason(err)}", option="--tls-ca") from err
+        channel = grpc.secure_channel(args.server, grpc.ssl_channel_credentials(root_certificates=ca))
     else:
         channel = grpc.insecure_channel(args.server)
     stub = pb_grpc.GroundTruthServiceStub(channel)
@@ -114,8 +121,10 @@ def run(args: argparse.Namespace) -> int:
     if args.action == "round":
         return _round_command(args)
     if args.action == "export":
+        from locar.cli._files import check_output_dir
         from locar_server.groundtruth_export import export_recording
 
+        check_output_dir(args.out, "--out")
         summary = export_recording(args.db, args.out, team=args.team, name=args.name)
         print(
             f"wrote {summary.path}: team {summary.team}, {summary.nodes} nodes, {summary.vio_rows} VIO rows, "
@@ -130,6 +139,7 @@ def _serve(args: argparse.Namespace) -> int:
     import os
     import signal
 
+    from locar.cli._files import check_output_file, writing
     from locar.errors import ConfigError
     from locar_server.groundtruth import GroundTruthServer, load_config
 
@@ -153,15 +163,22 @@ def _serve(args: argparse.Namespace) -> int:
         raise ConfigError("tag_map", "give --tag-map FILE (or tag_map in the [groundtruth] config section)")
     if not config.tokens and not config.allow_anonymous:
         raise ConfigError("teams", "no team tokens: give --token TEAM=TOKEN (or --allow-anonymous for development)")
+    if args.port_file:
+        check_output_file(args.port_file, "--port-file")
 
     async def main() -> None:
         server = GroundTruthServer(config)
         port = await server.start()
         if args.port_file:
             tmp = f"{args.port_file}.tmp"
-            with open(tmp, "w") as f:
-                f.write(f"{port}\n")
-            os.replace(tmp, args.port_file)
+            try:
+                with writing(args.port_file, "--port-file"):
+                    with open(tmp, "w") as f:
+                        f.write(f"{port}\n")
+                    os.replace(tmp, args.port_file)
+            except BaseException:
+                await server.stop(grace_s=0.0)
+                raise
         print(f"locar groundtruth: listening on port {port}, database {config.db}", file=sys.stderr, flush=True)
         stop = asyncio.Event()
         loop = asyncio.get_running_loop()

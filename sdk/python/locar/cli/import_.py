@@ -11,6 +11,8 @@ import argparse
 import json
 from pathlib import Path
 
+from locar.cli._types import seed
+
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     sub = parser.add_subparsers(dest="kind", metavar="KIND", required=True)
@@ -22,7 +24,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="derive VIO from mocap for nodes without odometry: arkit-typical, poor, none (perfect)",
     )
     bag.add_argument("--replace-odometry", action="store_true", help="synthesize VIO even where odometry exists")
-    bag.add_argument("--seed", type=int, default=0, help="seed of the VIO synthesis (default 0)")
+    bag.add_argument("--seed", type=seed, default=0, help="seed (>= 0) of the VIO synthesis (default 0)")
     bag.add_argument(
         "--node-map", default=None, metavar="BODY=NODE,...",
         help="explicit mocap body -> UWB node map (default: decided from the data)",

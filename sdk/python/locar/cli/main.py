@@ -55,6 +55,20 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _describe_os_error(err: OSError) -> str:
+    """``/proc/x: No such file or directory`` rather than ``[Errno 2] No such file or directory: '/proc/x'``."""
+    reason = err.strerror or str(err) or type(err).__name__
+    if err.filename is not None and err.filename2 is not None:
+        return f"{err.filename} -> {err.filename2}: {reason}"
+    if err.filename is not None:
+        return f"{err.filename}: {reason}"
+    return reason
+
+
+def _one_line(text: str) -> str:
+    return " ".join(text.split()) or "unknown error"
+
+
 def main(argv: list[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     parser = build_parser()
@@ -73,7 +87,13 @@ def main(argv: list[str] | None = None) -> int:
     try:
         return int(module.run(cmd_args) or 0)
     except LocarError as err:
-        print(f"locar {args.command}: error: {err}", file=sys.stderr)
+        print(f"locar {args.command}: error: {_one_line(str(err))}", file=sys.stderr)
+        return 1
+    except OSError as err:
+        # Last safety net: a file, socket or device the command could not use. The commands convert
+        # the errors they expect into LocarError subclasses naming the option; this keeps the rest
+        # to one line too (other exceptions are bugs and keep their traceback).
+        print(f"locar {args.command}: error: {_one_line(_describe_os_error(err))}", file=sys.stderr)
         return 1
     except KeyboardInterrupt:
         print("interrupted", file=sys.stderr)

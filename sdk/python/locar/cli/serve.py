@@ -12,6 +12,8 @@ from __future__ import annotations
 import argparse
 import os
 
+from locar.cli._types import positive_int, seed
+
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--config", help="TOML file with [server], [teams], [mqtt] and [filter] tables")
@@ -19,9 +21,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--token", action="append", default=[], metavar="TEAM=TOKEN", help="team token (repeatable)")
     parser.add_argument("--allow-anonymous", action="store_true", default=None, help="accept calls without a token (development only)")
     parser.add_argument("--rate", dest="estimate_rate_hz", type=float, help="default estimate rate per phone, Hz (default 10)")
-    parser.add_argument("--seed", type=int, help="base seed of the per-phone filters (default 0)")
+    parser.add_argument("--seed", type=seed, help="base seed (>= 0) of the per-phone filters (default 0)")
     parser.add_argument("--method", choices=["locar", "independent"], help="estimator (default locar)")
-    parser.add_argument("--workers", dest="filter_workers", type=int, help="filter threads (default 2)")
+    parser.add_argument("--workers", dest="filter_workers", type=positive_int, help="filter threads, >= 1 (default 2)")
     parser.add_argument("--processes", dest="filter_processes", type=int,
                         help="run the filters in N worker processes to use N cores (default 0: in-process threads)")
     parser.add_argument("--strict", action="store_true", default=None,
@@ -50,10 +52,31 @@ def team_tokens(pairs: list[str]) -> dict[str, tuple[str, ...]]:
     return {team: tuple(values) for team, values in tokens.items()}
 
 
+def _check_files(args: argparse.Namespace, config) -> None:
+    """Fail before the server starts (the filter warm-up takes seconds) when a file it needs cannot be
+    used: the MQTT CA bundle and the port file. The TLS files are checked where the server binds."""
+    from locar.cli._files import check_input_file, check_output_file
+
+    if config.broker_url and config.broker_ca_file:
+        import ssl
+
+        from locar.errors import ConfigError
+
+        option = "--broker-ca" if args.broker_ca_file else f"mqtt.ca_file in {args.config}"
+        check_input_file(config.broker_ca_file, option)
+        try:
+            ssl.SSLContext(ssl.PROTOCOL_TLS_CLIENT).load_verify_locations(cafile=config.broker_ca_file)
+        except (ssl.SSLError, ValueError) as err:
+            raise ConfigError(option, f"{config.broker_ca_file} is not a PEM CA bundle ({err})") from err
+    if args.port_file:
+        check_output_file(args.port_file, "--port-file")
+
+
 def run(args: argparse.Namespace) -> int:
     import asyncio
     from pathlib import Path
 
+    from locar.cli._files import writing
     from locar_server.config import ServerConfig, load_config
     from locar_server.localization import serve
 
@@ -76,13 +99,15 @@ def run(args: argparse.Namespace) -> int:
         from locar.errors import ConfigError
 
         raise ConfigError("teams", "no team tokens: give --token TEAM=TOKEN (or [teams] in --config), or --allow-anonymous for development")
+    _check_files(args, config)
 
     def ready(port: int) -> None:
         host = config.address.rsplit(":", 1)[0]
         print(f"locar serve: listening on {host}:{port} ({len(config.tokens)} teams, "
               f"{'TLS' if config.tls_cert else 'plaintext'}{', MQTT ' + config.broker_url if config.broker_url else ''})", flush=True)
         if args.port_file:
-            Path(args.port_file).write_text(f"{port}\n")
+            with writing(args.port_file, "--port-file"):
+                Path(args.port_file).write_text(f"{port}\n")
 
     asyncio.run(serve(config, ready=ready))
     return 0
