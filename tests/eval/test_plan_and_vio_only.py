@@ -39,8 +39,12 @@ def test_plan_true_camera_frame_matches_geometry():
 
 def test_plan_rejects_bad_interval():
     rec = make_recording(duration_s=5.0)
-    with pytest.raises(ConfigError):
-        build_plan(rec, interval_s=0.0)
+    # 1e-6 s asked for gigabytes of rows (found by a QA pass); inf and NaN score nothing
+    for interval in (0.0, -1.0, 1e-6, float("inf"), float("nan")):
+        with pytest.raises(ConfigError) as err:
+            build_plan(rec, interval_s=interval)
+        assert err.value.key == "interval_s"
+    assert len(build_plan(rec, interval_s=0.01)) > len(build_plan(rec, interval_s=5.0))
 
 
 def test_vio_only_is_exact_on_noise_free_vio():

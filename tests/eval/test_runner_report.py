@@ -85,6 +85,37 @@ def test_report_files_are_written(tmp_path):
     assert "| vio-only |" in md_ref and "2.50 |" in md_ref and "0.9 m" in md_ref
 
 
+def test_a_report_without_an_overlay_view_removes_an_older_one(tmp_path, monkeypatch):
+    """A report written again into the same folder: when this run has no estimate to draw, the view an
+    earlier run left there must not pass for this one's (found by a QA pass)."""
+    import locar.eval.overlay_view as overlay_view
+
+    rec = make_recording(mobile=2, static=0, beacons=0, duration_s=30.0)
+    result = evaluate(rec, "vio-only")
+    out = tmp_path / "rep"
+    assert overlay_view.OVERLAY_VIEW_FILE in {p.name for p in write_report(result, out)}
+    (out / "notes.txt").write_text("mine")
+    monkeypatch.setattr(overlay_view, "write_overlay_view", lambda *a, **k: None)  # as with no estimates
+    names = {p.name for p in write_report(result, out)}
+    assert overlay_view.OVERLAY_VIEW_FILE not in names and not (out / overlay_view.OVERLAY_VIEW_FILE).exists()
+    assert (out / "notes.txt").read_text() == "mine"  # other files are left alone
+
+
+def test_a_display_without_any_estimate_is_explained_in_the_notes():
+    """With no range at all (here: removed; in the field: a network that delivers nothing) the localizer
+    methods score no sample: the JSON says why instead of leaving an empty row (found by a QA pass)."""
+    import dataclasses
+
+    rec = make_recording(mobile=2, static=0, beacons=0, duration_s=20.0)
+    r = rec.ranges
+    silent = dataclasses.replace(rec, ranges=dataclasses.replace(
+        r, t=r.t[:0], initiator=r.initiator[:0], responder=r.responder[:0], range_m=r.range_m[:0],
+        extras={k: v[:0] for k, v in r.extras.items()}))
+    notes = evaluate(silent, "independent").to_json()["methods"]["independent"]["notes"]
+    assert len(notes) == 2 and all("no estimate at any scored instant" in n for n in notes)
+    assert evaluate(rec, "independent").to_json()["methods"]["independent"]["notes"] == []
+
+
 def test_progress_bar_only_on_a_tty():
     class Tty(io.StringIO):
         def isatty(self):

@@ -16,6 +16,8 @@ import numpy as np
 
 from locar.overlay import Intrinsics, project, render_overlays
 
+OVERLAY_VIEW_FILE = "overlay_view.png"
+
 
 def _backdrop(height: int, width: int) -> np.ndarray:
     # a floor/ceiling gradient split at the horizon, so the picture reads as a camera view
@@ -65,6 +67,6 @@ def write_overlay_view(result, out_dir: str | Path, method: str = "locar") -> Pa
             cv2.drawMarker(img, c, (255, 255, 255), cv2.MARKER_CROSS, 18, 2, cv2.LINE_AA)
     caption = f"{display}'s view at t = {t_last - plan.start_time:.0f} s: {method} estimates (ring = median error), truth = white cross"
     cv2.putText(img, caption, (10, height - 12), cv2.FONT_HERSHEY_SIMPLEX, 0.5, (255, 255, 255), 1, cv2.LINE_AA)
-    path = Path(out_dir) / "overlay_view.png"
+    path = Path(out_dir) / OVERLAY_VIEW_FILE
     cv2.imwrite(str(path), img)
     return path

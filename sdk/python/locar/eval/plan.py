@@ -18,6 +18,11 @@ from locar.eval.geometry import Trajectory, to_camera_frame, trajectories
 from locar.io.model import Recording
 
 DEFAULT_INTERVAL_S = 5.0
+# Bounds of the interval: 10 ms is denser than any ground truth here (the simulator's is 10 Hz, motion
+# capture 100-360 Hz is subsampled anyway) and already a million rows for 20 pairs over 15 min; 1e-6 s
+# asked for gigabytes. A day is the longest session.
+MIN_INTERVAL_S = 0.01
+MAX_INTERVAL_S = 86_400.0
 # A node whose ground truth has a median spacing at most this is "dense" and gets interpolated.
 DENSE_SPACING_S = 1.0
 # Sparse ground truth of a target counts at a display's check-in instant when this close in time.
@@ -102,10 +107,11 @@ def _target_positions(traj: Trajectory, kind: str, times: np.ndarray) -> np.ndar
 
 def build_plan(recording: Recording, interval_s: float = DEFAULT_INTERVAL_S) -> EvalPlan:
     """The scored samples of ``recording`` (see the module docstring)."""
-    if not interval_s > 0:
+    if not MIN_INTERVAL_S <= interval_s <= MAX_INTERVAL_S:  # NaN fails it too
         from locar.errors import ConfigError
 
-        raise ConfigError("interval_s", f"ground-truth interval must be positive, got {interval_s}")
+        raise ConfigError("interval_s", f"ground-truth interval must be within {MIN_INTERVAL_S:g}-{MAX_INTERVAL_S:g} s "
+                          f"(a scored instant per pair every interval), got {interval_s}")
     gt = trajectories(recording.groundtruth)
     start = recording.start_time
     end = start + recording.duration_s

@@ -396,12 +396,19 @@ def run_localizer(recording: Recording, plan: EvalPlan, context: EvalContext, me
     fused = fuse_team(recording, plan, context, results) if publish else {}
     cpu = 0.0
     per_display = {}
+    notes = []
     for res in results:
         est[res.rows] = fused.get(res.display, res.est_cam)
         cpu += res.cpu_s
         per_display[res.display] = dict(res.stats, cpu_s=res.cpu_s)
+        if res.rows.size and not np.isfinite(est[res.rows]).all(axis=1).any():
+            # say why a display scores nothing rather than leave an empty row unexplained
+            s = res.stats
+            notes.append(f"display {res.display} has no estimate at any scored instant ({s.get('ranges_applied', 0)} "
+                         f"ranges and {s.get('peer_ranges_applied', 0)} teammates' ranges applied, "
+                         f"{s.get('vio_received', 0)} VIO samples received)")
     session = recording.duration_s * max(len(plan.displays), 1)
-    return MethodRun(est, cpu, session, extras={"per_display": per_display})
+    return MethodRun(est, cpu, session, tuple(notes), extras={"per_display": per_display})
 
 
 def _start_methods() -> list[str]:

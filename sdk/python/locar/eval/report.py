@@ -320,13 +320,15 @@ def write_report(result: EvalResult, out_dir: str | Path, command: str | None = 
     paths = plot_cdfs(result, out)
     paths.append(plot_vs_distance(result, out))
     paths.append(plot_over_time(result, out))
-    from locar.eval.overlay_view import write_overlay_view
+    from locar.eval.overlay_view import OVERLAY_VIEW_FILE, write_overlay_view
 
     # what a user would see, drawn with locar's estimates (or the first method's when locar did not run)
     view_method = "locar" if "locar" in result.methods else next(iter(result.methods), None)
     view = None if view_method is None else write_overlay_view(result, out, method=view_method)
     if view is not None:
         paths.append(view)
+    else:  # no estimate to draw: an earlier run's view in this folder would pass for this one's
+        (out / OVERLAY_VIEW_FILE).unlink(missing_ok=True)
     js = out / "results.json"
     js.write_text(json.dumps(results_json(result), indent=2) + "\n")
     md = out / "summary.md"
