@@ -160,6 +160,7 @@ static void errors_say_what_was_wrong(void **state)
     assert_string_equal(cmd("AT+ID\x01"), "ERROR line held non-printable bytes, discarded\r\n");
     assert_string_equal(cmd("AT+ID"), "+ID:77\r\nOK\r\n");
     assert_non_null(strstr(cmd("AT+HELP"), "AT+NEIGHBORS"));
+    assert_string_equal(cmd("AT+HELP junk"), "ERROR HELP: takes no argument\r\n"); /* as every other */
 }
 
 static void actions_and_power_states(void **state)

@@ -282,6 +282,7 @@ static const struct {
 
 static bool cmd_help(ctx_t *c)
 {
+    if (!no_args(c)) return false;
     textbuf_printf(c->tb, "+HELP:");
     for (size_t i = 0; i < sizeof COMMANDS / sizeof COMMANDS[0]; i++)
         textbuf_printf(c->tb, "%sAT+%s", i ? "," : "", COMMANDS[i].name);
