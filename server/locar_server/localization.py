@@ -175,6 +175,11 @@ class TeamRuntime:
         self.remote_overflow_max = REMOTE_OVERFLOW_FACTOR * config.team_queue_items
         self.remote_dropped = 0
         self.remote_events = 0
+        self.remote_clock_dropped = 0  # remote samples off the team clock (_remote_clock_ok)
+        # per remote source, with no phone to compare with: its newest accepted time, and a jump ahead of it
+        # being confirmed (both bounded like the team's remote sources)
+        self.remote_newest: dict[str, float] = {}
+        self.remote_clock_jumps: dict[str, tuple[float, int]] = {}
         self._mqtt_last_vio: dict[str, float] = {}
         # Which ticks' own estimates go out on MQTT (in-process filters; a worker process keeps its own).
         self._estimate_pacer: EstimatePacer | None = None
@@ -359,6 +364,11 @@ class TeamRuntime:
         counted only beyond ``REMOTE_OVERFLOW_FACTOR`` queues' worth of backlog."""
         if source in self.sessions:
             return  # our own phone, echoed by the broker or another instance's stale copy
+        if not self._remote_clock_ok(source, event.t):
+            self.remote_clock_dropped += 1
+            log.debug("team %s: dropped %s from remote %s at %.6f s: off the team clock", self.team,
+                      type(event).__name__, source, event.t)
+            return
         item = ("event", source, event, False, time.monotonic())
         if not self.remote_overflow:
             try:
@@ -373,6 +383,28 @@ class TeamRuntime:
             self.remote_events += 1
         else:
             self.remote_dropped += 1
+
+    def _remote_clock_ok(self, source: str, t: float) -> bool:
+        """A remote (MQTT) sample must keep to the team's clock as a phone's must (``_check_clock``): within
+        ``max_clock_skew_s`` of the local phones' newest sample, and, with no phone to compare with, no
+        further ahead of its own source's newest than that unless CLOCK_JUMP_CONFIRMATIONS samples in a
+        row confirm it. One far-future stamp published on the broker would otherwise become the team
+        clock, and every phone's real samples after it would be refused as off the clock."""
+        skew = self.server.config.max_clock_skew_s
+        local = self.state.local_clock()
+        if local is not None:
+            return abs(t - local) <= skew
+        latest = self.remote_newest.get(source, -math.inf)
+        if latest > -math.inf and t > latest + skew:
+            held = self.remote_clock_jumps.get(source)
+            count = held[1] + 1 if held is not None and held[0] <= t <= held[0] + skew else 1
+            if count < CLOCK_JUMP_CONFIRMATIONS:
+                self.remote_clock_jumps[source] = (t, count)
+                return False
+        self.remote_clock_jumps.pop(source, None)
+        if t > latest and (source in self.remote_newest or len(self.remote_newest) < self.state.max_remote_sources):
+            self.remote_newest[source] = t
+        return True
 
     def stats(self) -> svc_pb2.GetSessionStatsResponse:
         nodes = []

@@ -411,6 +411,14 @@ class TeamState:
 
     # -- events ----------------------------------------------------------------------------------
 
+    def local_clock(self) -> float | None:
+        """Newest sample time of the team's active local phones (None when there is none): the clock a
+        remote source's samples are checked against, since a remote stamp must not set it."""
+        now = self.clock()
+        times = [s.latest_t for s in self.sources.values()
+                 if s.local and math.isfinite(s.latest_t) and now - s.last_wall <= self.stall_timeout_s]
+        return max(times) if times else None
+
     def team_clock(self, exclude: str | None = None) -> float | None:
         """Newest sample time of the team's other active sources (None when there is none)."""
         now = self.clock()

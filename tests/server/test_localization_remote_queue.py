@@ -41,3 +41,50 @@ def test_a_burst_beyond_the_team_queue_waits_in_order_and_only_an_absurd_backlog
     assert counted == (bound, 3)  # accepted up to the bound, the rest dropped and counted
     assert order == sorted(order)  # the overflow keeps arrival order
     assert drained == (0, 0)
+
+
+def test_a_far_future_remote_stamp_is_dropped_and_cannot_set_the_team_clock():
+    """Found by a QA pass: one VIO stamped 1e9 s published on the broker became the team clock, and
+    both connected phones' real samples were then refused as off it. A remote sample must keep within
+    max_clock_skew_s of the local phones' clock; with no phone to compare with, a jump ahead of its own
+    source needs CLOCK_JUMP_CONFIRMATIONS samples in a row."""
+    from locar_server.localization import CLOCK_JUMP_CONFIRMATIONS
+
+    def vio(node, t):
+        return VioEvent(t, node, (0.0, 1.3, 0.0), (0.0, 0.0, 0.0, 1.0))
+
+    async def drain(runtime):
+        for _ in range(50):
+            await asyncio.sleep(0.02)
+            if runtime.queue.empty() and not runtime.remote_overflow:
+                return
+
+    async def main():
+        server, _port = create_server("127.0.0.1:0", tokens={"team-a": ("token-a",), "team-b": ("token-b",)})
+        await server.start()
+        try:
+            # a phone of team-a is streaming at t = 100 s
+            runtime = server.team("team-a")
+            runtime.state.add_local_source("alice")
+            runtime.state.push("alice", vio("alice", 100.0), local=True)
+            runtime.remote_event("mallory", vio("mallory", 1e9))
+            runtime.remote_event("carol", vio("carol", 100.2))
+            with_phone = runtime.remote_clock_dropped, runtime.queue.qsize()
+            # team-b has no phone here: carol's own clock is the reference
+            lone = server.team("team-b")
+            lone.remote_event("carol", vio("carol", 100.0))
+            await drain(lone)
+            for k in range(CLOCK_JUMP_CONFIRMATIONS):
+                lone.remote_event("carol", vio("carol", 1e9 + k))
+            confirmed = lone.remote_clock_dropped, lone.queue.qsize()
+            lone.remote_event("dave", vio("dave", 5.0))
+            lone.remote_event("carol", vio("carol", 5e9))  # a lone glitch after the confirmed jump
+            lone.remote_event("carol", vio("carol", 1e9 + 5))
+        finally:
+            await server.stop(0.2)
+        return with_phone, confirmed, lone.remote_clock_dropped
+
+    with_phone, confirmed, lone_dropped = asyncio.run(asyncio.wait_for(main(), 30))
+    assert with_phone == (1, 1)  # mallory's stamp dropped, carol's queued
+    assert confirmed == (CLOCK_JUMP_CONFIRMATIONS - 1, 1)  # the jump taken on its third sample
+    assert lone_dropped == CLOCK_JUMP_CONFIRMATIONS  # and one more: the 5e9 glitch
