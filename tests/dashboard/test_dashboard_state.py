@@ -72,3 +72,51 @@ def test_rounds_and_unknown_payloads():
     snap = s.snapshot()
     assert snap["round"]["state"] == "open" and snap["round"]["nodes"][0]["status"] == "accepted"
     assert s.ignored == 1
+
+
+def test_a_value_the_views_cannot_hold_is_dropped_and_counted_and_a_view_changes_nothing():
+    """Found by a QA pass: one estimate with a NaN height made every later snapshot raise (the floor of
+    NaN), an infinity gave JSON a browser refuses, and asking for the view of any display added that
+    display to the node table for good."""
+    import json
+
+    s = DashboardState("t1")
+    s.ingest(vio("alice", 1.0, (1.0, 1.3, 2.0)))
+    s.ingest(estimate("alice", "bob", 1.0, (4.0, 1.3, -1.0)))
+    for bad in (estimate("alice", "bob", 2.0, (4.0, math.nan, -1.0)), estimate("alice", "carol", 2.0, (math.inf, 0, 0)),
+                vio("alice", math.nan, (0.0, 0.0, 0.0)), gt("alice", 3.0, (0.0, math.nan, 0.0)),
+                envelope_pb2.Envelope(announcement=types_pb2.NodeAnnouncement(node_id="tag", kind=99))):
+        s.ingest(bad)
+    assert s.invalid == 5
+    snap = s.snapshot("alice")
+    json.dumps(snap, allow_nan=False)  # every number finite
+    assert {p["id"]: p["x"] for p in snap["positions"]} == {"alice": 1.0, "bob": 4.0}
+    before = sorted(n["id"] for n in snap["nodes"])
+    s.snapshot("NaN")
+    s.snapshot("x" * 7000)
+    assert sorted(n["id"] for n in s.snapshot("alice")["nodes"]) == before == ["alice", "bob"]
+
+
+def test_the_web_layer_answers_a_malformed_request_target_with_400():
+    """``GET http://[::1/`` made urlsplit raise inside the connection handler: the client got no answer."""
+    import asyncio
+
+    from locar_server.dashboard.web import DashboardServer
+
+    async def main():
+        server = DashboardServer(DashboardState("t1"))
+        port = await server.start()
+        try:
+            answers = []
+            for target in ("http://[::1/", "/api/state"):
+                reader, writer = await asyncio.open_connection("127.0.0.1", port)
+                writer.write(f"GET {target} HTTP/1.1\r\nHost: x\r\n\r\n".encode())
+                await writer.drain()
+                answers.append((await asyncio.wait_for(reader.readline(), 5)).decode())
+                writer.close()
+            return answers
+        finally:
+            await server.stop()
+
+    bad, good = asyncio.run(main())
+    assert bad.startswith("HTTP/1.1 400") and good.startswith("HTTP/1.1 200")

@@ -17,6 +17,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from locar.errors import LocarInputError
+from locar.transport import validate
+from locar.v1 import types_pb2
+
 RATE_WINDOW_S = 5.0
 
 
@@ -40,6 +44,39 @@ class _Node:
     range_times: deque = field(default_factory=lambda: deque(maxlen=2000))
 
 
+def _check(kind: str, message) -> None:
+    """The contract's checks for the payloads the views hold (LocarInputError when one fails)."""
+    if kind == "vio":
+        validate.check_vio(message)
+    elif kind == "range":
+        validate.check_range(message)
+    elif kind == "estimate":
+        validate.check_estimate(message)
+    elif kind == "estimate_batch":
+        for e in message.estimates:
+            validate.check_estimate(e)
+    elif kind == "ground_truth":
+        validate.check_node_id(message.node_id, "ground_truth.node_id")
+        validate.check_time(message.time_s, "ground_truth.time_s")
+        validate.check_vec3(message.position_m, "ground_truth.position_m")
+        validate.check_quaternion(message.orientation, "ground_truth.orientation")
+    elif kind in ("announcement", "notice"):
+        if message.node_id:
+            validate.check_node_id(message.node_id, f"{kind}.node_id")
+        if kind == "announcement":
+            _known(types_pb2.NodeKind, message.kind, "announcement.kind")
+    elif kind == "check_in_round":
+        _known(types_pb2.RoundState, message.state, "check_in_round.state")
+        for status in message.node_statuses:
+            _known(types_pb2.CheckInStatus, status.status, "check_in_round.node_statuses.status")
+
+
+def _known(enum, value: int, field: str) -> None:
+    """An enum value this contract names (the views print its name; a newer one's is unknown here)."""
+    if value not in enum.values():
+        raise LocarInputError(field, f"unknown value {value}")
+
+
 class DashboardState:
     """Thread-safe accumulator; :meth:`snapshot` returns plain JSON-able dicts."""
 
@@ -55,6 +92,7 @@ class DashboardState:
         self._latest_time = 0.0
         self.version = 0  # bumps on every change: lets the web layer skip unchanged pushes
         self.ignored = 0
+        self.invalid = 0  # messages with a value the views cannot hold (NaN, out of bounds): dropped
 
     # -- ingestion ------------------------------------------------------------------------------------
     def ingest(self, envelope) -> None:
@@ -62,6 +100,13 @@ class DashboardState:
         handler = getattr(self, f"_on_{kind}", None)
         if handler is None:
             self.ignored += 1
+            return
+        try:
+            _check(kind, getattr(envelope, kind))
+        except LocarInputError:
+            # one NaN would otherwise break every later view (the floor of a NaN height raises, an
+            # infinity is no JSON a browser reads): dropped and counted, as every consumer of the topics
+            self.invalid += 1
             return
         with self._lock:
             handler(getattr(envelope, kind))
@@ -158,7 +203,8 @@ class DashboardState:
         gt = self._groundtruth.get(display)
         if gt is None:
             return None
-        vio = self._vio_at(self._nodes[display], gt["time_s"])
+        node = self._nodes.get(display)
+        vio = None if node is None else self._vio_at(node, gt["time_s"])
         if vio is None:
             return None
         p_vio, yaw_vio = vio
@@ -189,8 +235,8 @@ class DashboardState:
                 })
             positions = []
             if display is not None:
-                own = self._nodes[display]
-                if own.vio_p:
+                own = self._nodes.get(display)  # a view: asking for an unknown display adds no node
+                if own is not None and own.vio_p:
                     x, y, z = own.vio_p[-1]
                     positions.append({"id": display, "x": x, "y": y, "z": z, "floor": self._floor(y), "sigma_m": 0.0, "converged": True, "is_display": True})
                 for target, e in sorted(self._estimates.get(display, {}).items()):

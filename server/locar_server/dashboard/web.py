@@ -83,7 +83,11 @@ class DashboardServer:
         if method != "GET":
             await self._respond(writer, 405, b"only GET is served", "text/plain")
             return
-        url = urlsplit(target)
+        try:
+            url = urlsplit(target)
+        except ValueError:  # e.g. "http://[::1/": not a URL a browser sends
+            await self._respond(writer, 400, b"malformed request target", "text/plain")
+            return
         display = parse_qs(url.query).get("display", [None])[0] or None
         try:
             if url.path in _STATIC:
