@@ -113,3 +113,67 @@ def test_the_shipped_example_map_loads():
     np.testing.assert_allclose(tm.tags[1].normal, [-1, 0, 0], atol=1e-9)
     np.testing.assert_allclose(tm.tags[2].normal, [1, 0, 0], atol=1e-6)
     np.testing.assert_allclose(tm.tags[3].normal, [0, 0, -1], atol=1e-9)
+
+
+_POSE = {"position": [0, 0, 0], "orientation": [0, 0, 0, 1]}
+
+
+@pytest.mark.parametrize(
+    ("tag", "key"),
+    [
+        # side lengths of 1e308-sized corners overflow to inf before the square check
+        ({"id": 1, "corners": [[-1e308, 1e308, 0], [1e308, 1e308, 0], [1e308, -1e308, 0], [-1e308, -1e308, 0]]}, "tags[0].corners[0]"),
+        ({"id": 1, "corners": _square([2e5, 0, 0], [1, 0, 0], [0, 1, 0])}, "tags[0].corners[0]"),
+        ({"id": 1, "size_m": 0.2, "position": [1e308, 0, 0], "orientation": [0, 0, 0, 1]}, "tags[0].position"),
+        ({"id": 1, "size_m": 0.2, "position": [10**400, 0, 0], "orientation": [0, 0, 0, 1]}, "tags[0].position"),
+        ({"id": 1, "corners": [[10**400, 0, 0], [0.2, 0, 0], [0.2, 0.2, 0], [0, 0.2, 0]]}, "tags[0].corners[0]"),
+        ({"id": 1, "size_m": 1e308, **_POSE}, "tags[0].size_m"),
+        ({"id": 1, "size_m": 1e-300, **_POSE}, "tags[0].size_m"),
+        ({"id": 1, "size_m": 11.0, **_POSE}, "tags[0].size_m"),
+        ({"id": 1, "corners": _square([0, 0, 0], [1, 0, 0], [0, 1, 0], size=20.0)}, "tags[0].corners"),
+        ({"id": 1, "corners": _square([0, 0, 0], [1, 0, 0], [0, 1, 0], size=0.005)}, "tags[0].corners"),
+        ({"id": 1, "size_m": 0.2, "description": {"x": [1]}, **_POSE}, "tags[0].description"),
+        ({"id": 1, "size_m": 0.2, "description": 5, **_POSE}, "tags[0].description"),
+    ],
+)
+def test_out_of_range_values_are_rejected_naming_the_key(tag, key):
+    with pytest.raises(ConfigError) as err:
+        parse_tag_map({"tags": [tag]})
+    assert err.value.key == key
+
+
+def test_tag_sizes_at_the_bounds_and_far_tags_are_accepted():
+    for size in (0.01, 10.0):
+        assert parse_tag_map({"tags": [{"id": 1, "size_m": size, **_POSE}]}).tags[1].size_m == size
+    far = parse_tag_map({"tags": [{"id": 1, "corners": _square([9e4, -9e4, 0], [1, 0, 0], [0, 1, 0])}]})
+    np.testing.assert_allclose(far.tags[1].position, [9e4, -9e4, 0], atol=1e-6)
+
+
+def test_non_string_name_and_bad_default_size_are_rejected():
+    tag = {"id": 1, "size_m": 0.2, **_POSE}
+    with pytest.raises(ConfigError) as err:
+        parse_tag_map({"name": {"x": 1}, "tags": [tag]})
+    assert err.value.key == "name"
+    with pytest.raises(ConfigError) as err:
+        parse_tag_map({"default_size_m": 1e-300, "tags": [{"id": 1, **_POSE}]})
+    assert err.value.key == "default_size_m"
+    assert parse_tag_map({"name": "lab", "tags": [dict(tag, description="door")]}).tags[1].description == "door"
+
+
+@pytest.mark.parametrize(
+    ("name", "content"),
+    [
+        ("latin1.toml", b'name = "caf\xe9"\n[[tags]]\nid = 1\nsize_m = 0.2\nposition = [0, 0, 0]\norientation = [0, 0, 0, 1]\n'),
+        ("binary.json", bytes(range(128, 256)) * 3),
+        ("deep.json", b"[" * 100_000 + b"]" * 100_000),
+        ("deep.toml", b"x = " + b"[" * 100_000 + b"]" * 100_000),
+        ("bigint.json", b'{"tags": [{"id": 1, "size_m": 0.2, "position": [' + b"9" * 5000 + b', 0, 0], "orientation": [0, 0, 0, 1]}]}'),
+        ("bigint.toml", b"x = " + b"9" * 5000 + b"\n"),
+    ],
+)
+def test_undecodable_files_are_config_errors_naming_the_file(tmp_path, name, content):
+    path = tmp_path / name
+    path.write_bytes(content)
+    with pytest.raises(ConfigError) as err:
+        load_tag_map(path)
+    assert err.value.key == "tag_map" and name in str(err.value)

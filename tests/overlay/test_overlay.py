@@ -74,3 +74,71 @@ def test_render_draws_markers_and_arrows():
     img = np.zeros((360, 480, 3), np.uint8)
     out = render_overlays(img, [("alice", [0.2, 0.0, -4.0], 0.5), ("bob", [-10, 0, 2], 1.0)], K)
     assert out.shape == img.shape and out.any() and not img.any()
+
+
+@pytest.mark.parametrize(
+    "k",
+    [
+        Intrinsics(fx=30, fy=30, cx=20, cy=20, width_px=40, height_px=40),  # smaller than twice the margin
+        Intrinsics(cx=0.5, cy=0.5, width_px=1, height_px=1),
+        Intrinsics(cx=5000),  # principal point outside the image
+        Intrinsics(cy=-100),
+    ],
+)
+@pytest.mark.parametrize("p", [[10, 0, -1], [-3, 2, 1], [0, -5, -1], [0, 0, 0]])
+def test_off_screen_arrow_lands_inside_any_image(k, p):
+    pl = place(p, k)
+    assert not pl.on_screen
+    assert 0 <= pl.u <= k.width_px and 0 <= pl.v <= k.height_px
+
+
+def test_huge_margin_is_capped_and_bad_margins_are_refused():
+    pl = place([10, 0, -1], K, margin_px=1e6)
+    assert not pl.on_screen and (pl.u, pl.v) == (960, 720)
+    assert place([10, 0, -1], K, margin_px=0).u == pytest.approx(1920)
+    for bad in (float("nan"), float("inf"), -1, "abc"):
+        with pytest.raises(LocarInputError) as err:
+            place([10, 0, -1], K, margin_px=bad)
+        assert err.value.field == "margin_px"
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "field"),
+    [
+        ({"width_px": float("nan")}, "width_px"),
+        ({"height_px": float("nan")}, "height_px"),
+        ({"width_px": float("inf")}, "width_px"),
+        ({"height_px": 0}, "height_px"),
+        ({"fx": float("nan")}, "fx"),
+        ({"fy": float("inf")}, "fy"),
+    ],
+)
+def test_non_finite_intrinsics_are_refused(kwargs, field):
+    with pytest.raises(LocarInputError) as err:
+        Intrinsics(**kwargs)
+    assert err.value.field == field
+
+
+@pytest.mark.parametrize("sigma", [float("nan"), float("inf"), -0.5, "abc", None])
+def test_render_refuses_bad_sigma(sigma):
+    img = np.zeros((360, 480, 3), np.uint8)
+    with pytest.raises(LocarInputError) as err:
+        render_overlays(img, [("alice", [0, 0, -3], 0.3), ("bob", [0, 0, -3], sigma)], K)
+    assert err.value.field == "overlays[1].sigma_m"
+
+
+def test_render_caps_huge_circles_and_draws_on_tiny_images():
+    img = np.zeros((360, 480, 3), np.uint8)
+    for p in ([0, 0, -3], [-1.725, 1.275, -3]):  # image centre, and near the top-left corner
+        huge = render_overlays(img, [("bob", p, 1e12)], K)
+        # same picture as a ring of radius 133333 px (fits a C int): the ring is off the image either way
+        assert np.array_equal(huge, render_overlays(img, [("bob", p, 1e3)], K)) and huge.any()
+    tiny = Intrinsics(cx=0.5, cy=0.5, width_px=1, height_px=1)
+    assert render_overlays(np.zeros((1, 1, 3), np.uint8), [("bob", [5, 0, -3], 0.3)], tiny).shape == (1, 1, 3)
+
+
+@pytest.mark.parametrize("shape", [(0, 0, 3), (0, 480, 3), (360, 0, 3)])
+def test_render_refuses_empty_images(shape):
+    with pytest.raises(LocarInputError) as err:
+        render_overlays(np.zeros(shape, np.uint8), [("bob", [0, 0, -3], 0.3)], K)
+    assert err.value.field == "image"

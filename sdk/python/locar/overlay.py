@@ -37,8 +37,10 @@ class Intrinsics:
             value = getattr(self, name)
             if not math.isfinite(value) or (name in ("fx", "fy") and value <= 0):
                 raise LocarInputError(name, f"must be a finite{' positive' if name in ('fx', 'fy') else ''} number, got {value}")
-        if self.width_px <= 0 or self.height_px <= 0:
-            raise LocarInputError("width_px", "image size must be positive")
+        for name in ("width_px", "height_px"):
+            value = getattr(self, name)
+            if not math.isfinite(value) or value <= 0:
+                raise LocarInputError(name, f"image size must be a finite positive number, got {value}")
 
     def matrix(self) -> np.ndarray:
         """The 3x3 K of OpenCV's convention (camera looking along +z, y down)."""
@@ -86,12 +88,23 @@ class Placement:
 
 
 def place(p_camera_m, intrinsics: Intrinsics, *, margin_px: float = 32.0) -> Placement:
-    """Marker when the teammate projects inside the image (minus ``margin_px``), edge arrow otherwise."""
+    """Marker when the teammate projects inside the image (minus ``margin_px``), edge arrow otherwise.
+
+    The margin is capped at half the image size, so the arrow always lands inside the image.
+    """
     p = _as_point(p_camera_m, "p_camera_m")
+    try:
+        margin = float(margin_px)
+    except (TypeError, ValueError) as err:
+        raise LocarInputError("margin_px", f"must be a finite number >= 0 (pixels), got {margin_px!r}") from err
+    if not math.isfinite(margin) or margin < 0:
+        raise LocarInputError("margin_px", f"must be a finite number >= 0 (pixels), got {margin_px!r}")
     distance = float(np.linalg.norm(p))
     u, v, depth = project(p, intrinsics)
-    lo_u, hi_u = margin_px, intrinsics.width_px - margin_px
-    lo_v, hi_v = margin_px, intrinsics.height_px - margin_px
+    margin_u = min(margin, intrinsics.width_px / 2)
+    margin_v = min(margin, intrinsics.height_px / 2)
+    lo_u, hi_u = margin_u, intrinsics.width_px - margin_u
+    lo_v, hi_v = margin_v, intrinsics.height_px - margin_v
     if depth > 0 and lo_u <= u <= hi_u and lo_v <= v <= hi_v:
         return Placement(True, u, v, None, distance)
     # Direction on screen toward the teammate: the lateral components (x right, y up) of the camera-frame
@@ -100,19 +113,23 @@ def place(p_camera_m, intrinsics: Intrinsics, *, margin_px: float = 32.0) -> Pla
     if abs(dx) < 1e-12 and abs(dy) < 1e-12:
         dx = 1.0  # directly behind: any edge will do; pick the right one deterministically
     angle = math.atan2(dy, dx)
-    # Walk from the principal point along the direction (screen v grows downward) to the inset border.
+    # Walk from the principal point along the direction (screen v grows downward) to the inset border;
+    # from the image centre if the principal point lies outside the inset image.
+    ox, oy = intrinsics.cx, intrinsics.cy
+    if not (lo_u <= ox <= hi_u and lo_v <= oy <= hi_v):
+        ox, oy = intrinsics.width_px / 2, intrinsics.height_px / 2
     ux, uy = math.cos(angle), -math.sin(angle)
     candidates = []
     if ux > 1e-12:
-        candidates.append((hi_u - intrinsics.cx) / ux)
+        candidates.append((hi_u - ox) / ux)
     if ux < -1e-12:
-        candidates.append((lo_u - intrinsics.cx) / ux)
+        candidates.append((lo_u - ox) / ux)
     if uy > 1e-12:
-        candidates.append((hi_v - intrinsics.cy) / uy)
+        candidates.append((hi_v - oy) / uy)
     if uy < -1e-12:
-        candidates.append((lo_v - intrinsics.cy) / uy)
+        candidates.append((lo_v - oy) / uy)
     s = min(c for c in candidates if c >= 0)
-    return Placement(False, intrinsics.cx + s * ux, intrinsics.cy + s * uy, angle, distance)
+    return Placement(False, ox + s * ux, oy + s * uy, angle, distance)
 
 
 def display_proportional_error(est_camera_m, true_camera_m, *, fx_px: float = DEFAULT_FX_PX, width_px: float = DEFAULT_WIDTH_PX) -> float:
@@ -152,16 +169,28 @@ def render_overlays(image: np.ndarray, overlays, intrinsics: Intrinsics, *, marg
     """
     import cv2
 
+    if not isinstance(image, np.ndarray) or image.ndim not in (2, 3) or image.shape[0] == 0 or image.shape[1] == 0:
+        shape = getattr(image, "shape", None)
+        raise LocarInputError("image", f"must be a non-empty H x W (x 3) image array, got shape {shape}")
     out = image.copy()
     scale_x = out.shape[1] / intrinsics.width_px
     scale_y = out.shape[0] / intrinsics.height_px
-    for label, p_cam, sigma_m in overlays:
+    # A ring (2 px, anti-aliased) wider than the image diagonal, centred inside it, draws nothing: cap
+    # radii there so cv2 gets a C int.
+    max_radius = math.hypot(out.shape[0], out.shape[1]) + 16
+    for index, (label, p_cam, sigma_m) in enumerate(overlays):
+        try:
+            sigma = float(sigma_m)
+        except (TypeError, ValueError) as err:
+            raise LocarInputError(f"overlays[{index}].sigma_m", f"must be a finite number >= 0 (metres), got {sigma_m!r}") from err
+        if not math.isfinite(sigma) or sigma < 0:
+            raise LocarInputError(f"overlays[{index}].sigma_m", f"must be a finite number >= 0 (metres), got {sigma_m!r}")
         pl = place(p_cam, intrinsics, margin_px=margin_px)
         center = (int(round(pl.u * scale_x)), int(round(pl.v * scale_y)))
         text = f"{label} {pl.distance_m:.1f} m"
         if pl.on_screen:
             depth = max(-float(np.asarray(p_cam)[2]), 0.1)
-            radius = max(6, int(intrinsics.fx * float(sigma_m) / depth * scale_x))
+            radius = max(6, int(min(intrinsics.fx * sigma / depth * scale_x, max_radius)))
             cv2.circle(out, center, radius, (0, 200, 255), 2, cv2.LINE_AA)
             cv2.circle(out, center, 5, (0, 255, 0), -1, cv2.LINE_AA)
             cv2.putText(out, text, (center[0] + 8, center[1] - 8), cv2.FONT_HERSHEY_SIMPLEX, 0.6, (255, 255, 255), 2, cv2.LINE_AA)

@@ -18,7 +18,9 @@ A tag map file is TOML or JSON (by extension) with the same structure::
     orientation = [qx, qy, qz, qw]  # tag frame -> building frame (tag frame: x right, y up, z out of
                                     # the tag toward the viewer)
 
-Coordinates are metres in the building frame, +y up. Corner surveys are checked for being a square
+Coordinates are metres in the building frame, +y up, within ``MAX_ABS_POSITION_M`` of the origin;
+tag sides are between ``MIN_TAG_SIZE_M`` and ``MAX_TAG_SIZE_M``; ``name`` and ``description`` are
+strings. Corner surveys are checked for being a square
 (within ``SQUARE_TOLERANCE_M``); the tag pose is the least-squares rigid fit of the ideal square to
 the surveyed corners, so millimetre survey noise averages out.
 """
@@ -35,12 +37,16 @@ import numpy as np
 
 from locar.errors import ConfigError
 from locar.groundtruth.geometry import fit_rigid_transform, matrix_to_quat, quat_to_matrix, tag_corners_in_tag_frame
+from locar.limits import MAX_ABS_POSITION_M
 
 SUPPORTED_FAMILIES = ("tag36h11",)
 # tag36h11 has 587 codes (ids 0..586).
 MAX_TAG_ID = {"tag36h11": 586}
 # How far surveyed corners may stray from a perfect square (rigid-fit RMS and side mismatch), metres.
 SQUARE_TOLERANCE_M = 0.01
+# Printed tags: the black square's side, metres.
+MIN_TAG_SIZE_M = 0.01
+MAX_TAG_SIZE_M = 10.0
 _TOP_KEYS = {"name", "family", "default_size_m", "tags"}
 _TAG_KEYS = {"id", "size_m", "corners", "position", "orientation", "description"}
 
@@ -89,22 +95,36 @@ class TagMap:
         return min(self.tags.values(), key=lambda tag: (float(np.linalg.norm(tag.position - p)), tag.id))
 
 
-def _vector(value: object, n: int, key: str, source: str | None) -> np.ndarray:
+def _vector(value: object, n: int, key: str, source: str | None, *, bound: float | None = None) -> np.ndarray:
     try:
         arr = np.asarray(value, dtype=float)
-    except (TypeError, ValueError) as err:
+    except (TypeError, ValueError, OverflowError) as err:
         raise ConfigError(key, f"expected {n} numbers, got {value!r}", source=source) from err
     if arr.shape != (n,):
         raise ConfigError(key, f"expected {n} numbers, got {value!r}", source=source)
     if not np.all(np.isfinite(arr)):
         raise ConfigError(key, "values must be finite numbers", source=source)
+    if bound is not None and float(np.max(np.abs(arr))) > bound:
+        raise ConfigError(key, f"coordinates must be within +-{bound:g} m of the building origin, got {value!r}", source=source)
     return arr
 
 
-def _positive(value: object, key: str, source: str | None) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) or value <= 0:
-        raise ConfigError(key, f"must be a positive number of metres, got {value!r}", source=source)
+def _tag_size(value: object, key: str, source: str | None) -> float:
+    if (
+        isinstance(value, bool)
+        or not isinstance(value, (int, float))
+        or not math.isfinite(value)
+        or not MIN_TAG_SIZE_M <= value <= MAX_TAG_SIZE_M
+    ):
+        raise ConfigError(key, f"must be a tag side in metres, {MIN_TAG_SIZE_M:g} to {MAX_TAG_SIZE_M:g}, got {value!r}", source=source)
     return float(value)
+
+
+def _text(data: dict, key: str, label: str, source: str | None) -> str:
+    value = data.get(key, "")
+    if not isinstance(value, str):
+        raise ConfigError(label, f"must be a string, got {value!r}", source=source)
+    return value
 
 
 def _parse_tag(entry: object, index: int, default_size: float | None, max_id: int, source: str | None) -> SurveyedTag:
@@ -117,8 +137,8 @@ def _parse_tag(entry: object, index: int, default_size: float | None, max_id: in
     tag_id = entry.get("id")
     if isinstance(tag_id, bool) or not isinstance(tag_id, int) or not 0 <= tag_id <= max_id:
         raise ConfigError(f"{prefix}.id", f"must be an integer tag id in 0..{max_id}, got {tag_id!r}", source=source)
-    size = _positive(entry["size_m"], f"{prefix}.size_m", source) if "size_m" in entry else None
-    description = str(entry.get("description", ""))
+    size = _tag_size(entry["size_m"], f"{prefix}.size_m", source) if "size_m" in entry else None
+    description = _text(entry, "description", f"{prefix}.description", source)
     has_corners = "corners" in entry
     has_pose = "position" in entry or "orientation" in entry
     if has_corners == has_pose:
@@ -127,11 +147,17 @@ def _parse_tag(entry: object, index: int, default_size: float | None, max_id: in
         corners = entry["corners"]
         if not isinstance(corners, list) or len(corners) != 4:
             raise ConfigError(f"{prefix}.corners", "expected 4 corners [x, y, z] (TL, TR, BR, BL)", source=source)
-        world = np.stack([_vector(c, 3, f"{prefix}.corners[{k}]", source) for k, c in enumerate(corners)])
+        world = np.stack([_vector(c, 3, f"{prefix}.corners[{k}]", source, bound=MAX_ABS_POSITION_M) for k, c in enumerate(corners)])
         sides = np.linalg.norm(world - np.roll(world, -1, axis=0), axis=1)
         measured = float(sides.mean())
         if measured < 1e-3:
             raise ConfigError(f"{prefix}.corners", "corners coincide", source=source)
+        if not MIN_TAG_SIZE_M <= measured <= MAX_TAG_SIZE_M:
+            raise ConfigError(
+                f"{prefix}.corners",
+                f"side {measured:.4g} m is not a printed tag ({MIN_TAG_SIZE_M:g} to {MAX_TAG_SIZE_M:g} m)",
+                source=source,
+            )
         if size is None:
             size = measured
         elif abs(size - measured) > SQUARE_TOLERANCE_M:
@@ -155,7 +181,7 @@ def _parse_tag(entry: object, index: int, default_size: float | None, max_id: in
         raise ConfigError(f"{prefix}.size_m", "required for a tag given by its pose (or set default_size_m)", source=source)
     if "position" not in entry or "orientation" not in entry:
         raise ConfigError(prefix, "a tag given by its pose needs both position and orientation", source=source)
-    position = _vector(entry["position"], 3, f"{prefix}.position", source)
+    position = _vector(entry["position"], 3, f"{prefix}.position", source, bound=MAX_ABS_POSITION_M)
     quat = _vector(entry["orientation"], 4, f"{prefix}.orientation", source)
     if abs(float(np.linalg.norm(quat)) - 1.0) > 1e-3:
         raise ConfigError(f"{prefix}.orientation", "quaternion (qx, qy, qz, qw) must have norm 1", source=source)
@@ -175,7 +201,8 @@ def parse_tag_map(data: dict, *, source: str | Path | None = None) -> TagMap:
     family = data.get("family", "tag36h11")
     if family not in SUPPORTED_FAMILIES:
         raise ConfigError("family", f"unsupported tag family {family!r} (supported: {SUPPORTED_FAMILIES})", source=src)
-    default_size = _positive(data["default_size_m"], "default_size_m", src) if "default_size_m" in data else None
+    default_size = _tag_size(data["default_size_m"], "default_size_m", src) if "default_size_m" in data else None
+    name = _text(data, "name", "name", src)
     entries = data.get("tags")
     if not isinstance(entries, list) or not entries:
         raise ConfigError("tags", "the map needs at least one [[tags]] entry", source=src)
@@ -185,25 +212,27 @@ def parse_tag_map(data: dict, *, source: str | Path | None = None) -> TagMap:
         if tag.id in tags:
             raise ConfigError(f"tags[{index}].id", f"tag id {tag.id} appears twice", source=src)
         tags[tag.id] = tag
-    return TagMap(tags=tags, family=family, name=str(data.get("name", "")))
+    return TagMap(tags=tags, family=family, name=name)
 
 
 def load_tag_map(path: str | Path) -> TagMap:
     """Read and validate a tag map file (``.toml`` or ``.json``)."""
     p = Path(path)
+    suffix = p.suffix.lower()
+    if suffix not in (".json", ".toml"):
+        raise ConfigError("tag_map", "a tag map file must end in .toml or .json", source=p)
     try:
         text = p.read_text(encoding="utf-8")
     except OSError as err:
         raise ConfigError("tag_map", f"cannot read {p}: {err.strerror}", source=p) from err
+    except UnicodeDecodeError as err:
+        raise ConfigError("tag_map", f"not UTF-8 text (bad byte at offset {err.start}): save the file as UTF-8", source=p) from err
     try:
-        if p.suffix.lower() == ".json":
-            data = json.loads(text)
-        elif p.suffix.lower() == ".toml":
-            data = tomllib.loads(text)
-        else:
-            raise ConfigError("tag_map", "a tag map file must end in .toml or .json", source=p)
-    except (json.JSONDecodeError, tomllib.TOMLDecodeError) as err:
-        raise ConfigError("tag_map", f"not valid {p.suffix[1:].upper()}: {err}", source=p) from err
+        data = json.loads(text) if suffix == ".json" else tomllib.loads(text)
+    except ValueError as err:  # JSONDecodeError, TOMLDecodeError, or an integer of more than 4300 digits
+        raise ConfigError("tag_map", f"not valid {suffix[1:].upper()}: {err}", source=p) from err
+    except RecursionError as err:
+        raise ConfigError("tag_map", f"not valid {suffix[1:].upper()}: nested too deeply", source=p) from err
     return parse_tag_map(data, source=p)
 
 
