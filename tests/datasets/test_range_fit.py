@@ -216,3 +216,42 @@ def test_cli_import_range_table_and_inspect(tmp_path, capsys):
     assert main(["import", "inspect", str(bag)]) == 0
     out = capsys.readouterr().out
     assert "/cali/turtle02/odom" in out and "mocap bodies: chair, turtlebot1" in out
+
+
+def test_absurd_residuals_are_dropped_and_the_cdf_grid_is_bounded():
+    import tracemalloc
+
+    e = sample_mixture(np.random.default_rng(5), 2000, TRUE)
+    pairs = pairs_from_errors(e)
+    bad = RangePairs(np.array([0.0, 0.1]), np.array(["a", "a"], dtype=object), np.array(["b", "b"], dtype=object),
+                     np.array([1e5, 1e300]), np.array([5.0, 5.0]), "bad")
+    tracemalloc.start()
+    fit = fit_range_model(RangePairs.concat([pairs, bad]), "gaussian")
+    judged = evaluate("mixture", TRUE, RangePairs.concat([pairs, bad]))
+    cdf = model_cdf("mixture", TRUE, np.array([-1e300, 0.0, 1e5, 1e300]))
+    peak = tracemalloc.get_traced_memory()[1]
+    tracemalloc.stop()
+    assert peak < 200e6  # the unbounded grid took GBs (1e5) or raised ValueError (1e300)
+    assert fit.dropped_beyond_bound == 2 and fit.n == 2000 and fit.to_dict()["dropped_beyond_bound"] == 2
+    assert judged.dropped_beyond_bound == 2 and judged.n == 2000
+    assert np.isfinite(cdf).all() and cdf[0] == 0.0 and 0.0 < cdf[1] < 0.99 < cdf[2] <= cdf[3]
+    only_bad = RangePairs.concat([bad] * 6)
+    with pytest.raises(DatasetError, match="12 rows beyond 300 m were dropped"):
+        fit_range_model(only_bad, "mixture")
+
+
+@pytest.mark.parametrize("content", [
+    "t,initiator,responder,range_m,true_range_m\n1.0,caf\xe9,b,3.0,2.9\n".encode("latin-1"),
+    bytes(range(256)) * 8,
+], ids=["latin1", "random-bytes"])
+def test_non_utf8_range_table_is_a_clear_error(tmp_path, content):
+    path = tmp_path / "table.csv"
+    path.write_bytes(content)
+    with pytest.raises(DatasetError, match=r"table\.csv: not a UTF-8 text file"):
+        read_range_table(path)
+
+
+def test_range_table_with_a_byte_order_mark_reads(tmp_path):
+    path = tmp_path / "bom.csv"
+    path.write_bytes(b"\xef\xbb\xbft,initiator,responder,range_m,true_range_m\n1.0,a,b,3.0,2.9\n")
+    assert len(read_range_table(path)) == 1

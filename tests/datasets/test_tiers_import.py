@@ -7,7 +7,7 @@ import shutil
 import numpy as np
 import pytest
 from conftest import SHORTBAG, TEST1, need
-from tiers_bag_factory import robot_position, write_tiers_bag
+from tiers_bag_factory import T0, robot_position, write_tiers_bag
 
 from locar.datasets import rosbag
 from locar.datasets.frames import positions_zup_to_yup
@@ -319,3 +319,139 @@ def test_docs_example_for_other_bags_runs(tmp_path, monkeypatch):
     exec(compile(code, "docs/datasets.md", "exec"), {})
     rec = read_recording(tmp_path / "rec" / "my-run")
     assert [n.id for n in rec.nodes] == ["alice", "bob"] and len(rec.ranges) > 10 and len(rec.vio) > 100
+
+
+# Input robustness: samples a recording cannot hold are dropped and counted; the result always reads back.
+
+def _import_and_read_back(bag, tmp_path, **options):
+    from locar.io.recording import read_recording, write_recording
+
+    result = import_tiers_bag_report(bag, **options)
+    write_recording(result.recording, tmp_path / "rec")
+    return result.report, read_recording(tmp_path / "rec")
+
+
+def test_bad_poses_and_repeated_stamps_are_dropped_and_the_recording_reads_back(tmp_path):
+    from tiers_bag_factory import edit_messages
+
+    bag = write_tiers_bag(tmp_path / "bag", odometry=(1, 2, 3))
+
+    def nan_position(k, m):
+        if k % 5:
+            return False
+        m.pose.position.x = float("nan")
+
+    def zero_quaternion(k, m):
+        if k % 7:
+            return False
+        o = m.pose.pose.orientation
+        o.x = o.y = o.z = o.w = 0.0
+
+    def nan_quaternion(k, m):
+        if k % 6:
+            return False
+        m.pose.orientation.w = float("nan")
+
+    def repeat_stamp(k, m):  # messages 10..19 all carry message 10's stamp
+        if not 10 < k < 20:
+            return False
+        m.header.stamp.sec, m.header.stamp.nanosec = int(T0 + 10 / 30), int(round((10 / 30 % 1) * 1e9))
+
+    def backwards(k, m):  # message 30 goes 1 s back
+        if k != 30:
+            return False
+        m.header.stamp.sec -= 1
+
+    assert edit_messages(bag, "/vrpn_client_node/turtlebot1/pose", nan_position) > 0
+    assert edit_messages(bag, "/cali/turtle02/odom", zero_quaternion) > 0
+    assert edit_messages(bag, "/vrpn_client_node/turtlebot3/pose", nan_quaternion) > 0
+    assert edit_messages(bag, "/vrpn_client_node/turtlebot2/pose", repeat_stamp) == 9
+    assert edit_messages(bag, "/uwb/tof/n_1/n_2/distance", backwards) == 1
+    assert edit_messages(bag, "/cali/turtle01/odom", repeat_stamp) == 9
+    report, rec = _import_and_read_back(bag, tmp_path)
+    by_topic = report["dropped_by_topic"]
+    assert by_topic["bad_values"]["/vrpn_client_node/turtlebot1/pose"] == 48  # 240 poses, every 5th
+    assert by_topic["bad_values"]["/cali/turtle02/odom"] == 23  # 160 messages, every 7th
+    assert by_topic["bad_values"]["/vrpn_client_node/turtlebot3/pose"] == 40
+    assert report["bad_poses_dropped"] == 48 + 23 + 40
+    assert by_topic["repeated_stamps"]["/vrpn_client_node/turtlebot2/pose"] >= 9
+    assert by_topic["repeated_stamps"]["/uwb/tof/n_1/n_2/distance"] == 1
+    assert report["repeated_stamps_dropped"] >= 9 + 9 + 1
+    assert np.isfinite(rec.groundtruth.position).all() and np.isfinite(rec.vio.orientation).all()
+    assert len(rec.groundtruth.for_node("turtlebot1")) == 240 - 48
+
+
+def test_a_stamp_far_outside_the_bag_is_dropped(tmp_path):
+    from tiers_bag_factory import edit_messages
+
+    bag = write_tiers_bag(tmp_path / "bag", odometry=(1, 2, 3))
+
+    def future(k, m):
+        if k != 3:
+            return False
+        m.header.stamp.sec = 2**31 - 1
+
+    edit_messages(bag, "/uwb/tof/n_1/n_2/distance", future)
+    edit_messages(bag, "/vrpn_client_node/turtlebot2/pose", future)
+    report, rec = _import_and_read_back(bag, tmp_path)
+    assert report["out_of_span_samples_dropped"] == 2
+    assert rec.duration_s < 9.0 and float(rec.ranges.t.max()) < 9.0
+
+
+def test_empty_mocap_topic_is_left_out_and_no_usable_ranges_is_a_clear_error(tmp_path):
+    from tiers_bag_factory import delete_messages
+
+    bag = write_tiers_bag(tmp_path / "bag", robots=(1, 2, 3), odometry=(1, 2, 3))
+    delete_messages(bag, "/vrpn_client_node/turtlebot3/pose")  # metadata.yaml still counts its messages
+    report, rec = _import_and_read_back(bag, tmp_path)
+    assert report["empty_topics_left_out"] == ["/vrpn_client_node/turtlebot3/pose"]
+    assert "turtlebot3" not in report["mocap_body_of"].values()
+    delete_messages(bag, "/vrpn_client_node/turtlebot2/pose")
+    with pytest.raises(DatasetError, match="need at least two.*left out as empty"):
+        import_tiers_bag_report(bag)
+    delete_messages(bag, "/uwb/%")
+    with pytest.raises(DatasetError, match="no usable range sample"):
+        import_tiers_bag_report(bag)
+    delete_messages(bag, "%")
+    with pytest.raises(DatasetError, match="no usable range sample"):
+        import_tiers_bag_report(bag)
+
+
+def test_huge_mocap_coordinates_are_dropped_before_the_mapping(tmp_path):
+    from tiers_bag_factory import edit_messages
+
+    bag = write_tiers_bag(tmp_path / "bag", odometry=(1, 2, 3))
+    for k in (1, 2, 3):
+        edit_messages(bag, f"/vrpn_client_node/turtlebot{k}/pose",
+                      lambda i, m: False if i % 5 else setattr(m.pose.position, "y", 1e300))
+    report, rec = _import_and_read_back(bag, tmp_path)
+    assert report["bad_poses_dropped"] == 3 * 48
+    assert report["uwb_node_of"]["turtlebot1"] == "n_1"
+    assert np.abs(rec.groundtruth.position).max() < 100
+
+
+def test_mapping_without_a_finite_score_is_a_clear_error():
+    from locar.datasets.mapping import Trajectory, verify_mapping
+
+    t = np.linspace(0, 5, 50)
+    far = np.tile([0.0, 1e300, 0.0], (50, 1))
+    bodies = {"a": Trajectory(t, far), "b": Trajectory(t, -far)}
+    with pytest.raises(DatasetError, match="no node assignment has a finite score"):
+        verify_mapping(bodies, {("n_1", "n_2"): (t, np.full(50, 3.0))})
+
+
+def test_binary_metadata_is_a_clear_error(tmp_path, capsys):
+    from locar.cli.main import main
+
+    bag = write_tiers_bag(tmp_path / "bag")
+    (bag / "metadata.yaml").write_bytes(bytes(range(128, 256)) * 4)
+    with pytest.raises(DatasetError, match="metadata.yaml: not a UTF-8 text file"):
+        rosbag.list_topics(bag)
+    with pytest.raises(DatasetError, match="not a UTF-8"):
+        import_tiers_bag_report(bag)
+    assert main(["import", "inspect", str(bag)]) == 1
+    assert main(["import", "rosbag", str(bag), "--out", str(tmp_path / "rec")]) == 1
+    assert main(["fit-range-model", str(bag)]) == 1
+    assert main(["calibrate", str(bag)]) == 1
+    err = capsys.readouterr().err
+    assert err.count("not a UTF-8 text file") == 4 and "Traceback" not in err

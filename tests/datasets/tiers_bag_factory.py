@@ -131,3 +131,38 @@ def write_tiers_bag(
                 if mirrored:
                     w.write(uwb[(b, a)], ns + 1_000_000, raw)
     return path
+
+
+def _db3(bag: Path) -> Path:
+    (db,) = sorted(Path(bag).glob("*.db3"))
+    return db
+
+
+def edit_messages(bag: Path, topic: str, edit) -> int:
+    """Rewrite the messages of ``topic`` in a written bag: ``edit(k, msg)`` mutates the k-th decoded message
+    (in bag order) in place, or returns False to leave it unchanged. Returns the number rewritten."""
+    import sqlite3
+
+    con = sqlite3.connect(_db3(bag))
+    (tid, msgtype), = con.execute("select id, type from topics where name = ?", (topic,)).fetchall()
+    rows = con.execute("select id, data from messages where topic_id = ? order by timestamp, id", (tid,)).fetchall()
+    n = 0
+    for k, (mid, data) in enumerate(rows):
+        msg = STORE.deserialize_cdr(data, msgtype)
+        if edit(k, msg) is False:
+            continue
+        con.execute("update messages set data = ? where id = ?", (STORE.serialize_cdr(msg, msgtype), mid))
+        n += 1
+    con.commit()
+    con.close()
+    return n
+
+
+def delete_messages(bag: Path, topic_like: str) -> None:
+    """Delete every message of the topics matching the SQL LIKE pattern (metadata.yaml still counts them)."""
+    import sqlite3
+
+    con = sqlite3.connect(_db3(bag))
+    con.execute("delete from messages where topic_id in (select id from topics where name like ?)", (topic_like,))
+    con.commit()
+    con.close()

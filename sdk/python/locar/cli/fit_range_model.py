@@ -69,6 +69,9 @@ def run(args: argparse.Namespace) -> int:
 
         fit = replace(fit, node_biases=node_biases)
     print(f"{'evaluated' if args.evaluate else 'fitted'} {fit.model} on {fit.n} ranges from {fit.source}")
+    if fit.dropped_beyond_bound:
+        print(f"dropped {fit.dropped_beyond_bound} rows whose range, true distance or residual is beyond "
+              "300 m (no UWB measurement)")
     if node_biases:
         print("per-node biases removed first: " + ", ".join(f"{k} {v:+.3f}" for k, v in node_biases.items()))
     for k, v in fit.params.items():

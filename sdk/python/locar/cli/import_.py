@@ -107,4 +107,12 @@ def run(args: argparse.Namespace) -> int:
         print("odometry orientation frozen in the bag; heading from the track for: "
               + ", ".join(info["odometry_heading_from_track"]))
     print("nodes: " + ", ".join(f"{n.id} ({n.kind}{'' if n.scored else ', unscored'})" for n in rec.nodes))
+    drops = {"non-physical ranges": info["nonphysical_ranges_dropped"], "bad poses": info["bad_poses_dropped"],
+             "samples outside the bag's time span": info["out_of_span_samples_dropped"],
+             "repeated or backward stamps": info["repeated_stamps_dropped"]}
+    if any(drops.values()):
+        print("dropped: " + ", ".join(f"{n} {what}" for what, n in drops.items() if n)
+              + " (per topic in import_report.json)")
+    if info["empty_topics_left_out"]:
+        print("left out (no usable sample): " + ", ".join(info["empty_topics_left_out"]))
     return 0

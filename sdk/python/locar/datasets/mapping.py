@@ -136,6 +136,11 @@ def verify_mapping(
         return {body_names[a]: nodes[int(perm[a])] for a in range(nb)}
 
     ranking = [(float(scores[k]), as_map(perms[k])) for k in order if np.isfinite(scores[k])]
+    if not ranking:
+        raise DatasetError(
+            "no node assignment has a finite score (the mocap positions or ranges are not finite or absurdly "
+            "large); drop or fix the bad samples, or pass --node-map"
+        )
     best_score, best = ranking[0]
     named_score = None
     if named is not None:

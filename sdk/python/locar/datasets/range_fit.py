@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from dataclasses import replace as dc_replace
 
 import numpy as np
 
@@ -27,6 +28,11 @@ from locar.errors import DatasetError
 
 QUANTILES = (0.01, 0.05, 0.25, 0.5, 0.75, 0.95, 0.99)
 OUTLIER_RANGE_M = 300.0
+# UWB ranges are < 300 m (the localizer's MAX_RANGE_M): residuals beyond this are not measurements and are
+# dropped (and counted) before fitting or judging a model.
+MAX_RESIDUAL_M = 300.0
+# The CDF grid never holds more points than this, whatever the residuals' span.
+MAX_CDF_GRID = 400_001
 FIT_MODELS = ("mixture", "gaussian", "paper")
 # Bounds of the mixture's parameters: bias, sigma, band, nlos_prob, nlos_bias_mean, outlier_prob.
 _MIXTURE_BOUNDS = [(-1.0, 2.0), (0.005, 2.0), (0.0, 1.0), (0.0, 0.9), (0.03, 10.0), (1e-6, 0.2)]
@@ -78,10 +84,15 @@ def logpdf(model: str, params: dict[str, float], e: np.ndarray) -> np.ndarray:
 def model_cdf(model: str, params: dict[str, float], e: np.ndarray) -> np.ndarray:
     """CDF of the model at the residuals ``e`` (N,), by numerical integration on a fine grid."""
     sigma = params["range_sigma_m"]
+    e = np.asarray(e, dtype=float)
+    bound = MAX_RESIDUAL_M + 1.0  # beyond it the CDF is flat (0 or its end value): np.interp clamps
     lo = min(float(np.min(e)), params["range_bias_m"] - params.get("range_band_m", 0.0) - 15 * sigma) - 1.0
     hi = float(np.max(e)) + 1e-9
-    step = min(sigma / 20.0, 0.005)
-    grid = np.arange(lo, hi + step, step)
+    lo, hi = max(lo, -bound), min(max(hi, lo + 1e-6), bound)
+    if not (math.isfinite(lo) and math.isfinite(hi)) or hi <= lo:
+        lo, hi = -bound, bound
+    n = int(min(MAX_CDF_GRID - 1, math.ceil((hi - lo) / min(sigma / 20.0, 0.005)))) + 1
+    grid, step = np.linspace(lo, hi, max(n, 2), retstep=True)
     dens = np.exp(logpdf(model, params, grid))
     cdf = np.concatenate([[0.0], np.cumsum(0.5 * (dens[1:] + dens[:-1]) * step)])
     return np.interp(e, grid, cdf)
@@ -114,6 +125,7 @@ class RangeFit:
     pair_biases: list[PairBias] = field(default_factory=list)
     coverage: float | None = None
     node_biases: dict[str, float] | None = None
+    dropped_beyond_bound: int = 0
 
     def config_fragment(self) -> dict[str, float | str]:
         return {"range_model": self.model, **self.params}
@@ -137,6 +149,7 @@ class RangeFit:
             "loglik_per_sample": self.loglik_per_sample, "ks": self.ks,
             "quantiles": [{"q": q, "empirical_m": a, "model_m": b} for q, a, b in self.quantiles],
             "coverage": self.coverage, "node_biases": self.node_biases,
+            "dropped_beyond_bound": self.dropped_beyond_bound,
             "pair_biases": [vars(p) for p in self.pair_biases],
         }
 
@@ -169,8 +182,27 @@ def ks_distance(model: str, params: dict[str, float], e: np.ndarray) -> float:
     return float(max(np.max(upper - cdf), np.max(cdf - lower)))
 
 
+def drop_beyond_bound(pairs: RangePairs) -> tuple[RangePairs, int]:
+    """``pairs`` without the rows whose range, true distance or residual is beyond ``MAX_RESIDUAL_M``
+    (or not finite): no UWB measurement; and how many were dropped."""
+    with np.errstate(invalid="ignore", over="ignore"):
+        ok = (
+            np.isfinite(pairs.error_m) & (np.abs(pairs.error_m) <= MAX_RESIDUAL_M)
+            & (np.abs(pairs.range_m) <= MAX_RESIDUAL_M) & (np.abs(pairs.true_m) <= MAX_RESIDUAL_M)
+        )
+    if ok.all():
+        return pairs, 0
+    return pairs.subset(ok), int((~ok).sum())
+
+
 def evaluate(model: str, params: dict[str, float], pairs: RangePairs) -> RangeFit:
-    """Goodness of fit of given parameters (no fitting) on ``pairs``."""
+    """Goodness of fit of given parameters (no fitting) on ``pairs`` (rows beyond ``MAX_RESIDUAL_M``
+    dropped and counted in ``dropped_beyond_bound``)."""
+    pairs, dropped = drop_beyond_bound(pairs)
+    return dc_replace(_evaluate(model, params, pairs), dropped_beyond_bound=dropped)
+
+
+def _evaluate(model: str, params: dict[str, float], pairs: RangePairs) -> RangeFit:
     e = pairs.error_m
     if e.size < 10:
         raise DatasetError(f"{pairs.source}: {e.size} ranges are too few to judge a range model (need 10)")
@@ -199,9 +231,13 @@ def fit_range_model(pairs: RangePairs, model: str = "mixture", *, max_samples: i
 
     if model not in FIT_MODELS:
         raise DatasetError(f"unknown range model {model!r}; choose one of {', '.join(FIT_MODELS)}")
+    pairs, dropped = drop_beyond_bound(pairs)
     e_all = pairs.error_m
     if e_all.size < 10:
-        raise DatasetError(f"{pairs.source}: {e_all.size} ranges are too few to fit a range model (need 10)")
+        raise DatasetError(
+            f"{pairs.source}: {e_all.size} ranges are too few to fit a range model (need 10)"
+            + (f"; {dropped} rows beyond {MAX_RESIDUAL_M:g} m were dropped as no UWB measurement" if dropped else "")
+        )
     stride = max(1, e_all.size // max_samples)
     e = e_all[::stride]
     med = float(np.median(e))
@@ -210,7 +246,7 @@ def fit_range_model(pairs: RangePairs, model: str = "mixture", *, max_samples: i
         params = {"range_bias_m": med, "range_sigma_m": max(mad, 0.005)}
         outside = float(np.mean(np.abs(e_all - med) > 3.0 * params["range_sigma_m"]))
         params["nlos_prob"] = min(max(outside, 1e-3), 0.49)
-        return evaluate("paper", _round(params), pairs)
+        return dc_replace(_evaluate("paper", _round(params), pairs), dropped_beyond_bound=dropped)
     if model == "gaussian":
         def unpack(x):
             return {"range_bias_m": x[0], "range_sigma_m": x[1], "outlier_prob": x[2],
@@ -241,7 +277,7 @@ def fit_range_model(pairs: RangePairs, model: str = "mixture", *, max_samples: i
         res = minimize(objective, x0, method="L-BFGS-B", bounds=bounds)
         if best is None or res.fun < best.fun:
             best = res
-    return evaluate(model, _round(unpack(best.x)), pairs)
+    return dc_replace(_evaluate(model, _round(unpack(best.x)), pairs), dropped_beyond_bound=dropped)
 
 
 def subtract_node_biases(pairs: RangePairs, biases: dict[str, float]) -> RangePairs:

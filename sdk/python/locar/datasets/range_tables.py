@@ -92,11 +92,19 @@ def read_range_table(path: str | Path) -> RangePairs:
     path = Path(path)
     if not path.is_file():
         raise DatasetError(f"{path}: no such range table")
-    with path.open(newline="") as fh:
-        first = fh.readline()
-        delimiter = ";" if first.count(";") > first.count(",") else ","
-        header = [h.strip() for h in first.strip().split(delimiter)]
-        rows = list(csv.reader(fh, delimiter=delimiter))
+    try:
+        with path.open(newline="", encoding="utf-8-sig") as fh:
+            first = fh.readline()
+            delimiter = ";" if first.count(";") > first.count(",") else ","
+            header = [h.strip() for h in first.strip().split(delimiter)]
+            rows = list(csv.reader(fh, delimiter=delimiter))
+    except UnicodeDecodeError as err:
+        raise DatasetError(
+            f"{path}: not a UTF-8 text file ({err}); a range table must be a CSV file saved as UTF-8 "
+            "(re-save it as UTF-8, e.g. `iconv -f latin1 -t utf-8`)"
+        ) from err
+    except OSError as err:
+        raise DatasetError(f"{path}: cannot read the range table: {err.strerror or err}") from err
     if header[:6] == ["real", "plane", "angle", "serial", "error", "opti"]:
         return _read_case1(path, rows)
     if header[:5] == ["timestamp", "node1", "node2", "uwb_range", "mocap_range"]:

@@ -101,6 +101,11 @@ def _open_reader(path: Path):
         raise DatasetError(f"{bag}: cannot open the bag: {err}") from err
     except (sqlite3.DatabaseError, OSError) as err:
         raise DatasetError(f"{bag}: the bag database is truncated or corrupt ({err})") from err
+    except UnicodeDecodeError as err:
+        raise DatasetError(
+            f"{bag / 'metadata.yaml'}: not a UTF-8 text file ({err}); the bag's metadata.yaml is corrupt "
+            "(restore it from the original recording, or regenerate it with `ros2 bag reindex`)"
+        ) from err
     return reader
 
 

@@ -41,6 +41,14 @@ ROBOT_NUMBER = re.compile(r"^turtle(?:bot)?0*(?P<k>\d+)(?:_cap)?$")
 NODE_NUMBER = re.compile(r"^n_?0*(?P<k>\d+)$")
 MIRROR_WINDOW_S = 0.02
 STATIC_PATH_M = 0.3
+# Sample sanitation (see _clean_topic): poses farther than this from the origin are not a lab's data.
+MAX_POSITION_M = 1e4
+# Quaternions whose norm is farther than this from 1 are corrupt (the rest are normalised).
+QUAT_NORM_TOLERANCE = 0.01
+# Samples stamped more than this outside the recorder's own time span are dropped; the span itself is
+# taken from the recorder's receive times within MAX_BAG_SPAN_S of their median (one bad row cannot widen it).
+STAMP_SLACK_S = 60.0
+MAX_BAG_SPAN_S = 7 * 86400.0
 
 
 @dataclass(frozen=True)
@@ -146,6 +154,67 @@ def heading_from_track(t: np.ndarray, p: np.ndarray, q: np.ndarray, *, min_speed
     return np.stack([z, np.sin(half), z, np.cos(half)], axis=1)
 
 
+def _recorder_span(arrays: dict[str, rosbag.TopicArrays]) -> tuple[float, float] | None:
+    """Span (s) of the recorder's receive times, ignoring rows more than ``MAX_BAG_SPAN_S`` from their
+    median (one absurd row cannot widen it). None when the bag has no message."""
+    bag_t = np.concatenate([a.bag_t for a in arrays.values()]) if arrays else np.zeros(0)
+    bag_t = bag_t[np.isfinite(bag_t)]
+    if not bag_t.size:
+        return None
+    mid = float(np.median(bag_t))
+    near = bag_t[np.abs(bag_t - mid) <= MAX_BAG_SPAN_S]
+    return float(near.min()), float(near.max())
+
+
+def _time_span(a: rosbag.TopicArrays, t: np.ndarray, recorder: tuple[float, float]) -> tuple[float, float]:
+    """Accepted interval of one topic's sample times ``t`` (its own clock): the recorder's span shifted by
+    the topic's median (receive - sample time) offset, widened by ``STAMP_SLACK_S`` on both sides."""
+    d = a.bag_t - t
+    d = d[np.isfinite(d)]
+    offset = float(np.median(d)) if d.size else 0.0
+    return recorder[0] - offset - STAMP_SLACK_S, recorder[1] - offset + STAMP_SLACK_S
+
+
+def _clean_topic(a: rosbag.TopicArrays, t: np.ndarray, span: tuple[float, float]) -> tuple[np.ndarray, dict[str, int]]:
+    """Indices (in bag order) of the samples of one topic worth keeping, and counts of the dropped ones:
+
+    - ``bad_values``: a range that is not finite or not > 0; a pose whose position is not finite or beyond
+      ``MAX_POSITION_M``, or whose quaternion is not finite or not unit within ``QUAT_NORM_TOLERANCE``;
+    - ``out_of_span``: time outside the bag's own time span (``_time_span``), e.g. a corrupt header stamp;
+    - ``repeated_stamps``: time not after the previous kept sample of the same topic (a duplicate or a
+      stamp that goes backwards), so every stream of the recording strictly increases in time.
+    """
+    if a.msgtype == rosbag.RANGE:
+        z = a.values["range"]
+        good = np.isfinite(z) & (z > 0.0)
+    else:
+        p, q = a.values["position"], a.values["orientation"]
+        with np.errstate(invalid="ignore", over="ignore"):
+            norm = np.linalg.norm(q, axis=1)
+            good = (
+                np.isfinite(p).all(axis=1) & (np.abs(p) <= MAX_POSITION_M).all(axis=1)
+                & np.isfinite(q).all(axis=1) & (np.abs(norm - 1.0) <= QUAT_NORM_TOLERANCE)
+            )
+    inside = np.isfinite(t) & (t >= span[0]) & (t <= span[1])
+    cand = np.flatnonzero(good & inside)
+    keep = np.zeros(len(cand), dtype=bool)
+    last = -np.inf
+    for k, i in enumerate(cand):
+        if t[i] > last:
+            keep[k] = True
+            last = t[i]
+    counts = {
+        "bad_values": int((~good).sum()),
+        "out_of_span": int((good & ~inside).sum()),
+        "repeated_stamps": int((~keep).sum()),
+    }
+    return cand[keep], counts
+
+
+def _subset(a: rosbag.TopicArrays, idx: np.ndarray) -> rosbag.TopicArrays:
+    return rosbag.TopicArrays(a.topic, a.msgtype, a.bag_t[idx], a.stamp[idx], {k: v[idx] for k, v in a.values.items()})
+
+
 def _merge_mirrored(
     t: np.ndarray, i: np.ndarray, j: np.ndarray, z: np.ndarray
 ) -> tuple[np.ndarray, int]:
@@ -169,6 +238,11 @@ def _merge_mirrored(
                 keep[k] = False
                 dropped += 1
     return keep, dropped
+
+
+def _dropped_summary(dropped: dict[str, dict[str, int]]) -> str:
+    parts = [f"{sum(v.values())} {k.replace('_', ' ')}" for k, v in dropped.items() if v]
+    return ", ".join(parts)
 
 
 def _parse_node_map(node_map: dict[str, str] | None, bodies: list[str], nodes: list[str]) -> dict[str, str]:
@@ -210,10 +284,44 @@ def import_tiers_bag_report(
     """
     path = Path(path)
     layout = discover_layout(path)
+    range_topics = set(layout.ranges)
     topics = sorted(layout.ranges) + sorted(layout.mocap) + sorted(layout.odometry.values())
     arrays = rosbag.read_topics(path, topics)
     times, clock = rosbag.source_times(arrays)
-    t0 = min(float(times[t].min()) for t in topics if len(times[t]))
+
+    # Sanitation: drop samples a recording cannot hold (module _clean_topic), per topic, and counted.
+    recorder = _recorder_span(arrays)
+    dropped = {"bad_values": {}, "out_of_span": {}, "repeated_stamps": {}}
+    empty_topics: list[str] = []
+    for topic in topics:
+        if recorder is None or not len(arrays[topic]):
+            idx, counts = np.zeros(0, dtype=int), {}
+        else:
+            span = _time_span(arrays[topic], times[topic], recorder)
+            idx, counts = _clean_topic(arrays[topic], times[topic], span)
+        for what, n in counts.items():
+            if n:
+                dropped[what][topic] = n
+        arrays[topic] = _subset(arrays[topic], idx)
+        times[topic] = times[topic][idx]
+        if not len(idx):
+            empty_topics.append(topic)
+    for topic in empty_topics:
+        log.warning("%s: topic %s has no usable sample; it is left out", path, topic)
+    layout = BagLayout(
+        {t: v for t, v in layout.ranges.items() if t not in empty_topics},
+        {t: v for t, v in layout.mocap.items() if t not in empty_topics},
+        {k: t for k, t in layout.odometry.items() if t not in empty_topics},
+        layout.other,
+    )
+    if not layout.ranges:
+        raise DatasetError(
+            f"{path}: no usable range sample: every /uwb/tof/<I>/<J>/distance topic is empty or holds only "
+            f"dropped samples ({_dropped_summary(dropped) or 'no messages'}); check the bag with "
+            f"`locar import inspect {path}`"
+        )
+    topics = [t for t in topics if t not in empty_topics]
+    t0 = min(float(times[t].min()) for t in topics)
 
     # Ranges, one table, mirrored duplicates merged, non-physical values dropped.
     rt, ri, rj, rz = [], [], [], []
@@ -223,9 +331,7 @@ def import_tiers_bag_report(
         rj.append(np.full(len(times[topic]), j, dtype=object))
         rz.append(arrays[topic].values["range"])
     t_r, i_r, j_r, z_r = map(np.concatenate, (rt, ri, rj, rz))
-    physical = np.isfinite(z_r) & (z_r > 0.0)
     keep, mirrored = _merge_mirrored(t_r, i_r, j_r, z_r)
-    keep &= physical
     order = np.argsort(t_r[keep], kind="stable")
     ranges = RangeTable(
         t_r[keep][order], i_r[keep][order].astype(object), j_r[keep][order].astype(object), z_r[keep][order]
@@ -239,7 +345,10 @@ def import_tiers_bag_report(
     if len(body_topics) < 2:
         raise DatasetError(
             f"{path}: missing topic: need at least two /vrpn_client_node/<body>/pose topics matching "
-            f"{body_pattern!r} for ground truth (found: {', '.join(sorted(layout.mocap.values())) or 'none'})"
+            f"{body_pattern!r} for ground truth (found: {', '.join(sorted(layout.mocap.values())) or 'none'}"
+            + (f"; left out as empty or without usable samples: {', '.join(t for t in empty_topics if MOCAP_TOPIC.match(t))}"
+               if any(MOCAP_TOPIC.match(t) for t in empty_topics) else "")
+            + ")"
         )
     trajectories = {}
     for body, topic in body_topics.items():
@@ -392,7 +501,12 @@ def import_tiers_bag_report(
         "vio_model": None if model is None else spec_to_dict(model),
         "seed": seed,
         "mirrored_ranges_merged": int(mirrored),
-        "nonphysical_ranges_dropped": int((~physical).sum()),
+        "nonphysical_ranges_dropped": sum(n for t, n in dropped["bad_values"].items() if t in range_topics),
+        "bad_poses_dropped": sum(n for t, n in dropped["bad_values"].items() if t not in range_topics),
+        "out_of_span_samples_dropped": sum(dropped["out_of_span"].values()),
+        "repeated_stamps_dropped": sum(dropped["repeated_stamps"].values()),
+        "dropped_by_topic": {k: v for k, v in dropped.items() if v},
+        "empty_topics_left_out": empty_topics,
         "unused_topics": layout.other,
     }
     # meta.toml keeps a compact, TOML-safe summary; the full evidence goes to import_report.json.
