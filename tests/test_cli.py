@@ -149,7 +149,8 @@ def test_negative_filter_seeds_are_refused(capsys):
 @pytest.mark.parametrize("value", ["inf", "1e300", "nan", "86401"])
 def test_durations_must_be_finite_and_at_most_a_day(value, tmp_path, capsys):
     for argv in (["simulate", SCENARIO, "--out", str(tmp_path / "o"), "--duration", value],
-                 ["eval", SCENARIO, "--methods", "vio-only", "--duration", value]):
+                 ["eval", SCENARIO, "--methods", "vio-only", "--duration", value],
+                 ["bench", "--users", "2", "--no-heap", "--duration", value]):
         code, err = run_cli(argv, capsys)
         assert_error_line(code, err, "--duration", "86400")
 

@@ -36,6 +36,11 @@ def test_from_dict_accepts_a_fitted_range_model_fragment():
         ("reorder_window_s", -1.0), ("floor_levels", -1), ("tempering_min_exponent", 0.0),
         ("slab_nlos_prob", 1.0), ("slab_nlos_prob", -0.1), ("slab_nlos_mean_m", 0.0),
         ("team_reseed", 1), ("team_reseed_period_s", -1.0), ("team_reseed_max_ranges", 4),
+        # found by a QA pass: an int beyond the float range raised OverflowError, and sizes asked for
+        # gigabytes (1e6 display particles; lookup tables gridded by a 1e-6 m sigma or a 1e9 m band)
+        ("range_sigma_m", 10**400), ("display_particles", 1_000_000), ("target_particles", 10**6),
+        ("independent_particles", 10**8), ("range_sigma_m", 1e-6), ("range_band_m", 1e9),
+        ("nlos_bias_mean_m", 1e5), ("height_sigma_m", 1e-7), ("floor_levels", 1000), ("floor_height_m", 1e20),
     ],
 )
 def test_invalid_values_raise_config_error_naming_the_key(key, value):

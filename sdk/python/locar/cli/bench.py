@@ -7,7 +7,7 @@ import json
 import os
 from pathlib import Path
 
-from locar.cli._types import seed
+from locar.cli._types import MAX_DURATION_S, seed
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -41,8 +41,8 @@ def run(args: argparse.Namespace) -> int:
         raise ConfigError("--users", f"expected comma-separated integers, got {args.users!r}") from None
     if not users or min(users) < 2:
         raise ConfigError("--users", "every user count must be >= 2 (a display and at least one peer)")
-    if args.duration <= 1.0:
-        raise ConfigError("--duration", "must be > 1 s")
+    if not 1.0 < args.duration <= MAX_DURATION_S:  # NaN fails it too
+        raise ConfigError("--duration", f"must be > 1 s and at most {MAX_DURATION_S:g} s, got {args.duration}")
     settings = _load_fragment(args.config) if args.config is not None else {}
     settings = {**settings, **(filter_overrides(None, args.overrides) or {})}
     config = FilterConfig.from_dict(settings)

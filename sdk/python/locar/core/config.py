@@ -19,6 +19,23 @@ RANGE_MODELS: tuple[str, ...] = ("mixture", "paper", "gaussian")
 RESAMPLING_SCHEMES: tuple[str, ...] = ("systematic", "stratified", "residual")
 HEIGHT_PRIORS: tuple[str, ...] = ("multi_floor", "single_floor", "none")
 MAX_ENSEMBLE_MEMBERS = 8
+# Bounds on what sizes the filter's memory: particle counts, and the parameters its lookup tables are
+# gridded by (the range table's step is min(range_sigma_m / 20, 5 mm) over a span growing with
+# range_band_m and nlos_bias_mean_m; the height table's step is min(height_sigma_m / 10, 2 cm) over the
+# floor levels). Far beyond any building or board; at the edges the tables stay under ~20 MB.
+SIZE_BOUNDS = {
+    "display_particles": (1, 4096),
+    "target_particles": (1, 65_536),
+    "target_particles_min": (1, 65_536),
+    "independent_particles": (0, 1_000_000),
+    "range_sigma_m": (0.02, 10.0),
+    "range_band_m": (0.0, 10.0),
+    "nlos_bias_mean_m": (0.0, 10.0),
+    "slab_nlos_mean_m": (0.0, 10.0),
+    "height_sigma_m": (0.05, 10.0),
+    "floor_levels": (0, 199),  # a join's site may say up to 200 floors (locar serve)
+    "floor_height_m": (0.5, 10.0),
+}
 
 
 @dataclass(frozen=True)
@@ -204,9 +221,13 @@ class FilterConfig:
             elif expected == "float":
                 if isinstance(value, bool) or not isinstance(value, (int, float)):
                     raise ConfigError(f.name, f"must be a number, got {value!r}")
-                if not math.isfinite(value):
+                try:
+                    number = float(value)
+                except OverflowError:  # an int beyond the float range (TOML integers are unbounded)
+                    raise ConfigError(f.name, f"must be finite, got an integer of {len(str(abs(value)))} digits") from None
+                if not math.isfinite(number):
                     raise ConfigError(f.name, f"must be finite, got {value!r}")
-                object.__setattr__(self, f.name, float(value))
+                object.__setattr__(self, f.name, number)
             elif expected == "str":
                 if not isinstance(value, str):
                     raise ConfigError(f.name, f"must be a string, got {value!r}")
@@ -217,6 +238,11 @@ class FilterConfig:
                      "ensemble_members", "team_fusion_min_teammates"):
             if getattr(self, name) < 1:
                 raise ConfigError(name, "must be at least 1")
+        for name, (lo, hi) in SIZE_BOUNDS.items():
+            value = getattr(self, name)
+            if not lo <= value <= hi:
+                raise ConfigError(name, f"must be within {lo:g} - {hi:g}, got {value:g} (the filter's arrays or "
+                                        "lookup tables grow with it)")
         if self.ensemble_members > MAX_ENSEMBLE_MEMBERS:
             raise ConfigError("ensemble_members", f"must be at most {MAX_ENSEMBLE_MEMBERS} (each member costs a filter)")
         if self.target_particles_min > self.target_particles:
