@@ -53,7 +53,7 @@ from locar.groundtruth.tagmap import TagMap, load_tag_map
 from locar.transport import validate
 from locar.v1 import envelope_pb2, groundtruth_service_pb2 as gt_pb2, groundtruth_service_pb2_grpc as gt_grpc, types_pb2
 from locar_server.auth import TokenTable, bearer_token
-from locar_server.groundtruth_rounds import NodeTrack, Round, NodeRoundStatus, new_round_id
+from locar_server.groundtruth_rounds import STATE_CANCELLED, NodeRoundStatus, NodeTrack, Round, new_round_id
 from locar_server.gt_store import GroundTruthStore, StoreError, node_position_json
 
 log = logging.getLogger(__name__)
@@ -473,6 +473,11 @@ class GroundTruthCore:
             if found is None or found.team != team:
                 raise RoundNotFoundError(round_id)
             if not found.is_open:
+                if cancel and found.state != STATE_CANCELLED:
+                    # Closing again is a no-op, but a cancel that changes nothing would leave the check-ins
+                    # the operator meant to discard in the export without a word.
+                    raise PreconditionError(f"round {round_id} is already closed ({found.close_reason}); a closed "
+                                            "round's check-ins are kept and it cannot be cancelled any more")
                 return found
             updated = copy.deepcopy(found)
             updated.close(self.clock(), reason, cancel=cancel)

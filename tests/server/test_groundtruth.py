@@ -242,6 +242,12 @@ def test_round_times_out_with_the_missing_nodes_pending(client):
         time.sleep(0.05)
     assert state.state == types_pb2.ROUND_STATE_CLOSED and state.close_reason == "timeout"
     assert {s.node_id: s.status for s in state.node_statuses} == {"phone-a": ACCEPTED, "phone-b": PENDING}
+    # Closing it again changes nothing; cancelling it now would silently keep its check-ins (found by a QA
+    # pass), so it is refused.
+    assert client.close_round(opened.round_id).state == types_pb2.ROUND_STATE_CLOSED
+    with pytest.raises(grpc.RpcError) as err:
+        client.close_round(opened.round_id, cancel=True)
+    assert err.value.code() == grpc.StatusCode.FAILED_PRECONDITION and "already closed" in err.value.details()
     # A new round may open once the old one is closed; while one is open, not.
     again = client.open_round(duration_s=30.0, node_ids=["phone-a"])
     with pytest.raises(grpc.RpcError) as err:
