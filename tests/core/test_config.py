@@ -41,6 +41,7 @@ def test_from_dict_accepts_a_fitted_range_model_fragment():
         ("range_sigma_m", 10**400), ("display_particles", 1_000_000), ("target_particles", 10**6),
         ("independent_particles", 10**8), ("range_sigma_m", 1e-6), ("range_band_m", 1e9),
         ("nlos_bias_mean_m", 1e5), ("height_sigma_m", 1e-7), ("floor_levels", 1000), ("floor_height_m", 1e20),
+        ("display_noise_scale", 1e39), ("vio_sigma_per_sqrt_m", 1e39), ("drift_sigma_per_sqrt_s", 1.0),
     ],
 )
 def test_invalid_values_raise_config_error_naming_the_key(key, value):

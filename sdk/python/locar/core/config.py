@@ -23,6 +23,21 @@ MAX_ENSEMBLE_MEMBERS = 8
 # gridded by (the range table's step is min(range_sigma_m / 20, 5 mm) over a span growing with
 # range_band_m and nlos_bias_mean_m; the height table's step is min(height_sigma_m / 10, 2 cm) over the
 # floor levels). Far beyond any building or board; at the edges the tables stay under ~20 MB.
+# Upper bounds on the motion noises, 50 to 1000 times their defaults: beyond them the particles scatter
+# over kilometres and the estimates are noise (display_noise_scale=1e39 gave medians of 1e36 m).
+NOISE_BOUNDS = {
+    "display_noise_scale": 100.0,
+    "vio_sigma_per_sqrt_m": 1.0,
+    "vio_sigma_per_sqrt_s": 1.0,
+    "vio_yaw_sigma_per_sqrt_s": 1.0,
+    "vio_yaw_sigma_per_sqrt_m": 1.0,
+    "display_yaw_sigma_per_sqrt_s": 1.0,
+    "relative_sigma_per_sqrt_s": 1.0,
+    "drift_sigma_per_sqrt_s": 0.1,
+    "range_bias_sigma_per_sqrt_s": 1.0,
+    "vio_vertical_noise_ratio": 10.0,
+    "roughening": 10.0,
+}
 SIZE_BOUNDS = {
     "display_particles": (1, 4096),
     "target_particles": (1, 65_536),
@@ -243,6 +258,10 @@ class FilterConfig:
             if not lo <= value <= hi:
                 raise ConfigError(name, f"must be within {lo:g} - {hi:g}, got {value:g} (the filter's arrays or "
                                         "lookup tables grow with it)")
+        for name, hi in NOISE_BOUNDS.items():
+            if getattr(self, name) > hi:
+                raise ConfigError(name, f"must be at most {hi:g}, got {getattr(self, name):g} (a motion noise that "
+                                        "large scatters every particle out of any building)")
         if self.ensemble_members > MAX_ENSEMBLE_MEMBERS:
             raise ConfigError("ensemble_members", f"must be at most {MAX_ENSEMBLE_MEMBERS} (each member costs a filter)")
         if self.target_particles_min > self.target_particles:
