@@ -138,10 +138,7 @@ def test_serve_names_unusable_files(tmp_path, no_start, capsys):
 
 
 def test_serve_names_a_key_that_is_not_the_certificates(tmp_path, no_start, capsys):
-    import shutil
-
-    if shutil.which("openssl") is None:
-        pytest.skip("openssl is not installed")
+    # openssl is a test dependency (scripts/install-test-deps.sh), as in the TLS tests of test_localization.py
     for name in ("a", "b"):
         subprocess.run(["openssl", "req", "-x509", "-newkey", "rsa:2048", "-nodes", "-keyout", str(tmp_path / f"{name}.key"),
                         "-out", str(tmp_path / f"{name}.crt"), "-days", "1", "-subj", "/CN=localhost"],

@@ -11,26 +11,24 @@ import math
 MAX_DURATION_S = 86_400.0
 
 
-def seed(text: str) -> int:
-    """A random seed: an integer >= 0 (what numpy's generators accept)."""
+def _int_at_least(text: str, lo: int, what: str) -> int:
     try:
         value = int(text)
     except ValueError:
-        raise argparse.ArgumentTypeError(f"expected an integer >= 0, got {text!r}") from None
-    if value < 0:
-        raise argparse.ArgumentTypeError(f"a seed must be an integer >= 0, got {text!r}")
+        raise argparse.ArgumentTypeError(f"expected an integer >= {lo}, got {text!r}") from None
+    if value < lo:
+        raise argparse.ArgumentTypeError(f"{what} an integer >= {lo}, got {text!r}")
     return value
+
+
+def seed(text: str) -> int:
+    """A random seed: an integer >= 0 (what numpy's generators accept)."""
+    return _int_at_least(text, 0, "a seed must be")
 
 
 def positive_int(text: str) -> int:
     """A count of workers, threads...: an integer >= 1."""
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected an integer >= 1, got {text!r}") from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"must be an integer >= 1, got {text!r}")
-    return value
+    return _int_at_least(text, 1, "must be")
 
 
 def check_duration(value: float | None, option: str = "--duration") -> float | None:
