@@ -64,6 +64,8 @@ class ServerConfig:
     filter_workers: threads running filter updates (the event loop only does I/O and bookkeeping).
     filter_processes: 0 = filters run in those threads (one core at most: the numba kernels hold the GIL);
         N > 0 = in N worker processes, each team's filters in one of them (several cores, same results).
+    filter_process_timeout_s: a worker process that does not answer one update within this long is
+        taken as hung: it is killed and restarted, and its teams' sessions end with UNAVAILABLE.
     seed: base seed; each phone's filter gets ``phone_seed(seed, team, node)``.
     method: "locar" (collaborative RBPF) or "independent".
     invalid_sample_policy: "drop" (docs/protocol.md: an invalid sample is dropped, counted and reported
@@ -107,6 +109,7 @@ class ServerConfig:
     team_idle_s: float = 60.0
     filter_workers: int = 2
     filter_processes: int = 0
+    filter_process_timeout_s: float = 30.0
     seed: int = 0
     method: str = "locar"
     invalid_sample_policy: str = "drop"
@@ -133,7 +136,7 @@ class ServerConfig:
     def __post_init__(self) -> None:
         positive = ("estimate_rate_hz", "min_estimate_rate_hz", "max_estimate_rate_hz", "stall_timeout_s",
                     "max_clock_skew_s", "mqtt_vio_rate_hz", "mqtt_estimate_rate_hz", "keepalive_time_s", "keepalive_timeout_s",
-                    "max_connection_idle_s", "team_idle_s")
+                    "max_connection_idle_s", "team_idle_s", "filter_process_timeout_s")
         for name in positive:
             value = getattr(self, name)
             if not isinstance(value, (int, float)) or not math.isfinite(value) or value <= 0:

@@ -56,6 +56,7 @@ from locar.v1 import types_pb2
 from locar_server import localization_convert as convert
 from locar_server.auth import TokenTable, bearer_token
 from locar_server.config import ServerConfig
+from locar_server.localization_procs import FilterWorkerLost
 from locar_server.localization_team import EstimatePacer, EstimatesEvent, RangeEvent, TeamState, TickOutput, VioEvent, phone_seed
 
 log = logging.getLogger(__name__)
@@ -186,6 +187,7 @@ class TeamRuntime:
         self._last_back_pressure = -math.inf
         self.last_activity = time.monotonic()
         self.started_wall = time.time()
+        self.closed = False  # set by _end_team: the team is gone, its queue only drained
         # The team's filters: in this process (threads) or in one of the server's filter processes.
         self.proc = server.filter_pool.assign(team) if server.filter_pool is not None else None
         self.worker = asyncio.get_running_loop().create_task(self._work(), name=f"locar-team-{team}")
@@ -209,6 +211,46 @@ class TeamRuntime:
     # -- worker ----------------------------------------------------------------------------------
 
     async def _work(self) -> None:
+        """The team's task: ``_run`` until the team idles out; when its filters are lost (their worker
+        process died or hung) or the task itself fails, the team ends here and ``_wind_down`` follows."""
+        try:
+            await self._run()
+            return
+        except FilterWorkerLost as err:
+            log.error("team %s: %s; ending its %d sessions", self.team, err, len(self.sessions))
+            pool = self.server.filter_pool
+            pool.release(self.proc, self.team)  # the worker is gone: only the bookkeeping
+            # A fresh worker first, so that the phones' reconnect finds one (with a single worker there
+            # would be none); not in the filter executor, whose threads the other teams need meanwhile.
+            await asyncio.get_running_loop().run_in_executor(None, pool.revive, self.proc)
+            self._end_team(SessionAbort(grpc.StatusCode.UNAVAILABLE,
+                                        "the team's filters were lost on the server (worker restarted); reconnect with backoff"))
+        except asyncio.CancelledError:
+            raise
+        except Exception:  # noqa: BLE001 - a bug here must end the team visibly, not leave it deaf
+            log.exception("team %s: its worker task failed", self.team)
+            self._end_team(SessionAbort(grpc.StatusCode.INTERNAL, "the team's worker failed; see server log"))
+        await self._wind_down()
+
+    def _end_team(self, abort: SessionAbort) -> None:
+        """Fail every session and forget the team: the next join of its id builds a new team."""
+        self.closed = True
+        if self.server.teams.get(self.team) is self:
+            del self.server.teams[self.team]
+        for session in list(self.sessions.values()):
+            session.fail(abort)
+
+    async def _wind_down(self) -> None:
+        """After ``_end_team``: discard what still arrives until the last session has ended, so that no
+        join, event or leave waits forever on a full queue nobody reads."""
+        while self.sessions or not self.queue.empty():
+            try:
+                await asyncio.wait_for(self.queue.get(), timeout=0.1)
+            except TimeoutError:
+                pass
+        self.remote_overflow.clear()
+
+    async def _run(self) -> None:
         loop = asyncio.get_running_loop()
         executor = self.server.executor
         state = self.state
@@ -270,6 +312,8 @@ class TeamRuntime:
                 continue
             try:
                 ticks = await loop.run_in_executor(executor, self._process, events, until)
+            except FilterWorkerLost:
+                raise
             except Exception:  # noqa: BLE001 - a filter bug must not take the whole team down silently
                 log.exception("filter update failed for team %s", self.team)
                 for session in list(self.sessions.values()):
@@ -563,7 +607,8 @@ class LocalizationServicer(svc_grpc.LocalizationServiceServicer):
                 try:
                     runtime.queue.put_nowait(("leave", session))
                 except asyncio.QueueFull:
-                    asyncio.get_running_loop().create_task(runtime.queue.put(("leave", session)))
+                    if not runtime.closed:  # an ended team's queue is only drained while sessions last
+                        asyncio.get_running_loop().create_task(runtime.queue.put(("leave", session)))
                 runtime.notify_peers(session.node, types_pb2.NOTICE_KIND_PEER_LEFT)
                 if self.server.mqtt is not None:
                     self.server.mqtt.team_left(team, session.node)
@@ -915,7 +960,8 @@ class LocalizationServer:
             c = self.config
             self.filter_pool = await loop.run_in_executor(None, lambda: FilterPool(
                 c.filter_processes, filter_config=self.filter_config, method=c.method, seed=c.seed,
-                max_catchup_ticks=c.max_catchup_ticks, peer_vio_rate_hz=c.peer_vio_rate_hz))
+                max_catchup_ticks=c.max_catchup_ticks, peer_vio_rate_hz=c.peer_vio_rate_hz,
+                call_timeout_s=c.filter_process_timeout_s))
         else:
             # Compile the filter kernels (numba) before the first phone joins, not while it waits.
             await loop.run_in_executor(self.executor, self._warm_up)
@@ -958,11 +1004,15 @@ class LocalizationServer:
                 await runtime.worker
             except (asyncio.CancelledError, Exception):  # noqa: BLE001
                 pass
+        loop = asyncio.get_running_loop()
         if self.mqtt is not None:
-            await asyncio.get_running_loop().run_in_executor(None, self.mqtt.close)
-        self.executor.shutdown(wait=True, cancel_futures=True)
+            await loop.run_in_executor(None, self.mqtt.close)
+        # The pool first: closing it kills a worker that does not answer, which frees the executor
+        # thread waiting on it; then the executor's threads can be joined (off the loop: they may take
+        # a moment, and the loop still serves the calls that are ending).
         if self.filter_pool is not None:
-            await asyncio.get_running_loop().run_in_executor(None, self.filter_pool.close)
+            await loop.run_in_executor(None, self.filter_pool.close)
+        await loop.run_in_executor(None, lambda: self.executor.shutdown(wait=True, cancel_futures=True))
 
     async def wait_for_termination(self) -> None:
         await self.grpc_server.wait_for_termination()
