@@ -7,9 +7,14 @@ import subprocess
 import sys
 import time
 
+from pathlib import Path
+
 import grpc
 import pytest
 from grpc_health.v1 import health_pb2, health_pb2_grpc
+
+sys.path.insert(0, str(Path(__file__).parents[1]))
+from cli_helpers import assert_error_line, run_cli  # noqa: E402
 
 
 def test_locar_serve_process_health_and_sigterm(tmp_path):
@@ -60,26 +65,6 @@ def test_token_options_group_by_team_and_refuse_malformed_pairs():
 # -- bad addresses and files end in one line on stderr, exit 1 (usage errors: 2), never a traceback -----
 
 
-def _run_cli(argv: list[str], capsys) -> tuple[int, str]:
-    from locar.cli.main import main
-
-    try:
-        code = main(argv)
-    except SystemExit as exit_:
-        code = exit_.code
-    return code, capsys.readouterr().err
-
-
-def _assert_error_line(code: int, err: str, *needles: str, expected: int = 1) -> None:
-    assert code == expected, err
-    assert "Traceback" not in err, err
-    lines = err.strip().splitlines()
-    if expected == 1:
-        assert len(lines) == 1, err
-    for needle in needles:
-        assert needle in lines[-1], (needle, err)
-
-
 @pytest.fixture
 def no_start(monkeypatch):
     """Every case below must fail before the server starts (no filter warm-up, no listening forever)."""
@@ -102,8 +87,8 @@ SERVE = ["serve", "--allow-anonymous"]
     ("no-such-host.invalid:50051", "does not resolve"),
 ])
 def test_serve_refuses_bad_addresses(address, needle, no_start, capsys):
-    code, err = _run_cli(SERVE + ["--address", address], capsys)
-    _assert_error_line(code, err, address, needle)
+    code, err = run_cli(SERVE + ["--address", address], capsys)
+    assert_error_line(code, err, address, needle)
 
 
 def test_serve_refuses_a_port_in_use(no_start, capsys):
@@ -113,8 +98,8 @@ def test_serve_refuses_a_port_in_use(no_start, capsys):
         busy.bind(("127.0.0.1", 0))
         busy.listen()
         address = f"127.0.0.1:{busy.getsockname()[1]}"
-        code, err = _run_cli(SERVE + ["--address", address], capsys)
-    _assert_error_line(code, err, f"cannot listen on {address!r}")
+        code, err = run_cli(SERVE + ["--address", address], capsys)
+    assert_error_line(code, err, f"cannot listen on {address!r}")
 
 
 def test_serve_names_unusable_files(tmp_path, no_start, capsys):
@@ -133,8 +118,8 @@ def test_serve_names_unusable_files(tmp_path, no_start, capsys):
         (local + ["--port-file", str(tmp_path)], ["--port-file", str(tmp_path), "is a directory"]),
     ]
     for argv, needles in cases:
-        code, err = _run_cli(argv, capsys)
-        _assert_error_line(code, err, *needles)
+        code, err = run_cli(argv, capsys)
+        assert_error_line(code, err, *needles)
 
 
 def test_serve_names_a_key_that_is_not_the_certificates(tmp_path, no_start, capsys):
@@ -144,14 +129,14 @@ def test_serve_names_a_key_that_is_not_the_certificates(tmp_path, no_start, caps
                         "-out", str(tmp_path / f"{name}.crt"), "-days", "1", "-subj", "/CN=localhost"],
                        check=True, capture_output=True)
     key = str(tmp_path / "b.key")
-    code, err = _run_cli(SERVE + ["--address", "127.0.0.1:0", "--tls-cert", str(tmp_path / "a.crt"), "--tls-key", key], capsys)
-    _assert_error_line(code, err, "tls_key", key)
+    code, err = run_cli(SERVE + ["--address", "127.0.0.1:0", "--tls-cert", str(tmp_path / "a.crt"), "--tls-key", key], capsys)
+    assert_error_line(code, err, "tls_key", key)
 
 
 @pytest.mark.parametrize("option, value", [("--seed", "-1"), ("--workers", "0"), ("--workers", "-3")])
 def test_serve_refuses_bad_numbers_at_parsing(option, value, no_start, capsys):
-    code, err = _run_cli(SERVE + ["--address", "127.0.0.1:0", option, value], capsys)
-    _assert_error_line(code, err, f"argument {option}", expected=2)
+    code, err = run_cli(SERVE + ["--address", "127.0.0.1:0", option, value], capsys)
+    assert_error_line(code, err, f"argument {option}", expected=2)
 
 
 def test_groundtruth_serve_names_a_bad_address_and_bad_files(tmp_path, capsys):
@@ -170,5 +155,5 @@ def test_groundtruth_serve_names_a_bad_address_and_bad_files(tmp_path, capsys):
         (base + ["--address", "127.0.0.1:0", "--port-file", str(blocker / "port")], ["--port-file", str(blocker / "port")]),
     ]
     for argv, needles in cases:
-        code, err = _run_cli(argv, capsys)
-        _assert_error_line(code, err, *needles)
+        code, err = run_cli(argv, capsys)
+        assert_error_line(code, err, *needles)
