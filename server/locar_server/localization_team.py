@@ -6,7 +6,10 @@ result reproducible, so the team merges its sources by a watermark:
 
 - each local phone's newest sample time is tracked; the team watermark W is the minimum over the phones
   that are not stalled (silent for less than ``stall_timeout_s`` of wall time; a phone that joined but
-  sent nothing yet counts as -inf, so streaming may start in any order);
+  sent nothing yet counts as -inf, so streaming may start in any order). Silent joiners together hold
+  the team back for at most ``stall_timeout_s`` at a time and about a tenth of the time in the long
+  run (a leaky bucket, ``SILENT_HOLD_REFILL``): a phone stuck in a join-and-drop loop, or ids invented
+  to join and say nothing, would otherwise freeze its teammates' estimates for as long as it goes on;
 - events with ``t < W`` are released sorted by ``(t, source, sequence)``; later ones wait;
 - each phone filter takes its released events (its own VIO; teammates' VIO thinned to
   ``peer_vio_rate_hz``; ranges it is an end of, and its teammates' ranges) and, on its
@@ -332,6 +335,12 @@ class ReleaseStats:
     forced: int = 0
     shed: int = 0
     remote_refused: int = 0
+    # Releases in which a silent joiner would have held the team back but its hold budget was spent.
+    silent_hold_capped: int = 0
+
+
+#: Seconds of silent-joiner hold the budget regains per second without one (see the module docstring).
+SILENT_HOLD_REFILL = 0.1
 
 
 class TeamState:
@@ -369,6 +378,11 @@ class TeamState:
         self._pending: list[tuple[float, str, int, Event, float]] = []
         self.released_until = -math.inf
         self.stats = ReleaseStats()
+        # Silent joiners' hold budget (seconds, at most stall_timeout_s) and when it was last settled.
+        self._silent_budget_s = stall_timeout_s
+        self._silent_settled = clock()
+        self._silent_holding = False
+        self._silent_spent = False
         self.filter_cpu_s = 0.0
         self.created_wall = time.time()
         # The newest own estimate of every local phone per target: what each phone's estimates are fused with.
@@ -461,12 +475,33 @@ class TeamState:
         """Release boundary: events with t < watermark are complete (see the module docstring)."""
         now = self.clock()
         local = [s for s in self.sources.values() if s.local and now - s.last_wall <= self.stall_timeout_s]
+        if not self._silent_may_hold(now, any(not math.isfinite(s.latest_t) for s in local)):
+            self.stats.silent_hold_capped += 1
+            local = [s for s in local if math.isfinite(s.latest_t)]
         if not local:
             # Nobody holds the team back: everything pending may go.
             return math.inf
         w = min(s.latest_t for s in local)
         has_remote = any(not s.local and now - s.last_wall <= self.stall_timeout_s for s in self.sources.values())
         return w - self.remote_hold_s if has_remote else w
+
+    def _silent_may_hold(self, now: float, silent: bool) -> bool:
+        """Settle the silent joiners' hold budget up to ``now`` and say whether they may hold the team
+        back now. The budget drains while they held it since the last call, refills otherwise."""
+        elapsed = max(0.0, now - self._silent_settled)
+        self._silent_settled = now
+        if self._silent_holding:
+            self._silent_budget_s = max(0.0, self._silent_budget_s - elapsed)
+            if self._silent_budget_s == 0.0:
+                self._silent_spent = True
+        else:
+            self._silent_budget_s = min(self.stall_timeout_s, self._silent_budget_s + SILENT_HOLD_REFILL * elapsed)
+            if self._silent_budget_s == self.stall_timeout_s:
+                self._silent_spent = False
+        # Once spent, the budget must fill up again before silent joiners hold anything: a hold lasts
+        # until the next release, so crumbs of budget would each buy a whole release interval.
+        self._silent_holding = silent and not self._silent_spent
+        return not silent or self._silent_holding
 
     def release(self) -> tuple[list[Event], float]:
         """Pop the events below the watermark, sorted; returns (events, until_t) for ``process``.

@@ -130,6 +130,38 @@ def test_watermark_orders_sources_and_waits_for_silent_joiners_until_they_stall(
     assert math.isfinite(until)
 
 
+def test_a_churn_of_silent_joiners_holds_the_team_back_for_a_bounded_share_of_the_time():
+    """A phone stuck in a join-and-drop loop (or ids invented to join and say nothing) is always a
+    fresh silent joiner; each one alone would hold the watermark for up to the stall timeout."""
+    clock = FakeClock()
+    team = TeamState("t", make_localizer=RecordingLocalizer, stall_timeout_s=1.0, clock=clock)
+    team.add_phone("a", 10.0)
+    held_steps, steps = 0, 300
+    for k in range(steps):  # 30 s in 0.1 s steps; a new silent joiner every 0.5 s, each gone after 0.4 s
+        clock.now = k * 0.1
+        if k % 5 == 0:
+            team.add_phone(f"silent-{k}", 10.0)
+        if k % 5 == 4:
+            team.remove_phone(f"silent-{k - 4}")
+        team.push("a", vio("a", 100.0 + clock.now), local=True)
+        team.release()
+        held_steps += team.released_until < 100.0 + clock.now - 0.05
+    # The first second holds (the budget is the stall timeout), then about a tenth of the time.
+    assert 10 <= held_steps <= 0.15 * steps, held_steps
+    assert team.stats.silent_hold_capped > 0.6 * steps  # silent joiners are there in 4 steps of 5
+    # Once the churn stops, a newcomer that sends nothing holds again (the budget refilled).
+    for name in list(team.sources):
+        if name.startswith("silent-"):
+            team.remove_phone(name)
+    for k in range(steps, steps + 120):
+        clock.now = k * 0.1
+        team.push("a", vio("a", 100.0 + clock.now), local=True)
+        team.release()
+    team.add_phone("late-joiner", 10.0)
+    team.push("a", vio("a", 100.0 + clock.now + 0.1), local=True)
+    assert team.release()[0] == []
+
+
 def test_ranges_that_waited_too_long_are_shed_but_vio_is_kept():
     from locar_server.localization_team import RangeEvent
 
