@@ -250,6 +250,8 @@ class FilterPool:
 
     def release(self, proc: FilterProcess, team: str) -> None:
         proc.teams = max(0, proc.teams - 1)
+        if proc.lost is not None:
+            return  # nothing left in it to drop (and no call: this may run on the event loop)
         try:
             proc.call("drop_team", team)
         except (EOFError, OSError, RuntimeError, FilterWorkerLost):
