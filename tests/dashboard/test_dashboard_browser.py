@@ -115,6 +115,12 @@ def test_dashboard_page_shows_the_team_and_updates_live(mosquitto_broker):
             page.wait_for_function("document.querySelector('#round').dataset.state === 'open'", timeout=10_000)
             assert "1/2 checked in" in page.text_content("#round")
             gt_server.close()
+            # a sample stamped 1e9 s ahead (a broken clock) is dropped and counted, and the page says so;
+            # the team's "now" stays: alice's last VIO is still as old as it was
+            assert page.text_content("#dropped") == ""
+            phone.publish("t1", "bob", "vio", _vio("bob", 1e9, 9.0, 9.0))
+            page.wait_for_function("document.querySelector('#dropped').textContent.includes('1 stamped far ahead')", timeout=10_000)
+            assert state.snapshot("alice")["time_s"] == pytest.approx(4.0)
             assert page.text_content("#conn") == "live"
             ARTIFACTS.mkdir(exist_ok=True)
             page.screenshot(path=str(ARTIFACTS / "dashboard.png"), full_page=True)

@@ -12,7 +12,7 @@ def subscribe_dashboard(state: DashboardState, broker_url: str, *, username: str
 
     def on_message(message: MqttMessage) -> None:
         if message.team == state.team:
-            state.ingest(message.envelope)
+            state.ingest(message.envelope, source=message.node)  # whose clock stamped it
 
     transport = MqttTransport(broker_url, username=username, password=password, on_message=on_message)
     for kind in KINDS:

@@ -5,6 +5,11 @@ truth arrives in the building frame; once the display itself has a check-in, the
 ground-truth pose, its VIO pose at that time) gives the building -> display-VIO transform (a yaw and
 a translation, both frames being gravity-aligned), and every teammate's ground truth is drawn in the
 display's frame beside its estimate.
+
+"Now" (for rates over the last RATE_WINDOW_S and for ages) is the team's newest sample time, kept by a
+:class:`~locar_server.dashboard.clock.TeamClock`: a sample stamped more than ``max_clock_jump_s`` ahead
+of it is dropped and counted (``clock_jumps_dropped``) until CLOCK_JUMP_CONFIRMATIONS messages in a row of
+its source confirm the jump, and a sample far behind it never moves it back.
 """
 
 from __future__ import annotations
@@ -20,6 +25,7 @@ import numpy as np
 from locar.errors import LocarInputError
 from locar.transport import validate
 from locar.v1 import types_pb2
+from locar_server.dashboard.clock import MAX_CLOCK_JUMP_S, TeamClock
 
 RATE_WINDOW_S = 5.0
 
@@ -71,6 +77,22 @@ def _check(kind: str, message) -> None:
             _known(types_pb2.CheckInStatus, status.status, "check_in_round.node_statuses.status")
 
 
+def _stamp(kind: str, message) -> tuple[str, float] | None:
+    """(source, time) of a message whose time stamp moves "now": the node whose clock stamped it and
+    its newest sample time; None for the kinds that carry no team-clock time (the round's times and a
+    notice's are the servers' wall clocks; an announcement's is not used)."""
+    if kind == "vio" or kind == "ground_truth":
+        return message.node_id, message.time_s
+    if kind == "range":
+        return message.initiator_id, message.time_s
+    if kind == "estimate":
+        return message.display_id, message.time_s
+    if kind == "estimate_batch" and message.estimates:
+        # one message is one sample of its source: its estimates alone cannot confirm a jump
+        return message.display_id or message.estimates[0].display_id, max(e.time_s for e in message.estimates)
+    return None
+
+
 def _known(enum, value: int, field: str) -> None:
     """An enum value this contract names (the views print its name; a newer one's is unknown here)."""
     if value not in enum.values():
@@ -80,7 +102,8 @@ def _known(enum, value: int, field: str) -> None:
 class DashboardState:
     """Thread-safe accumulator; :meth:`snapshot` returns plain JSON-able dicts."""
 
-    def __init__(self, team: str, *, floor_height_m: float = 4.0, vio_history: int = 20_000) -> None:
+    def __init__(self, team: str, *, floor_height_m: float = 4.0, vio_history: int = 20_000,
+                 max_clock_jump_s: float = MAX_CLOCK_JUMP_S) -> None:
         self.team = team
         self.floor_height_m = floor_height_m
         self._vio_history = vio_history
@@ -89,13 +112,16 @@ class DashboardState:
         self._estimates: dict[str, dict[str, dict]] = defaultdict(dict)  # display -> target -> estimate
         self._groundtruth: dict[str, dict] = {}  # node -> latest pose (building frame)
         self._rounds: dict[str, dict] = {}
-        self._latest_time = 0.0
+        self._clock = TeamClock(max_jump_s=max_clock_jump_s)  # "now": the team's newest sample time
         self.version = 0  # bumps on every change: lets the web layer skip unchanged pushes
         self.ignored = 0
         self.invalid = 0  # messages with a value the views cannot hold (NaN, out of bounds): dropped
+        self.clock_jumps_dropped = 0  # messages stamped far ahead of "now", their jump unconfirmed: dropped
 
     # -- ingestion ------------------------------------------------------------------------------------
-    def ingest(self, envelope) -> None:
+    def ingest(self, envelope, *, source: str | None = None) -> None:
+        """Fold one envelope in. ``source``: the node that published it (the MQTT topic's node), whose
+        clock a jump is confirmed on; by default the node the payload names (a range's initiator)."""
         kind = envelope.WhichOneof("payload")
         handler = getattr(self, f"_on_{kind}", None)
         if handler is None:
@@ -108,13 +134,17 @@ class DashboardState:
             # infinity is no JSON a browser reads): dropped and counted, as every consumer of the topics
             self.invalid += 1
             return
+        message = getattr(envelope, kind)
+        stamp = _stamp(kind, message)
         with self._lock:
-            handler(getattr(envelope, kind))
+            if stamp is not None and not self._clock.offer(source or stamp[0], stamp[1]):
+                # far ahead of "now" and not (yet) confirmed: if kept, it would set "now" for good
+                # (every rate 0, every age huge) and freeze the node's drawn VIO position behind it
+                self.clock_jumps_dropped += 1
+                self.version += 1
+                return
+            handler(message)
             self.version += 1
-
-    def _touch(self, t: float) -> None:
-        if math.isfinite(t):
-            self._latest_time = max(self._latest_time, t)
 
     def _on_vio(self, m) -> None:
         node = self._nodes[m.node_id]
@@ -127,12 +157,10 @@ class DashboardState:
             if len(node.vio_t) > self._vio_history:
                 cut = len(node.vio_t) // 2
                 del node.vio_t[:cut], node.vio_p[:cut], node.vio_yaw[:cut]
-        self._touch(m.time_s)
 
     def _on_range(self, m) -> None:
         for n in (m.initiator_id, m.responder_id):
             self._nodes[n].range_times.append(m.time_s)
-        self._touch(m.time_s)
 
     def _on_estimate(self, m) -> None:
         cov = list(m.position_covariance_m2)
@@ -143,7 +171,6 @@ class DashboardState:
         }
         self._nodes[m.display_id]
         self._nodes[m.target_id]
-        self._touch(m.time_s)
 
     def _on_estimate_batch(self, batch) -> None:
         for e in batch.estimates:
@@ -169,7 +196,6 @@ class DashboardState:
             "yaw": _yaw_of((o.x, o.y, o.z, o.w)),
         }
         self._nodes[m.node_id]
-        self._touch(m.time_s)
 
     def _on_check_in_round(self, m) -> None:
         from locar.v1 import types_pb2
@@ -218,7 +244,8 @@ class DashboardState:
 
     def snapshot(self, display: str | None = None, *, now_s: float | None = None) -> dict:
         with self._lock:
-            now = self._latest_time if now_s is None else now_s
+            clock_now = 0.0 if self._clock.now is None else self._clock.now
+            now = clock_now if now_s is None else now_s
             displays = sorted(self._estimates)
             if display is None and displays:
                 display = displays[0]
@@ -255,4 +282,6 @@ class DashboardState:
                 "floor_height_m": self.floor_height_m, "nodes": nodes, "positions": positions,
                 "groundtruth": groundtruth, "groundtruth_aligned": transform is not None,
                 "round": rounds[-1] if rounds else None, "version": self.version,
+                # messages not shown, by reason (the same counts as the attributes)
+                "dropped": {"ignored": self.ignored, "invalid": self.invalid, "clock_jumps": self.clock_jumps_dropped},
             }

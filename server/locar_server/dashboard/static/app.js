@@ -94,6 +94,12 @@ function render(state) {
   } else {
     round.textContent = "no check-in round";
   }
+
+  // messages not shown: stamped far ahead of the team clock (a device's clock off), or invalid
+  const dropped = state.dropped || {}, parts = [];
+  if (dropped.clock_jumps) parts.push(`${dropped.clock_jumps} stamped far ahead of the team clock`);
+  if (dropped.invalid) parts.push(`${dropped.invalid} invalid`);
+  document.getElementById("dropped").textContent = parts.length ? "dropped: " + parts.join(", ") : "";
 }
 
 function connect() {
