@@ -76,6 +76,23 @@ static void tokenising(void **state)
     assert_int_equal(at_parse("AT+X 1 2 3 4 5", &c), AT_PARSE_TOO_MANY_ARGS);
 }
 
+static void an_equals_sign_without_a_value_is_one_empty_argument(void **state)
+{
+    at_command_t c;
+    static const char *lines[] = {"AT+RATE=", "AT+RATE= ", "AT+RATE=,", "AT+RATE= , "};
+    for (size_t i = 0; i < sizeof lines / sizeof lines[0]; i++) {
+        assert_int_equal(at_parse(lines[i], &c), AT_PARSE_OK);
+        assert_string_equal(c.name, "RATE");
+        assert_int_equal(c.argc, 1);
+        assert_string_equal(c.args[0], "");
+    }
+    assert_int_equal(at_parse("AT+RATE= 50", &c), AT_PARSE_OK); /* a value after the '=' is the argument */
+    assert_int_equal(c.argc, 1);
+    assert_string_equal(c.args[0], "50");
+    assert_int_equal(at_parse("AT+RATE ", &c), AT_PARSE_OK); /* a bare command (read-back) stays bare */
+    assert_int_equal(c.argc, 0);
+}
+
 static void integers(void **state)
 {
     long v;
@@ -91,6 +108,39 @@ static void integers(void **state)
     assert_false(at_parse_int("11", 0, 10, &v));
     assert_false(at_parse_int("99999999999999", 0, 0x7FFFFFFF, &v));
     assert_false(at_parse_int("0x", 0, 10, &v));
+}
+
+static void integers_take_a_sign_only_where_it_means_something(void **state)
+{
+    long v = 12345;
+    /* where the range has no negative values a sign means nothing, so none is taken: "-0" is not 0 */
+    static const char *unsigned_bad[] = {"-0", "-00", "-0x0", "-0X00", "-5", "+5", "+0", "+0x5", "--5", "-+5",
+                                         "+-5", "", "-", "+", "0x", "-0x", "+0x", "0x-5", "0x+5", " 5", "5 ",
+                                         "5x", "x5", "5.0", "1e3", "0x1G", "0b101", "5-", "5+",
+                                         "99999999999999999999", "-99999999999999999999", "2147483648",
+                                         "0xFFFFFFFFFFFFFFFFFFFF", "0x80000000"};
+    for (size_t i = 0; i < sizeof unsigned_bad / sizeof unsigned_bad[0]; i++) {
+        if (at_parse_int(unsigned_bad[i], 0, 0x7FFFFFFF, &v)) fail_msg("accepted \"%s\" for 0..0x7FFFFFFF", unsigned_bad[i]);
+        if (at_parse_int(unsigned_bad[i], 0, 10000, &v)) fail_msg("accepted \"%s\" for 0..10000", unsigned_bad[i]);
+    }
+    /* where it has (AT+RSSI: -120..0) '-' is meaningful, but not on zero, and '+' never is */
+    static const char *signed_bad[] = {"-0", "-00", "-0x0", "+0", "+90", "+5", "--90", "-+90", "-", "+", "-x",
+                                       "-90x", "-9 0", "-99999999999999999999", "-2147483648"};
+    for (size_t i = 0; i < sizeof signed_bad / sizeof signed_bad[0]; i++)
+        if (at_parse_int(signed_bad[i], -0x7FFFFFFF, 0x7FFFFFFF, &v)) fail_msg("accepted \"%s\" for a signed range", signed_bad[i]);
+    assert_int_equal(v, 12345); /* a rejected text writes nothing */
+    /* what was accepted before still is */
+    static const struct {
+        const char *text;
+        long min, max, value;
+    } good[] = {{"0", 0, 10000, 0},           {"00", 0, 10000, 0},          {"010", 0, 10000, 10},
+                {"10000", 0, 10000, 10000},   {"0x0", 0, 0xFFFE, 0},        {"0XdeCA", 0, 0xFFFE, 0xDECA},
+                {"2147483647", 0, 0x7FFFFFFF, 0x7FFFFFFF}, {"0", -120, 0, 0}, {"-1", -120, 0, -1},
+                {"-120", -120, 0, -120},      {"-0x78", -120, 0, -120},     {"-2147483647", -0x7FFFFFFF, 0, -0x7FFFFFFF}};
+    for (size_t i = 0; i < sizeof good / sizeof good[0]; i++) {
+        if (!at_parse_int(good[i].text, good[i].min, good[i].max, &v)) fail_msg("rejected \"%s\"", good[i].text);
+        assert_int_equal(v, good[i].value);
+    }
 }
 
 static void textbuf_never_overflows(void **state)
@@ -111,7 +161,9 @@ int main(void)
         cmocka_unit_test(line_assembly),
         cmocka_unit_test(overlong_and_garbage_lines_are_discarded_whole),
         cmocka_unit_test(tokenising),
+        cmocka_unit_test(an_equals_sign_without_a_value_is_one_empty_argument),
         cmocka_unit_test(integers),
+        cmocka_unit_test(integers_take_a_sign_only_where_it_means_something),
         cmocka_unit_test(textbuf_never_overflows),
     };
     return cmocka_run_group_tests(tests, NULL, NULL);

@@ -17,6 +17,7 @@ typedef struct {
     uint32_t rng;
     bool timers[TIMER_COUNT];
     int adverts;
+    uint32_t uart_dropped;
 } fake_t;
 
 static uint64_t f_now(void *c) { return ((fake_t *)c)->now; }
@@ -30,6 +31,7 @@ static void f_uart(void *c, const uint8_t *d, size_t n)
     f->uart_len += n;
     f->uart[f->uart_len] = '\0';
 }
+static uint32_t f_uart_dropped(void *c) { return ((fake_t *)c)->uart_dropped; }
 static bool f_read(void *c, uint32_t off, void *b, size_t n)
 {
     memcpy(b, ((fake_t *)c)->flash + off, n);
@@ -190,6 +192,69 @@ static void actions_and_power_states(void **state)
     assert_string_equal(cmd("AT+RATE"), "+RATE:100\r\nOK\r\n");
 }
 
+static void numeric_arguments_reject_signs_empty_overflow_and_garbage(void **state)
+{
+    static const struct {
+        const char *name, *valid;
+    } commands[] = {{"ID", "513"},         {"BOOTMODE", "1"}, {"RATE", "250"},        {"CHANNEL", "2"},
+                    {"TXPOWER", "1"},      {"TIMEOUT", "15000"}, {"STREAMMODE", "0"}, {"TWRMODE", "0"},
+                    {"LEDMODE", "2"},      {"FORMAT", "1"},   {"CALIBRATE", "16400"}, {"PANID", "0x1234"},
+                    {"EVICT", "1"},        {"RSSI", "-80"}};
+    /* "%s" is the command's valid value: these break it with a sign, a suffix or a prefix */
+    static const char *bad[] = {"%s -0", "%s -00", "%s -0x0", "%s=-0", "%s +%s", "%s=+%s", "%s --%s", "%s -+%s",
+                                "%s %sx", "%s %s.0", "%s %s-", "%s x%s", "%s=", "%s= ", "%s=,",
+                                "%s 99999999999999999999", "%s -99999999999999999999", "%s 0x", "%s -", "%s +"};
+    char line[96], before[96], expect[48];
+    for (size_t i = 0; i < sizeof commands / sizeof commands[0]; i++) {
+        snprintf(line, sizeof line, "AT+%s", commands[i].name);
+        snprintf(before, sizeof before, "%s", cmd(line));
+        for (size_t k = 0; k < sizeof bad / sizeof bad[0]; k++) {
+            char name[24], form[48];
+            snprintf(name, sizeof name, "AT+%s", commands[i].name);
+            snprintf(form, sizeof form, "%s", bad[k]);
+            /* the first %s is the command, a second one (if any) its valid value */
+            if (strstr(strstr(form, "%s") + 2, "%s")) snprintf(line, sizeof line, form, name, commands[i].valid);
+            else snprintf(line, sizeof line, form, name);
+            const char *r = cmd(line);
+            snprintf(expect, sizeof expect, "ERROR %s: expected ", commands[i].name);
+            if (strncmp(r, expect, strlen(expect)) != 0 || strchr(r, '\n') != r + strlen(r) - 1)
+                fail_msg("'%s' gave '%s'", line, r);
+            snprintf(line, sizeof line, "AT+%s", commands[i].name);
+            assert_string_equal(cmd(line), before); /* a rejected value changes nothing */
+        }
+    }
+    assert_string_equal(cmd("AT+RATE -0"),
+                        "ERROR RATE: expected 0 (listen only), 10..10000 ms, or AUTO (T_UWB from the density table)\r\n");
+    /* the spellings accepted before still are */
+    static const struct {
+        const char *set, *get, *reply;
+    } good[] = {{"AT+RATE 0", "AT+RATE", "+RATE:0\r\nOK\r\n"},       {"AT+RATE=10", "AT+RATE", "+RATE:10\r\nOK\r\n"},
+                {"AT+RATE 0250", "AT+RATE", "+RATE:250\r\nOK\r\n"},  {"AT+RATE 0x64", "AT+RATE", "+RATE:100\r\nOK\r\n"},
+                {"AT+CHANNEL 07", "AT+CHANNEL", "+CHANNEL:7\r\nOK\r\n"}, {"AT+PANID 0xdeca", "AT+PANID", "+PANID:0xDECA\r\nOK\r\n"},
+                {"AT+PANID=0", "AT+PANID", "+PANID:0x0000\r\nOK\r\n"}, {"AT+RSSI 0", "AT+RSSI", "+RSSI:0\r\nOK\r\n"},
+                {"AT+RSSI -120", "AT+RSSI", "+RSSI:-120\r\nOK\r\n"}, {"AT+RSSI=-0x5A", "AT+RSSI", "+RSSI:-90\r\nOK\r\n"},
+                {"at+timeout 1000", "AT+TIMEOUT?", "+TIMEOUT:1000\r\nOK\r\n"}};
+    for (size_t i = 0; i < sizeof good / sizeof good[0]; i++) {
+        assert_string_equal(cmd(good[i].set), "OK\r\n");
+        assert_string_equal(cmd(good[i].get), good[i].reply);
+    }
+}
+
+static void status_reports_the_bytes_the_port_dropped(void **state)
+{
+    /* a port without the hook never drops: 0, so a host always finds the key */
+    assert_non_null(strstr(cmd("AT+STATUS"), ",settings=defaults-empty,uart_dropped=0\r\nOK\r\n"));
+    hal.uart_dropped = f_uart_dropped;
+    fake.uart_dropped = 4294967295u;
+    const char *s = cmd("AT+STATUS");
+    hal.uart_dropped = NULL; /* before any assertion can fail: the other tests share the HAL */
+    /* a new key goes last, so the keys before it keep their order and their values */
+    assert_true(strncmp(s, "+STATUS:state=active,ble=1,uwb=1,wish=1,neighbors=0,", 52) == 0);
+    assert_non_null(strstr(s, ",bad_frames=0,evictions=0,settings=defaults-empty,uart_dropped=4294967295\r\nOK\r\n"));
+    assert_null(strstr(strstr(s, "\r\n") + 2, "+STATUS")); /* still one line */
+    assert_true(strlen(s) < FRAME_MAX_PAYLOAD);
+}
+
 static void corrupt_settings_are_announced_at_boot(void **state)
 {
     cmd("AT+RATE 300");
@@ -278,7 +343,9 @@ int main(void)
         cmocka_unit_test_setup(boot_banner_and_defaults, setup),
         cmocka_unit_test_setup(every_setting_reads_back_and_validates, setup),
         cmocka_unit_test_setup(errors_say_what_was_wrong, setup),
+        cmocka_unit_test_setup(numeric_arguments_reject_signs_empty_overflow_and_garbage, setup),
         cmocka_unit_test_setup(actions_and_power_states, setup),
+        cmocka_unit_test_setup(status_reports_the_bytes_the_port_dropped, setup),
         cmocka_unit_test_setup(corrupt_settings_are_announced_at_boot, setup),
         cmocka_unit_test_setup(binary_format_wraps_replies_in_frames, setup),
         cmocka_unit_test_setup(long_binary_replies_span_frames_of_whole_lines, setup),

@@ -111,6 +111,7 @@ class FakeLocarBoard(PtyDevice):
         self.reply_delay_s = 0.0
         self.stale_peers: set[int] = set()  # STREAMMODE 0: these peers' last range is repeated as is
         self.reply_frames = 0  # REPLY frames written (binary format)
+        self.uart_dropped: int | None = None  # AT+STATUS key of newer firmware; None: an older board
         self._stale_t: dict[int, int] = {}
         self._line = bytearray()
         self._emit_lock = threading.Lock()
@@ -205,7 +206,8 @@ class FakeLocarBoard(PtyDevice):
         elif name == "AT+TIME":
             self.reply([f"+TIME:{self.now_ms()}", "OK"])
         elif name == "AT+STATUS":
-            self.reply([f"+STATUS:state={'active' if self.ranging else 'off'},ble=1,uwb={int(self.ranging)},neighbors={len(self.peers)},period_ms={self.rate_ms},settings=loaded", "OK"])
+            dropped = "" if self.uart_dropped is None else f",uart_dropped={self.uart_dropped}"
+            self.reply([f"+STATUS:state={'active' if self.ranging else 'off'},ble=1,uwb={int(self.ranging)},neighbors={len(self.peers)},period_ms={self.rate_ms},settings=loaded{dropped}", "OK"])
         elif name == "AT+NEIGHBORS":
             rows = [f"+NEIGHBOR:{p},-70,{framing._metres(d)},120,1,10,2" for p, d in self.peers.items()]
             self.reply([f"+NEIGHBORS:{len(rows)}", *rows, "+NEIGHBOR:44,-90,-,3000,0,0,0", "OK"])

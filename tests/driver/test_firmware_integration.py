@@ -11,6 +11,7 @@ restarts the radios and the ranges keep coming. Skipped only when cmake or a C c
 
 from __future__ import annotations
 
+import fcntl
 import math
 import os
 import shutil
@@ -19,6 +20,7 @@ import socket
 import struct
 import subprocess
 import tempfile
+import termios
 import time
 from collections import defaultdict
 from pathlib import Path
@@ -278,3 +280,89 @@ def test_ranges_follow_a_node_moved_in_the_air(air):
         link.close()
     later = np.array([e.distance_m for e in events if isinstance(e, RangeReading) and e.host_time_s > moved_at + 0.3])
     assert len(later) >= 5 and np.all(np.abs(later - 10.0) < 0.05), later
+
+
+def _read_until(fd: int, done, timeout_s: float = 10.0, out: bytes = b"") -> bytes:
+    """Reads the pty onto ``out`` until done(accumulated bytes) holds; fails the test at the timeout."""
+    deadline = time.monotonic() + timeout_s
+    while not done(out):
+        assert time.monotonic() < deadline, f"no complete reply within {timeout_s} s: {out[-200:]!r}"
+        try:
+            out += os.read(fd, 65536)
+        except BlockingIOError:
+            time.sleep(0.005)
+    return out
+
+
+def _read_while_arriving(fd: int, idle_s: float) -> bytes:
+    """Reads the pty until nothing arrived for ``idle_s``."""
+    out, quiet_since = b"", time.monotonic()
+    while time.monotonic() - quiet_since < idle_s:
+        try:
+            out += os.read(fd, 65536)
+            quiet_since = time.monotonic()
+        except BlockingIOError:
+            time.sleep(0.005)
+    return out
+
+
+def _write_all(fd: int, data: bytes) -> None:
+    view = memoryview(data)
+    while view:
+        try:
+            view = view[os.write(fd, view):]
+        except BlockingIOError:
+            time.sleep(0.001)
+
+
+def _pending(fd: int) -> int:
+    return struct.unpack("i", fcntl.ioctl(fd, termios.FIONREAD, b"\0\0\0\0"))[0]
+
+
+def test_status_counts_the_bytes_a_node_dropped_while_nobody_read_its_pty(firmware_bin, tmp_path):
+    # a lone node (no air hub): no ranges, so every byte it writes is a reply to what is sent here
+    link_path = tmp_path / "node5"
+    proc = subprocess.Popen([str(firmware_bin / "locar_node"), "--id", "5", "--link", str(link_path)],
+                            stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
+    try:
+        assert proc.stdout.readline().startswith("PTY ")
+        fd = os.open(link_path, os.O_RDWR | os.O_NOCTTY | os.O_NONBLOCK)
+        try:
+            _write_all(fd, b"AT+HELP\r\n")  # after the boot banner: in step at a line end
+            help_reply = _read_until(fd, lambda b: b.endswith(b"\r\nOK\r\n") and b"+HELP:" in b)
+            help_reply = help_reply[help_reply.index(b"+HELP:"):]
+            assert help_reply.count(b"\r\n") == 2 and b"+STATUS:" not in help_reply
+            # 2000 replies (about 500 KB) and nobody reading: far more than a pty buffers (tens of KB)
+            burst = 2000
+            _write_all(fd, b"AT+HELP\r\n" * burst)
+            last, stable_since, deadline = -1, time.monotonic(), time.monotonic() + 10.0
+            while time.monotonic() - stable_since < 0.3 and time.monotonic() < deadline:
+                pending = _pending(fd)  # the node has answered everything once this stops changing
+                if pending != last:
+                    last, stable_since = pending, time.monotonic()
+                time.sleep(0.02)
+            out = _read_while_arriving(fd, 0.2)  # what the pty kept: room again for the reply to come
+            # replies come in order: the +STATUS line follows every byte of the burst not dropped
+            _write_all(fd, b"AT+STATUS\r\n")
+            out = _read_until(fd, lambda b: b"+STATUS:" in b and b.endswith(b"\r\nOK\r\n"), out=out)
+            delivered = out.index(b"+STATUS:")  # a partly written reply may end without its line end
+            status_line = out[delivered:].split(b"\r\n", 1)[0].decode()
+            fields = dict(item.split("=", 1) for item in status_line[len("+STATUS:"):].split(","))
+            dropped = int(fields["uart_dropped"])
+            assert dropped > 0, status_line
+            assert delivered + dropped == burst * len(help_reply), (delivered, dropped)  # every byte accounted for
+        finally:
+            os.close(fd)
+        link = SerialLink(str(link_path), command_timeout_s=3.0)
+        try:
+            link.open(timeout_s=5)
+            status = link.status()
+            assert status["uart_dropped"] == dropped  # the driver reads the new key, as an int
+            assert status["settings"] == "defaults-empty"  # and the keys before it as before
+            link.reboot()
+            assert link.status()["uart_dropped"] == 0  # counted since boot, as every other counter
+        finally:
+            link.close()
+    finally:
+        proc.send_signal(signal.SIGTERM)
+        proc.wait(timeout=5)

@@ -1,13 +1,14 @@
 """The LocAR serial backend against a fake board on a real pseudo-terminal (conftest.FakeLocarBoard):
 typed AT commands and checked replies, every report format, reboot detection, unplug/replug."""
 
+import random
 import time
 
 import numpy as np
 import pytest
 
 from locar.driver.base import NeighbourEvent, RangeReading
-from locar.driver.serial_link import SerialLink
+from locar.driver.serial_link import SerialLink, parse_status
 from locar.errors import CommandError, DeviceError, DeviceNotFoundError, LocarInputError
 
 
@@ -66,6 +67,39 @@ def test_typed_commands_send_the_documented_lines_and_parse_replies(fake_board, 
     neighbours = link.neighbors()
     assert [(n.node, n.range_m, n.wants_ranging) for n in neighbours] == [("0x0003", 2.5, True), ("0x0009", 7.125, True), ("0x002C", None, False)]
     assert link.board_time_ms() >= 0
+
+
+def test_status_reads_uart_dropped_when_the_board_sends_it_and_works_without_it(fake_board, link_to):
+    board = fake_board()
+    link = link_to(board)
+    older = link.status()  # firmware from before the key: everything else still parses
+    assert "uart_dropped" not in older and older["settings"] == "loaded" and older["period_ms"] == 100
+    board.uart_dropped = 4294967295
+    newer = link.status()
+    assert newer["uart_dropped"] == 4294967295 and newer["settings"] == "loaded"
+    assert {k: v for k, v in newer.items() if k != "uart_dropped"} == older
+
+
+def test_parse_status_keeps_firmware_integers_and_never_raises_on_mutated_lines():
+    line = ("state=active,ble=1,uwb=1,wish=0,neighbors=2,period_ms=100,energy_mj=1600,rejected=0,"
+            "settings=defaults-empty,uart_dropped=4294967295")
+    fields = parse_status(line)
+    assert fields["state"] == "active" and fields["settings"] == "defaults-empty"
+    assert fields["neighbors"] == 2 and fields["uart_dropped"] == 4294967295
+    # integers only as the firmware writes them; anything else stays text, nothing is guessed
+    assert parse_status("a=+7,b= 7,c=7_0,d=1.5,e=,f=-3,=9,g,h=x=1") == {
+        "a": "+7", "b": " 7", "c": "7_0", "d": "1.5", "e": "", "f": -3, "h": "x=1"}
+    rnd = random.Random(5)
+    alphabet = "=,-+_ .0123456789abcdefxyz\x00\udcff"
+    for _ in range(3000):
+        text = list(line)
+        for _ in range(rnd.randint(1, 6)):
+            text.insert(rnd.randrange(len(text) + 1), rnd.choice(alphabet))
+            if rnd.random() < 0.5:
+                del text[rnd.randrange(len(text))]
+        for key, value in parse_status("".join(text)).items():
+            assert key and "," not in key and "=" not in key
+            assert isinstance(value, str) or (type(value) is int and abs(value) < 10**20)
 
 
 def test_a_binary_reply_spanning_several_frames_is_collected_until_ok(fake_board, link_to):

@@ -69,7 +69,16 @@ at_parse_status_t at_parse(const char *line, at_command_t *out)
         while (*line == ' ') line++;
         return *line == '\0' ? AT_PARSE_OK : AT_PARSE_BAD_NAME;
     }
-    if (*line == '=') line++;
+    if (*line == '=') {
+        /* "AT+X=" says a value follows: with none, that is one empty argument (which no command takes),
+         * not the read-back of a bare "AT+X" */
+        line++;
+        while (is_sep(*line)) line++;
+        if (*line == '\0') {
+            out->argc = 1;
+            return AT_PARSE_OK;
+        }
+    }
     for (;;) {
         while (is_sep(*line)) line++;
         if (*line == '\0') break;
@@ -88,8 +97,10 @@ at_parse_status_t at_parse(const char *line, at_command_t *out)
 
 bool at_parse_int(const char *text, long min, long max, long *out)
 {
+    /* A sign is taken only where the range holds negative values (AT+RSSI); elsewhere "-0" is a typo,
+     * not a zero, and '+' is never the firmware's spelling. */
     bool negative = false;
-    if (*text == '-') {
+    if (*text == '-' && min < 0) {
         negative = true;
         text++;
     }
@@ -108,9 +119,12 @@ bool at_parse_int(const char *text, long min, long max, long *out)
         else if (base == 16 && c >= 'A' && c <= 'F') d = c - 'A' + 10;
         else return false;
         value = value * base + d;
-        if (value > 0x7FFFFFFFLL) return false;
+        if (value > 0x7FFFFFFFLL) return false; /* checked per digit: value * 16 + 15 cannot overflow */
     }
-    if (negative) value = -value;
+    if (negative) {
+        if (value == 0) return false; /* "-0", "-00", "-0x0" */
+        value = -value;
+    }
     if (value < min || value > max) return false;
     *out = (long)value;
     return true;

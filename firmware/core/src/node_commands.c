@@ -201,13 +201,16 @@ static bool cmd_status(ctx_t *c)
                    (unsigned long)power_energy_mj(&n->power, t));
     textbuf_printf(c->tb,
                    "polls=%lu,ranges_i=%lu,ranges_r=%lu,failures=%lu,timeouts=%lu,deferrals=%lu,rejected=%lu,"
-                   "responded=%lu,busy=%lu,bad_frames=%lu,evictions=%lu,settings=%s\r\n",
+                   "responded=%lu,busy=%lu,bad_frames=%lu,evictions=%lu,settings=%s,",
                    (unsigned long)n->stats.polls, (unsigned long)n->stats.ranges_initiator,
                    (unsigned long)n->stats.ranges_responder, (unsigned long)n->stats.failures,
                    (unsigned long)n->stats.timeouts, (unsigned long)n->stats.deferrals,
                    (unsigned long)n->stats.rejected, (unsigned long)n->stats.responded,
                    (unsigned long)n->stats.busy_ignored, (unsigned long)n->stats.rx_bad_frames,
                    (unsigned long)n->stats.evictions, settings_status_name(n->store.status));
+    /* keys are only ever added at the end: hosts that split on ',' and '=' read old and new firmware */
+    textbuf_printf(c->tb, "uart_dropped=%lu\r\n",
+                   (unsigned long)(n->hal->uart_dropped ? n->hal->uart_dropped(n->hal->ctx) : 0u));
     return true;
 }
 
@@ -333,7 +336,7 @@ done:
  * may be up to REPLY_MAX bytes (AT+NEIGHBORS with a full table is about 1.3 KB) but a frame carries at
  * most FRAME_MAX_PAYLOAD, so a long reply goes out as several frames; cutting at line ends lets a host
  * parse every frame on its own and keeps the OK/ERROR line whole in the last frame. Only a single line
- * longer than a frame (no command writes one: the longest, +STATUS, is about 330 bytes) is cut. */
+ * longer than a frame (no command writes one: the longest, +STATUS, is at most about 450 bytes) is cut. */
 static size_t reply_frame_len(const char *text, size_t len)
 {
     if (len <= FRAME_MAX_PAYLOAD) return len;

@@ -94,6 +94,7 @@ static void h_uart(void *ctx, const uint8_t *d, size_t n)
         n -= (size_t)w;
     }
 }
+static uint32_t h_uart_dropped(void *ctx) { return ((proc_t *)ctx)->uart_dropped; }
 static bool h_flash_read(void *ctx, uint32_t off, void *buf, size_t len)
 {
     proc_t *p = ctx;
@@ -224,6 +225,7 @@ static void boot(proc_t *p, reset_reason_t reason, uint16_t id)
     memset(p->timer_deadline, 0, sizeof p->timer_deadline);
     p->adv_deadline = 0;
     p->uwb_on = false;
+    p->uart_dropped = 0; /* "since boot", as every other AT+STATUS counter (a board's RAM starts over) */
     hub_msg_t off = {.type = HUB_UWB_POWER, .flag = 0};
     hub_send(p, &off);
     locar_node_init(&p->node, &p->hal, reason, id);
@@ -301,6 +303,7 @@ int main(int argc, char **argv)
                           .timer_start = h_timer_start,
                           .timer_stop = h_timer_stop,
                           .uart_write = h_uart,
+                          .uart_dropped = h_uart_dropped,
                           .flash_read = h_flash_read,
                           .flash_erase_write = h_flash_write,
                           .led_set = h_led,

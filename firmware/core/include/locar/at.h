@@ -46,11 +46,14 @@ typedef struct {
     char args[AT_MAX_ARGS][AT_LINE_MAX / 2];
 } at_command_t;
 
-/* Splits "AT+NAME arg1 arg2" (arguments separated by spaces and/or commas). Case-insensitive name. */
+/* Splits "AT+NAME arg1 arg2" (arguments separated by spaces and/or commas). Case-insensitive name.
+ * "AT+NAME=" with nothing after the '=' gives one empty argument (argc 1, args[0] ""). */
 at_parse_status_t at_parse(const char *line, at_command_t *out);
 
-/* Strict integer parsing: decimal or 0x-hex, optional leading '-', whole string must be consumed.
- * Returns false when not a number or outside [min, max]. */
+/* Strict integer parsing: decimal or 0x-hex digits, the whole string consumed, at most 0x7FFFFFFF in
+ * magnitude. A leading '-' is taken only when min < 0, and never on zero ("-0", "-0x0"); '+', spaces,
+ * an empty string or any other character are rejected. Returns false (and leaves *out alone) when not
+ * such a number or outside [min, max]. */
 bool at_parse_int(const char *text, long min, long max, long *out);
 
 /* Bounded text builder used for replies (no allocation, never overflows, remembers truncation). */

@@ -46,6 +46,8 @@ typedef struct locar_hal {
     void (*timer_stop)(void *ctx, locar_timer_t timer);
     /* UART to the host: the port buffers; may drop when its buffer is full (counted by the port) */
     void (*uart_write)(void *ctx, const uint8_t *data, size_t len);
+    /* bytes uart_write dropped since boot (AT+STATUS uart_dropped); NULL for a port that never drops */
+    uint32_t (*uart_dropped)(void *ctx);
     /* settings flash: two SETTINGS_SLOT_SIZE slots */
     bool (*flash_read)(void *ctx, uint32_t offset, void *buf, size_t len);
     bool (*flash_erase_write)(void *ctx, uint32_t offset, const void *buf, size_t len);

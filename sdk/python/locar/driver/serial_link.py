@@ -59,17 +59,23 @@ class NeighbourInfo:
     ranges_failed: int
 
 
-def _number(text: str):
-    try:
-        return int(text)
-    except ValueError:
-        try:
-            return float(text)
-        except ValueError:
-            return text
-
-
 _DECIMAL = re.compile(r"-?[0-9]{1,20}")  # as the firmware prints integers (int() would take " 7", "+7", "7_0")
+
+
+def parse_status(payload: str) -> dict[str, int | str]:
+    """The ``key=value,...`` payload of a ``+STATUS:`` line as a dict; pure, never raises.
+
+    Values written as the firmware writes integers (``-?[0-9]{1,20}``) become ints, anything else stays
+    text (``state``, ``settings``). Items without ``=`` or with an empty key are skipped. Keys are
+    whatever the board sent: firmware only adds keys (``uart_dropped``, bytes its port could not
+    write to the host, came later), so use ``.get()`` for any key an older board may not send.
+    """
+    fields: dict[str, int | str] = {}
+    for item in payload.split(","):
+        key, sep, value = item.partition("=")
+        if sep and key:
+            fields[key] = int(value) if _DECIMAL.fullmatch(value) else value
+    return fields
 
 
 def _reply_int(command: str, text: str, value: str, low: int, high: int) -> int:
@@ -507,14 +513,10 @@ class SerialLink(PortLink):
         self.command("AT+RESET")
 
     # -- queries -----------------------------------------------------------------------------------
-    def status(self) -> dict[str, int | float | str]:
-        """``AT+STATUS`` as a dict (``state``, ``neighbors``, ``period_ms``, counters...)."""
-        fields = {}
-        for item in self._value("AT+STATUS", "STATUS").split(","):
-            if "=" in item:
-                key, value = item.split("=", 1)
-                fields[key] = _number(value)
-        return fields
+    def status(self) -> dict[str, int | str]:
+        """``AT+STATUS`` as a dict (``state``, ``neighbors``, ``period_ms``, counters such as
+        ``uart_dropped``...; see :func:`parse_status`: a key an older board does not send is absent)."""
+        return parse_status(self._value("AT+STATUS", "STATUS"))
 
     def version(self) -> dict[str, str]:
         """``AT+VERSION``: ``firmware``, ``report``, ``settings``, ``platform``."""
