@@ -91,7 +91,7 @@ def test_one_far_future_stamp_is_dropped_and_counted_and_does_not_move_now(glitc
     last = _team(s, 5.0, 7.0)
     snap = s.snapshot("alice")
     _healthy(snap, last)
-    assert s.clock_jumps_dropped == 1 and snap["dropped"] == {"ignored": 0, "invalid": 0, "clock_jumps": 1}
+    assert s.clock_jumps_dropped == 1 and snap["dropped"] == {"ignored": 0, "invalid": 0, "clock_jumps": 1, "node_limit": 0}
     assert not any(p["x"] == GLITCH_P[0] for p in snap["positions"])
 
 

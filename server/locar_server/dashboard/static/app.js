@@ -95,10 +95,12 @@ function render(state) {
     round.textContent = "no check-in round";
   }
 
-  // messages not shown: stamped far ahead of the team clock (a device's clock off), or invalid
+  // messages not shown: stamped far ahead of the team clock (a device's clock off), invalid, or naming
+  // more nodes than the dashboard holds (ids invented on the broker)
   const dropped = state.dropped || {}, parts = [];
   if (dropped.clock_jumps) parts.push(`${dropped.clock_jumps} stamped far ahead of the team clock`);
   if (dropped.invalid) parts.push(`${dropped.invalid} invalid`);
+  if (dropped.node_limit) parts.push(`${dropped.node_limit} naming nodes beyond the table's limit`);
   document.getElementById("dropped").textContent = parts.length ? "dropped: " + parts.join(", ") : "";
 }
 
