@@ -177,6 +177,9 @@ class TeamRuntime:
         self.remote_dropped = 0
         self.remote_events = 0
         self.remote_clock_dropped = 0  # remote samples off the team clock (_remote_clock_ok)
+        # counted by the MqttBridge for this team (its paho thread hands them over with _count_remote)
+        self.remote_invalid = 0  # decoded but invalid messages (validation, malformed estimate batches)
+        self.remote_fused_ignored = 0  # already fused estimates in teammates' published batches
         # per remote source, with no phone to compare with: its newest accepted time, and a jump ahead of it
         # being confirmed (both bounded like the team's remote sources)
         self.remote_newest: dict[str, float] = {}
@@ -466,11 +469,22 @@ class TeamRuntime:
                     last_time_s=c.last_time_s,
                 )
             )
+        remote_sources = [s for s in self.state.sources.values() if not s.local]
+        remote = svc_pb2.RemoteStats(
+            events_received=self.remote_events,
+            invalid_dropped=self.remote_invalid,
+            off_clock_dropped=self.remote_clock_dropped,
+            overflow_dropped=self.remote_dropped,
+            source_limit_dropped=self.state.stats.remote_refused,
+            ranges_shed=sum(s.shed for s in remote_sources),
+            fused_estimates_ignored=self.remote_fused_ignored,
+        )
         return svc_pb2.GetSessionStatsResponse(
             team_id=self.team,
             nodes=nodes,
             filter_cpu_s=self.state.filter_cpu_s,
             session_duration_s=time.time() - self.started_wall,
+            remote=remote,
         )
 
 
@@ -839,16 +853,28 @@ class MqttBridge:
                 check_published_range(envelope.range, message.node)
                 event = convert.range_event(envelope.range)
             elif message.kind == "estimate":
+                ignored_before = self.fused_ignored
                 event = self._estimates_event(envelope, message.node)
+                if self.fused_ignored > ignored_before:
+                    self.loop.call_soon_threadsafe(self._count_remote, message.team, 0, self.fused_ignored - ignored_before)
                 if event is None:
                     return
             else:
                 return
         except LocarInputError as err:
             self.invalid += 1
+            self.loop.call_soon_threadsafe(self._count_remote, message.team, 1, 0)
             log.debug("dropping invalid MQTT %s from %s/%s: %s", message.kind, message.team, message.node, err)
             return
         self.loop.call_soon_threadsafe(self.server.remote_event, message.team, message.node, event)
+
+    def _count_remote(self, team: str, invalid: int, fused_ignored: int) -> None:
+        """Loop thread: add what ``_on_message`` dropped or skipped to the team's counters (GetSessionStats).
+        ``invalid`` and ``fused_ignored`` above stay this bridge's totals over all teams."""
+        runtime = self.server.teams.get(team)
+        if runtime is not None:
+            runtime.remote_invalid += invalid
+            runtime.remote_fused_ignored += fused_ignored
 
     def _estimates_event(self, envelope: envelope_pb2.Envelope, node: str) -> EstimatesEvent | None:
         """A teammate's published estimates as one event for its team's fusion, or None when it has none

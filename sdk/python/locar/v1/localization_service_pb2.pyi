@@ -127,14 +127,34 @@ class NodeSessionStats(_message.Message):
     last_time_s: float
     def __init__(self, node_id: _Optional[str] = ..., connected: _Optional[bool] = ..., vio_received: _Optional[int] = ..., ranges_received: _Optional[int] = ..., dropped: _Optional[int] = ..., estimates_sent: _Optional[int] = ..., last_time_s: _Optional[float] = ...) -> None: ...
 
+class RemoteStats(_message.Message):
+    __slots__ = ("events_received", "invalid_dropped", "off_clock_dropped", "overflow_dropped", "source_limit_dropped", "ranges_shed", "fused_estimates_ignored")
+    EVENTS_RECEIVED_FIELD_NUMBER: _ClassVar[int]
+    INVALID_DROPPED_FIELD_NUMBER: _ClassVar[int]
+    OFF_CLOCK_DROPPED_FIELD_NUMBER: _ClassVar[int]
+    OVERFLOW_DROPPED_FIELD_NUMBER: _ClassVar[int]
+    SOURCE_LIMIT_DROPPED_FIELD_NUMBER: _ClassVar[int]
+    RANGES_SHED_FIELD_NUMBER: _ClassVar[int]
+    FUSED_ESTIMATES_IGNORED_FIELD_NUMBER: _ClassVar[int]
+    events_received: int
+    invalid_dropped: int
+    off_clock_dropped: int
+    overflow_dropped: int
+    source_limit_dropped: int
+    ranges_shed: int
+    fused_estimates_ignored: int
+    def __init__(self, events_received: _Optional[int] = ..., invalid_dropped: _Optional[int] = ..., off_clock_dropped: _Optional[int] = ..., overflow_dropped: _Optional[int] = ..., source_limit_dropped: _Optional[int] = ..., ranges_shed: _Optional[int] = ..., fused_estimates_ignored: _Optional[int] = ...) -> None: ...
+
 class GetSessionStatsResponse(_message.Message):
-    __slots__ = ("team_id", "nodes", "filter_cpu_s", "session_duration_s")
+    __slots__ = ("team_id", "nodes", "filter_cpu_s", "session_duration_s", "remote")
     TEAM_ID_FIELD_NUMBER: _ClassVar[int]
     NODES_FIELD_NUMBER: _ClassVar[int]
     FILTER_CPU_S_FIELD_NUMBER: _ClassVar[int]
     SESSION_DURATION_S_FIELD_NUMBER: _ClassVar[int]
+    REMOTE_FIELD_NUMBER: _ClassVar[int]
     team_id: str
     nodes: _containers.RepeatedCompositeFieldContainer[NodeSessionStats]
     filter_cpu_s: float
     session_duration_s: float
-    def __init__(self, team_id: _Optional[str] = ..., nodes: _Optional[_Iterable[_Union[NodeSessionStats, _Mapping]]] = ..., filter_cpu_s: _Optional[float] = ..., session_duration_s: _Optional[float] = ...) -> None: ...
+    remote: RemoteStats
+    def __init__(self, team_id: _Optional[str] = ..., nodes: _Optional[_Iterable[_Union[NodeSessionStats, _Mapping]]] = ..., filter_cpu_s: _Optional[float] = ..., session_duration_s: _Optional[float] = ..., remote: _Optional[_Union[RemoteStats, _Mapping]] = ...) -> None: ...
