@@ -23,8 +23,8 @@ static uint32_t rnd(void)
 
 static const char *const WORDS[] = {"AT", "AT+", "ID", "STARTBLE", "STOPBLE", "STARTUWB", "STOPUWB", "BOOTMODE",
                                     "RATE", "CHANNEL", "TXPOWER", "TIMEOUT", "STREAMMODE", "TWRMODE", "LEDMODE",
-                                    "FORMAT", "STATUS", "VERSION", "NEIGHBORS", "CALIBRATE", "PANID", "EVICT",
-                                    "RSSI", "TIME", "HELP", "AUTO", "0x", "-", "=", "?", ",", " ", "\r", "\n",
+                                    "FORMAT", "STATUS", "COUNTERS", "VERSION", "NEIGHBORS", "CALIBRATE", "PANID",
+                                    "EVICT", "RSSI", "TIME", "HELP", "AUTO", "0x", "-", "=", "?", ",", " ", "\r", "\n",
                                     "\r\n", "99999999999", "-2147483649", "0", "1", "7", "65535", "\b", "\x7f"};
 
 static size_t random_chunk(uint8_t *buf, size_t cap)

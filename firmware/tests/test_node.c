@@ -17,7 +17,8 @@ typedef struct {
     uint32_t rng;
     bool timers[TIMER_COUNT];
     int adverts;
-    uint32_t uart_dropped;
+    uint32_t uart_dropped, uart_rx_dropped;
+    bool uwb_tx_fails;
 } fake_t;
 
 static uint64_t f_now(void *c) { return ((fake_t *)c)->now; }
@@ -32,6 +33,7 @@ static void f_uart(void *c, const uint8_t *d, size_t n)
     f->uart[f->uart_len] = '\0';
 }
 static uint32_t f_uart_dropped(void *c) { return ((fake_t *)c)->uart_dropped; }
+static uint32_t f_uart_rx_dropped(void *c) { return ((fake_t *)c)->uart_rx_dropped; }
 static bool f_read(void *c, uint32_t off, void *b, size_t n)
 {
     memcpy(b, ((fake_t *)c)->flash + off, n);
@@ -54,7 +56,7 @@ static bool f_uwb_power(void *c, bool on, const uwb_config_t *cfg)
 }
 static void f_uwb_rx(void *c, bool on) {}
 static uint64_t f_uwb_time(void *c) { return (uint64_t)(((fake_t *)c)->now * DW_TICKS_PER_US) & DW_TIME_MASK; }
-static bool f_uwb_tx(void *c, const uint8_t *fr, size_t n, uint64_t at) { return true; }
+static bool f_uwb_tx(void *c, const uint8_t *fr, size_t n, uint64_t at) { return !((fake_t *)c)->uwb_tx_fails; }
 static void f_adv(void *c, const uint8_t *p, size_t n, uint32_t i) { ((fake_t *)c)->adverts++; }
 static void f_scan(void *c, bool on) {}
 
@@ -255,6 +257,183 @@ static void status_reports_the_bytes_the_port_dropped(void **state)
     assert_true(strlen(s) < FRAME_MAX_PAYLOAD);
 }
 
+/* The value of `key` in the "+NAME:key=value,..." line of `s` as text ("" when the key is absent). */
+static const char *reply_value(const char *s, const char *key)
+{
+    static char value[24];
+    char needle[40];
+    value[0] = '\0';
+    const char *at = NULL;
+    for (const char *lead = ":,"; *lead && !at; lead++) {
+        snprintf(needle, sizeof needle, "%c%s=", *lead, key);
+        at = strstr(s, needle);
+    }
+    if (!at) return value;
+    at += strlen(needle);
+    size_t len = strcspn(at, ",\r");
+    if (len >= sizeof value) len = sizeof value - 1;
+    memcpy(value, at, len);
+    value[len] = '\0';
+    return value;
+}
+
+static void uwb_frame_to_node(uint16_t panid, uint16_t dst, uint8_t function)
+{
+    twr_msg_t m = {.seq = 5, .panid = panid, .dst = dst, .src = 9, .function = function, .mode = 1};
+    uint8_t frame[TWR_FRAME_MAX];
+    size_t len = twr_encode(&m, frame, sizeof frame);
+    assert_true(len > 0);
+    locar_node_on_uwb_rx(&node, frame, len, 1000);
+}
+
+static void advert_to_node(uint16_t id, uint16_t panid)
+{
+    advert_t a = {.id = id, .flags = ADV_FLAG_UWB_ON, .panid = panid};
+    uint8_t adv[32];
+    size_t n = advert_build(&a, adv, sizeof adv);
+    locar_node_on_ble_advert(&node, adv, n, -60);
+}
+
+#define ZERO_COUNTERS                                                                                    \
+    "+COUNTERS:uart_dropped=0,uart_rx_dropped=0,bad_lines=0,bad_frames=0,tx_errors=0,foreign_frames=0," \
+    "adverts_heard=0\r\nOK\r\n"
+
+/* AT+COUNTERS reports every error and diagnostic counter, each key always, each provoked here the way
+ * it happens on a board; AT+STATUS stays as it was. */
+static void counters_report_every_error_the_node_counts(void **state)
+{
+    /* none happened yet; a port without the hooks never drops */
+    assert_string_equal(cmd("AT+COUNTERS"), ZERO_COUNTERS);
+    assert_string_equal(cmd("AT+COUNTERS 1"), "ERROR COUNTERS: takes no argument\r\n");
+    assert_string_equal(cmd("at+counters?"), ZERO_COUNTERS); /* as any other query */
+    assert_non_null(strstr(cmd("AT+HELP"), ",AT+STATUS,AT+COUNTERS,AT+VERSION,"));
+
+    /* two discarded command lines: too long, and holding a control byte */
+    char big[200];
+    memset(big, 'X', sizeof big - 1);
+    big[sizeof big - 1] = '\0';
+    assert_non_null(strstr(cmd(big), "ERROR line too long"));
+    assert_non_null(strstr(cmd("AT+ID\x01"), "ERROR line held non-printable"));
+    assert_string_equal(cmd(""), ""); /* a blank line is not a bad one */
+    /* UWB: a frame that does not decode is bad; one of our PAN for another node is foreign; one of
+     * another PAN is not ours at all */
+    static const uint8_t garbage[] = {0x41, 0x88, 0x05};
+    locar_node_on_uwb_rx(&node, garbage, sizeof garbage, 1000);
+    uwb_frame_to_node(0xDECA, 1234, TWR_FC_POLL);
+    uwb_frame_to_node(0xDECA, 1234, TWR_FC_REPORT);
+    uwb_frame_to_node(0x1111, 1234, TWR_FC_POLL);
+    /* a poll for us whose response the radio refuses (delayed TX too late) is a TX error */
+    fake.uwb_tx_fails = true;
+    uwb_frame_to_node(0xDECA, 77, TWR_FC_POLL);
+    fake.uwb_tx_fails = false;
+    /* BLE: adverts of our PAN are heard (two from one neighbour count twice), another PAN's are not */
+    advert_to_node(300, 0xDECA);
+    advert_to_node(300, 0xDECA);
+    advert_to_node(301, 0xDECA);
+    advert_to_node(302, 0x1111);
+    /* the port's own byte counts come through its hooks */
+    hal.uart_dropped = f_uart_dropped;
+    hal.uart_rx_dropped = f_uart_rx_dropped;
+    fake.uart_dropped = 17;
+    fake.uart_rx_dropped = 4294967295u;
+    static char counters[REPLY_MAX], status[REPLY_MAX];
+    snprintf(counters, sizeof counters, "%s", cmd("AT+COUNTERS"));
+    snprintf(status, sizeof status, "%s", cmd("AT+STATUS"));
+    hal.uart_dropped = NULL; /* before any assertion can fail: the other tests share the HAL */
+    hal.uart_rx_dropped = NULL;
+    assert_string_equal(counters, "+COUNTERS:uart_dropped=17,uart_rx_dropped=4294967295,bad_lines=2,bad_frames=1,"
+                                  "tx_errors=1,foreign_frames=2,adverts_heard=3\r\nOK\r\n");
+    /* AT+STATUS: the same uart_dropped and bad_frames, still last and unchanged, nothing added */
+    assert_non_null(strstr(status, ",neighbors=2,"));
+    assert_non_null(strstr(status, ",responded=0,busy=0,bad_frames=1,evictions=0,settings=defaults-empty,"
+                                   "uart_dropped=17\r\nOK\r\n"));
+    assert_null(strstr(status, "bad_lines"));
+
+    /* the radio accepts the next response: responded, not a TX error */
+    uwb_frame_to_node(0xDECA, 77, TWR_FC_POLL);
+    assert_string_equal(reply_value(cmd("AT+STATUS"), "responded"), "1");
+    assert_string_equal(reply_value(cmd("AT+COUNTERS"), "tx_errors"), "1");
+    assert_string_equal(reply_value(cmd("AT+COUNTERS"), "uart_dropped"), "0"); /* the first key, hook gone */
+
+    /* counters are since boot */
+    locar_node_init(&node, &hal, RESET_SOFTWARE, 77);
+    assert_string_equal(cmd("AT+COUNTERS"), ZERO_COUNTERS);
+}
+
+/* Every counter at 4294967295: the +COUNTERS line is 177 bytes with its CRLF (the computation above
+ * reply_frame_len) and reaches the host whole in one REPLY frame, every key in its place. */
+static void counters_line_fits_one_frame_with_every_counter_at_its_maximum(void **state)
+{
+    memset(&node.stats, 0xFF, sizeof node.stats);
+    fake.uart_dropped = fake.uart_rx_dropped = 4294967295u;
+    hal.uart_dropped = f_uart_dropped;
+    hal.uart_rx_dropped = f_uart_rx_dropped;
+    static char text[REPLY_MAX], framed[REPLY_MAX];
+    snprintf(text, sizeof text, "%s", cmd("AT+COUNTERS"));
+    cmd("AT+FORMAT 2");
+    cmd("AT+COUNTERS");
+    size_t framed_len = fake.uart_len;
+    memcpy(framed, fake.uart, framed_len);
+    cmd("AT+FORMAT 0");
+    hal.uart_dropped = NULL; /* before any assertion can fail: the other tests share the HAL */
+    hal.uart_rx_dropped = NULL;
+
+    assert_string_equal(text, "+COUNTERS:uart_dropped=4294967295,uart_rx_dropped=4294967295,bad_lines=4294967295,"
+                              "bad_frames=4294967295,tx_errors=4294967295,foreign_frames=4294967295,"
+                              "adverts_heard=4294967295\r\nOK\r\n");
+    size_t line = (size_t)(strstr(text, "\r\n") + 2 - text);
+    assert_int_equal(line, 177);
+    assert_true(line <= FRAME_MAX_PAYLOAD);
+
+    /* FORMAT 2: the whole reply in one REPLY frame */
+    frame_decoder_t d;
+    frame_decoder_init(&d);
+    frame_t f;
+    int frames = 0;
+    for (size_t i = 0; i < framed_len; i++) {
+        if (!frame_decoder_feed(&d, (uint8_t)framed[i], &f)) continue;
+        frames++;
+        assert_int_equal(f.type, FRAME_REPLY);
+        assert_int_equal(f.len, strlen(text));
+        assert_memory_equal(f.payload, text, f.len);
+    }
+    assert_int_equal(d.crc_errors, 0);
+    assert_int_equal(frames, 1);
+}
+
+/* Every AT+STATUS value at its widest: 444 bytes with its CRLF on the board, at most a frame on a
+ * 64-bit host (the computation above reply_frame_len), ending in uart_dropped as always. */
+static void status_line_fits_one_frame_with_every_value_at_its_widest(void **state)
+{
+    memset(&node.stats, 0xFF, sizeof node.stats); /* every counter at 4294967295 */
+    node.nt.count = NT_CAPACITY;
+    node.store.status = SETTINGS_DEFAULT_CORRUPT;
+    node.store.values.rate_ms = 10000; /* period_ms: 5 digits, as wide as any */
+    /* the board's widest: a 32-bit unsigned long, so 10 digits in each time and energy field */
+    fake.now = 9999999999999ull;
+    node.power.state = PWR_ACTIVE;
+    node.power.since_us = fake.now;
+    node.power.time_us[PWR_OFF] = node.power.time_us[PWR_IDLE] = node.power.time_us[PWR_ACTIVE] = 9999999999999ull;
+    fake.uart_dropped = 4294967295u;
+    hal.uart_dropped = f_uart_dropped;
+    static char text[REPLY_MAX], widest[REPLY_MAX];
+    snprintf(text, sizeof text, "%s", cmd("AT+STATUS"));
+    /* a 64-bit host's unsigned long prints up to 17 digits there (2^64 us / 1000) */
+    fake.now = UINT64_MAX;
+    node.power.since_us = fake.now;
+    node.power.time_us[PWR_OFF] = node.power.time_us[PWR_IDLE] = node.power.time_us[PWR_ACTIVE] = UINT64_MAX;
+    snprintf(widest, sizeof widest, "%s", cmd("AT+STATUS"));
+    hal.uart_dropped = NULL; /* before any assertion can fail: the other tests share the HAL */
+
+    assert_int_equal(strstr(text, "\r\n") + 2 - text, 444);
+    assert_non_null(strstr(text, ",uptime_ms=9999999999,t_off_ms=9999999999,t_idle_ms=9999999999,"
+                                 "t_active_ms=9999999999,energy_mj=8199999999,polls=4294967295,"));
+    assert_non_null(strstr(text, ",settings=defaults-corrupt,uart_dropped=4294967295\r\nOK\r\n"));
+    assert_true((size_t)(strstr(widest, "\r\n") + 2 - widest) <= FRAME_MAX_PAYLOAD);
+    assert_non_null(strstr(widest, ",settings=defaults-corrupt,uart_dropped=4294967295\r\nOK\r\n"));
+    if (sizeof(unsigned long) == 8) assert_non_null(strstr(widest, ",uptime_ms=18446744073709551,"));
+}
+
 static void corrupt_settings_are_announced_at_boot(void **state)
 {
     cmd("AT+RATE 300");
@@ -346,6 +525,9 @@ int main(void)
         cmocka_unit_test_setup(numeric_arguments_reject_signs_empty_overflow_and_garbage, setup),
         cmocka_unit_test_setup(actions_and_power_states, setup),
         cmocka_unit_test_setup(status_reports_the_bytes_the_port_dropped, setup),
+        cmocka_unit_test_setup(counters_report_every_error_the_node_counts, setup),
+        cmocka_unit_test_setup(counters_line_fits_one_frame_with_every_counter_at_its_maximum, setup),
+        cmocka_unit_test_setup(status_line_fits_one_frame_with_every_value_at_its_widest, setup),
         cmocka_unit_test_setup(corrupt_settings_are_announced_at_boot, setup),
         cmocka_unit_test_setup(binary_format_wraps_replies_in_frames, setup),
         cmocka_unit_test_setup(long_binary_replies_span_frames_of_whole_lines, setup),

@@ -112,6 +112,10 @@ class FakeLocarBoard(PtyDevice):
         self.stale_peers: set[int] = set()  # STREAMMODE 0: these peers' last range is repeated as is
         self.reply_frames = 0  # REPLY frames written (binary format)
         self.uart_dropped: int | None = None  # AT+STATUS key of newer firmware; None: an older board
+        # the AT+COUNTERS reply, in the firmware's key order; None: a board from before the command
+        self.counters: dict[str, int] | None = {
+            "uart_dropped": 0, "uart_rx_dropped": 0, "bad_lines": 0, "bad_frames": 0, "tx_errors": 0,
+            "foreign_frames": 0, "adverts_heard": 0}
         self._stale_t: dict[int, int] = {}
         self._line = bytearray()
         self._emit_lock = threading.Lock()
@@ -208,6 +212,10 @@ class FakeLocarBoard(PtyDevice):
         elif name == "AT+STATUS":
             dropped = "" if self.uart_dropped is None else f",uart_dropped={self.uart_dropped}"
             self.reply([f"+STATUS:state={'active' if self.ranging else 'off'},ble=1,uwb={int(self.ranging)},neighbors={len(self.peers)},period_ms={self.rate_ms},settings=loaded{dropped}", "OK"])
+        elif name == "AT+COUNTERS" and self.counters is not None:
+            if arg:
+                return self.reply(["ERROR COUNTERS: takes no argument"])
+            self.reply(["+COUNTERS:" + ",".join(f"{key}={value}" for key, value in self.counters.items()), "OK"])
         elif name == "AT+NEIGHBORS":
             rows = [f"+NEIGHBOR:{p},-70,{framing._metres(d)},120,1,10,2" for p, d in self.peers.items()]
             self.reply([f"+NEIGHBORS:{len(rows)}", *rows, "+NEIGHBOR:44,-90,-,3000,0,0,0", "OK"])

@@ -202,6 +202,11 @@ def test_nodes_configured_over_at_commands_range_to_the_true_distances(air):
         assert neighbours[2].range_m == pytest.approx(_truth(1, 2), abs=0.05)
         status = links[1].status()
         assert status["state"] == "active" and status["neighbors"] == 2
+        counters = links[1].counters()
+        # node 1 hears the others' adverts and the frames of their exchanges with each other
+        assert counters["adverts_heard"] > 0 and counters["foreign_frames"] > 0, counters
+        assert counters["bad_lines"] == 0 and counters["uart_rx_dropped"] == 0, counters
+        assert counters["bad_frames"] >= status["bad_frames"], (counters, status)  # one counter, read later
     finally:
         for link in links.values():
             link.close()
@@ -361,6 +366,38 @@ def test_status_counts_the_bytes_a_node_dropped_while_nobody_read_its_pty(firmwa
             assert status["settings"] == "defaults-empty"  # and the keys before it as before
             link.reboot()
             assert link.status()["uart_dropped"] == 0  # counted since boot, as every other counter
+        finally:
+            link.close()
+    finally:
+        proc.send_signal(signal.SIGTERM)
+        proc.wait(timeout=5)
+
+
+def test_counters_count_the_command_lines_a_node_discarded(firmware_bin, tmp_path):
+    # a lone node (no air hub): its radios are silent, so only the UART counters can move
+    link_path = tmp_path / "node6"
+    proc = subprocess.Popen([str(firmware_bin / "locar_node"), "--id", "6", "--link", str(link_path)],
+                            stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
+    try:
+        assert proc.stdout.readline().startswith("PTY ")
+        fd = os.open(link_path, os.O_RDWR | os.O_NOCTTY | os.O_NONBLOCK)
+        try:
+            # what SerialLink never sends (it refuses such lines): one too long, one with a control byte
+            _write_all(fd, b"AT+ID " + b"9" * 200 + b"\r\n" + b"AT+ID\x01\r\n" + b"\r\n")
+            out = _read_until(fd, lambda b: b.count(b"discarded\r\n") == 2)
+            assert b"ERROR line too long" in out and b"ERROR line held non-printable" in out, out
+        finally:
+            os.close(fd)
+        link = SerialLink(str(link_path), command_timeout_s=3.0)
+        try:
+            link.open(timeout_s=5)
+            assert link.counters() == {"uart_dropped": 0, "uart_rx_dropped": 0,  # the host port reads its pty
+                                       "bad_lines": 2,  # the blank line is not a bad one
+                                       "bad_frames": 0, "tx_errors": 0, "foreign_frames": 0, "adverts_heard": 0}
+            status = link.status()  # AT+STATUS as before: ends with uart_dropped, none of the new keys
+            assert list(status)[-2:] == ["settings", "uart_dropped"] and "bad_lines" not in status, status
+            link.reboot()
+            assert link.counters()["bad_lines"] == 0  # counted since boot
         finally:
             link.close()
     finally:

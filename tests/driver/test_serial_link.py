@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from locar.driver.base import NeighbourEvent, RangeReading
-from locar.driver.serial_link import SerialLink, parse_status
+from locar.driver.serial_link import SerialLink, parse_key_values, parse_status
 from locar.errors import CommandError, DeviceError, DeviceNotFoundError, LocarInputError
 
 
@@ -80,14 +80,28 @@ def test_status_reads_uart_dropped_when_the_board_sends_it_and_works_without_it(
     assert {k: v for k, v in newer.items() if k != "uart_dropped"} == older
 
 
-def test_parse_status_keeps_firmware_integers_and_never_raises_on_mutated_lines():
+def test_counters_reads_every_counter_of_at_counters_and_an_older_board_refuses_the_command(fake_board, link_to):
+    board = fake_board()
+    link = link_to(board)
+    board.counters = {"uart_dropped": 0, "uart_rx_dropped": 4294967295, "bad_lines": 2, "bad_frames": 5,
+                      "tx_errors": 1, "foreign_frames": 40, "adverts_heard": 7}
+    assert link.counters() == board.counters
+    assert board.commands[-1] == "AT+COUNTERS"
+    assert "bad_lines" not in link.status()  # AT+STATUS is as it was
+    board.counters = None  # firmware from before AT+COUNTERS
+    with pytest.raises(CommandError, match="unknown command AT\\+COUNTERS"):
+        link.counters()
+    assert link.command("AT") == []  # still in step
+
+
+def test_parse_key_values_keeps_firmware_integers_and_never_raises_on_mutated_lines():
     line = ("state=active,ble=1,uwb=1,wish=0,neighbors=2,period_ms=100,energy_mj=1600,rejected=0,"
             "settings=defaults-empty,uart_dropped=4294967295")
-    fields = parse_status(line)
+    fields = parse_key_values(line)
     assert fields["state"] == "active" and fields["settings"] == "defaults-empty"
     assert fields["neighbors"] == 2 and fields["uart_dropped"] == 4294967295
     # integers only as the firmware writes them; anything else stays text, nothing is guessed
-    assert parse_status("a=+7,b= 7,c=7_0,d=1.5,e=,f=-3,=9,g,h=x=1") == {
+    assert parse_key_values("a=+7,b= 7,c=7_0,d=1.5,e=,f=-3,=9,g,h=x=1") == {
         "a": "+7", "b": " 7", "c": "7_0", "d": "1.5", "e": "", "f": -3, "h": "x=1"}
     rnd = random.Random(5)
     alphabet = "=,-+_ .0123456789abcdefxyz\x00\udcff"
@@ -97,9 +111,12 @@ def test_parse_status_keeps_firmware_integers_and_never_raises_on_mutated_lines(
             text.insert(rnd.randrange(len(text) + 1), rnd.choice(alphabet))
             if rnd.random() < 0.5:
                 del text[rnd.randrange(len(text))]
-        for key, value in parse_status("".join(text)).items():
+        for key, value in parse_key_values("".join(text)).items():
             assert key and "," not in key and "=" not in key
             assert isinstance(value, str) or (type(value) is int and abs(value) < 10**20)
+    # the same decoder reads +COUNTERS payloads; parse_status is its older name, kept for callers
+    assert parse_key_values("uart_dropped=0,bad_lines=4294967295") == {"uart_dropped": 0, "bad_lines": 4294967295}
+    assert parse_status is parse_key_values
 
 
 def test_a_binary_reply_spanning_several_frames_is_collected_until_ok(fake_board, link_to):

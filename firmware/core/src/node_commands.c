@@ -185,6 +185,11 @@ static bool cmd_stopuwb(ctx_t *c)
     return true;
 }
 
+static uint32_t hal_count(const locar_node_t *n, uint32_t (*hook)(void *ctx))
+{
+    return hook ? hook(n->hal->ctx) : 0u; /* a port without the hook never drops */
+}
+
 static bool cmd_status(ctx_t *c)
 {
     if (!no_args(c)) return false;
@@ -208,9 +213,46 @@ static bool cmd_status(ctx_t *c)
                    (unsigned long)n->stats.rejected, (unsigned long)n->stats.responded,
                    (unsigned long)n->stats.busy_ignored, (unsigned long)n->stats.rx_bad_frames,
                    (unsigned long)n->stats.evictions, settings_status_name(n->store.status));
-    /* keys are only ever added at the end: hosts that split on ',' and '=' read old and new firmware */
-    textbuf_printf(c->tb, "uart_dropped=%lu\r\n",
-                   (unsigned long)(n->hal->uart_dropped ? n->hal->uart_dropped(n->hal->ctx) : 0u));
+    /* Keys are only ever added at the end: hosts that split on ',' and '=' read old and new firmware.
+     * No more go here: at its widest the line is already 444 bytes on the board and up to 479 on a
+     * 64-bit host (see reply_frame_len), so further counters go to AT+COUNTERS. */
+    textbuf_printf(c->tb, "uart_dropped=%lu\r\n", (unsigned long)hal_count(n, n->hal->uart_dropped));
+    return true;
+}
+
+/* AT+COUNTERS: error and diagnostic counters since boot, every key always sent. Each key is listed
+ * once, here, so the reply and the bound on its length below cannot disagree; new keys go only at the
+ * end. Every value is a uint32_t (checked in cmd_counters), so at most 10 digits on every platform.
+ * uart_dropped and bad_frames are the same counters as in AT+STATUS: here the bytes and frames lost
+ * on every link are in one line. */
+#define LOCAR_COUNTERS(X)                                     \
+    X(uart_dropped, hal_count(n, n->hal->uart_dropped))       \
+    X(uart_rx_dropped, hal_count(n, n->hal->uart_rx_dropped)) \
+    X(bad_lines, n->stats.uart_bad_lines)                     \
+    X(bad_frames, n->stats.rx_bad_frames)                     \
+    X(tx_errors, n->stats.tx_errors)                          \
+    X(foreign_frames, n->stats.rx_foreign)                    \
+    X(adverts_heard, n->stats.adverts)
+
+/* The longest +COUNTERS line with its CRLF, every value at 4294967295: "+COUNTERS:" 10, then per key
+ * ",key=" and 10 digits, less the first comma, then CRLF 2 (177 bytes today; see reply_frame_len). */
+#define COUNTER_ITEM_MAX(key, value) +(sizeof("," #key "=4294967295") - 1u)
+#define COUNTERS_LINE_MAX ((sizeof "+COUNTERS:" - 1u) - 1u LOCAR_COUNTERS(COUNTER_ITEM_MAX) + 2u)
+_Static_assert(COUNTERS_LINE_MAX <= FRAME_MAX_PAYLOAD, "the +COUNTERS line must fit one REPLY frame");
+
+static bool cmd_counters(ctx_t *c)
+{
+    if (!no_args(c)) return false;
+    const locar_node_t *n = c->n;
+    const char *sep = "";
+    textbuf_printf(c->tb, "+COUNTERS:");
+#define PRINT_COUNTER(key, value)                                                                     \
+    _Static_assert(sizeof(value) == sizeof(uint32_t), #key ": COUNTERS_LINE_MAX assumes a uint32_t"); \
+    textbuf_printf(c->tb, "%s" #key "=%lu", sep, (unsigned long)(value));                             \
+    sep = ",";
+    LOCAR_COUNTERS(PRINT_COUNTER)
+#undef PRINT_COUNTER
+    textbuf_printf(c->tb, "\r\n");
     return true;
 }
 
@@ -277,10 +319,10 @@ static const struct {
     {"RATE", cmd_rate},       {"CHANNEL", cmd_channel},       {"TXPOWER", cmd_txpower},
     {"TIMEOUT", cmd_timeout}, {"STREAMMODE", cmd_streammode}, {"TWRMODE", cmd_twrmode},
     {"LEDMODE", cmd_ledmode}, {"FORMAT", cmd_format},         {"STATUS", cmd_status},
-    {"VERSION", cmd_version}, {"NEIGHBORS", cmd_neighbors},   {"CALIBRATE", cmd_calibrate},
-    {"PANID", cmd_panid},     {"EVICT", cmd_evict},           {"RSSI", cmd_rssi},
-    {"TIME", cmd_time},       {"RESET", cmd_reset},           {"REBOOT", cmd_reboot},
-    {"HELP", cmd_help},
+    {"COUNTERS", cmd_counters}, {"VERSION", cmd_version},     {"NEIGHBORS", cmd_neighbors},
+    {"CALIBRATE", cmd_calibrate}, {"PANID", cmd_panid},       {"EVICT", cmd_evict},
+    {"RSSI", cmd_rssi},       {"TIME", cmd_time},             {"RESET", cmd_reset},
+    {"REBOOT", cmd_reboot},   {"HELP", cmd_help},
 };
 
 static bool cmd_help(ctx_t *c)
@@ -336,7 +378,15 @@ done:
  * may be up to REPLY_MAX bytes (AT+NEIGHBORS with a full table is about 1.3 KB) but a frame carries at
  * most FRAME_MAX_PAYLOAD, so a long reply goes out as several frames; cutting at line ends lets a host
  * parse every frame on its own and keeps the OK/ERROR line whole in the last frame. Only a single line
- * longer than a frame (no command writes one: the longest, +STATUS, is at most about 450 bytes) is cut. */
+ * longer than a frame is cut, and no command writes one. The longest, +STATUS, is at most 444 bytes
+ * with its CRLF on the board: "+STATUS:" 8, state=active 12, ble/uwb/wish 16, neighbors=32
+ * (NT_CAPACITY) 12, period_ms=10000 15, the five time and energy fields at 10 digits (a 32-bit
+ * unsigned long) 101, eleven counters at 4294967295 207, settings=defaults-corrupt 25,
+ * uart_dropped=4294967295 23, 23 commas, CRLF 2. A 64-bit host prints up to 17 digits in each of the
+ * five time and energy fields (2^64 us / 1000): 479. +COUNTERS is at most 177 on every platform (all
+ * uint32_t): "+COUNTERS:" 10, uart_dropped= 13, uart_rx_dropped= 16, bad_lines= 10, bad_frames= 11,
+ * tx_errors= 10, foreign_frames= 15, adverts_heard= 14, 7 x 10 digits, 6 commas, CRLF 2; a
+ * _Static_assert (COUNTERS_LINE_MAX) keeps that within a frame as keys are added. */
 static size_t reply_frame_len(const char *text, size_t len)
 {
     if (len <= FRAME_MAX_PAYLOAD) return len;

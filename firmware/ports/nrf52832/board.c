@@ -132,14 +132,14 @@ void watchdog_feed(void) { WDT_RR0 = WDT_RELOAD; }
 /* ------------------------------------------------------------------ UARTE0 */
 
 #define UART_RX_RING 256
-#define UART_TX_RING 2048
 static volatile uint8_t rx_ring[UART_RX_RING];
 static volatile uint16_t rx_head, rx_tail;
+static volatile uint32_t rx_dropped; /* written by the interrupt only; an aligned word reads atomically */
 static uint8_t rx_dma[2];
 static uint8_t rx_dma_next;
 static uint8_t tx_ring[UART_TX_RING];
 static uint16_t tx_head, tx_tail;
-static uint8_t tx_dma[64];
+static uint8_t tx_dma[UART_TX_CHUNK];
 static bool tx_busy;
 
 void UARTE0_UART0_IRQHandler(void)
@@ -148,9 +148,11 @@ void UARTE0_UART0_IRQHandler(void)
     if (UARTE0_EVENTS_ENDRX) {
         UARTE0_EVENTS_ENDRX = 0;
         uint16_t next = (uint16_t)((rx_head + 1) % UART_RX_RING);
-        if (next != rx_tail) { /* full ring: the byte is dropped, the line assembler sees garbage */
+        if (next != rx_tail) {
             rx_ring[rx_head] = rx_dma[rx_dma_next ^ 1];
             rx_head = next;
+        } else {
+            rx_dropped++; /* full ring: the byte is lost (AT+COUNTERS uart_rx_dropped); its line arrives mangled */
         }
     }
     if (UARTE0_EVENTS_RXSTARTED) {
@@ -160,6 +162,8 @@ void UARTE0_UART0_IRQHandler(void)
         UARTE0_RXD_PTR = (uint32_t)(uintptr_t)&rx_dma[rx_dma_next];
     }
 }
+
+_Static_assert(UART_BAUD == 115200u, "uart_init sets UARTE_BAUD_115200: change both together");
 
 void uart_init(void)
 {
@@ -192,12 +196,14 @@ size_t uart_read(uint8_t *buf, size_t cap)
     return n;
 }
 
+uint32_t uart_rx_dropped(void) { return rx_dropped; }
+
 size_t uart_write(const uint8_t *data, size_t len)
 {
     size_t n = 0;
     while (n < len) {
         uint16_t next = (uint16_t)((tx_head + 1) % UART_TX_RING);
-        if (next == tx_tail) break; /* full: the rest is dropped (the host is not reading) */
+        if (next == tx_tail) break; /* full: the caller waits for room or drops the rest */
         tx_ring[tx_head] = data[n++];
         tx_head = next;
     }

@@ -15,11 +15,15 @@ void board_reboot(void) __attribute__((noreturn));
 uint16_t board_device_id16(void);
 void board_device_address(uint8_t addr[6]); /* BLE random static address from FICR */
 
-/* UART: buffered, interrupt-driven receive, DMA transmit */
+/* UART: buffered, interrupt-driven receive, DMA transmit; 8N1 at UART_BAUD, no flow control */
+#define UART_BAUD 115200u
+#define UART_TX_RING 2048u /* holds UART_TX_RING - 1 bytes */
+#define UART_TX_CHUNK 64u  /* bytes per DMA transfer out of the ring */
 void uart_init(void);
-size_t uart_write(const uint8_t *data, size_t len); /* returns bytes queued */
+size_t uart_write(const uint8_t *data, size_t len); /* returns bytes queued (all that fit in the ring) */
 size_t uart_read(uint8_t *buf, size_t cap);
 void uart_poll(void);
+uint32_t uart_rx_dropped(void); /* bytes received since boot on a full receive ring, lost */
 
 /* SPI master to the DW1000: full duplex transfer with chip select */
 void spim_init(uint32_t frequency);

@@ -16,15 +16,37 @@ static bool uwb_started;
 static uint64_t h_now_us(void *ctx) { return board_now_us(); }
 static void h_timer_start(void *ctx, locar_timer_t t, uint32_t d) { timer_deadline[t] = board_now_us() + d + 1; }
 static void h_timer_stop(void *ctx, locar_timer_t t) { timer_deadline[t] = 0; }
+/* Without flow control the UARTE sends at line rate whether or not the host reads, so a full TX ring
+ * always drains unless the UARTE itself has stopped (no ENDTX). h_uart therefore waits for room only
+ * as long as a working UART can need for the largest write, a whole text reply (under REPLY_MAX
+ * bytes; binary replies go out in frames of at most 519): behind a full ring and the DMA chunk in
+ * flight, room for m bytes opens within UART_TX_CHUNK x ceil(m / UART_TX_CHUNK) <= REPLY_MAX byte
+ * times; two chunks more as margin (restarts between chunks, the 30 us clock). 8N1 is 10 bits a
+ * byte: 86.9 us at the UARTE's 115200 setting (115108 baud), 87 here, so (2048 + 128) x 87 us =
+ * 189 ms, well inside the 2 s watchdog. What is left after that is dropped and counted (AT+STATUS
+ * uart_dropped), and until a byte fits again later writes do not wait at all: a stopped UARTE costs
+ * one wait, not one per report. */
+#define UART_BYTE_US ((10u * 1000000u + UART_BAUD - 1u) / UART_BAUD)
+#define UART_TX_WAIT_US ((REPLY_MAX + 2u * UART_TX_CHUNK) * UART_BYTE_US)
+static uint32_t uart_dropped;
+static bool uart_stalled; /* the last wait ran out and no byte has fitted since */
 static void h_uart(void *ctx, const uint8_t *d, size_t n)
 {
-    while (n) { /* wait for ring space up to a bound rather than drop command replies */
+    uint64_t deadline = board_now_us() + UART_TX_WAIT_US;
+    for (;;) {
         size_t k = uart_write(d, n);
         d += k;
         n -= k;
-        if (n) uart_poll();
+        if (k) uart_stalled = false; /* the ring drained: the UARTE is sending */
+        if (!n) return;
+        if (uart_stalled || board_now_us() >= deadline) break;
+        uart_poll();
     }
+    uart_stalled = true;
+    uart_dropped += (uint32_t)n;
 }
+static uint32_t h_uart_dropped(void *ctx) { return uart_dropped; }
+static uint32_t h_uart_rx_dropped(void *ctx) { return uart_rx_dropped(); }
 static bool h_flash_read(void *ctx, uint32_t off, void *buf, size_t len) { return flash_read(off, buf, len); }
 static bool h_flash_write(void *ctx, uint32_t off, const void *buf, size_t len)
 {
@@ -73,6 +95,8 @@ static const locar_hal_t hal = {.ctx = NULL,
                                 .timer_start = h_timer_start,
                                 .timer_stop = h_timer_stop,
                                 .uart_write = h_uart,
+                                .uart_dropped = h_uart_dropped,
+                                .uart_rx_dropped = h_uart_rx_dropped,
                                 .flash_read = h_flash_read,
                                 .flash_erase_write = h_flash_write,
                                 .led_set = h_led,

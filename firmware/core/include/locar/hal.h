@@ -44,10 +44,13 @@ typedef struct locar_hal {
     /* one-shot timers; setting an armed timer re-arms it */
     void (*timer_start)(void *ctx, locar_timer_t timer, uint32_t delay_us);
     void (*timer_stop)(void *ctx, locar_timer_t timer);
-    /* UART to the host: the port buffers; may drop when its buffer is full (counted by the port) */
+    /* UART to the host: the port buffers; may drop what it cannot send in bounded time (counted) */
     void (*uart_write)(void *ctx, const uint8_t *data, size_t len);
-    /* bytes uart_write dropped since boot (AT+STATUS uart_dropped); NULL for a port that never drops */
+    /* bytes uart_write dropped since boot (AT+STATUS and AT+COUNTERS uart_dropped); NULL: never drops */
     uint32_t (*uart_dropped)(void *ctx);
+    /* bytes from the host the port lost since boot before the node saw them, e.g. on a full receive
+     * buffer (AT+COUNTERS uart_rx_dropped); NULL for a port that never loses any */
+    uint32_t (*uart_rx_dropped)(void *ctx);
     /* settings flash: two SETTINGS_SLOT_SIZE slots */
     bool (*flash_read)(void *ctx, uint32_t offset, void *buf, size_t len);
     bool (*flash_erase_write)(void *ctx, uint32_t offset, const void *buf, size_t len);

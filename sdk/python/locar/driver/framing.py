@@ -49,7 +49,7 @@ REPORT_VERSION = 1
 FRAME_MAGIC = 0x40
 FRAME_OVERHEAD = 7
 FRAME_MAX_PAYLOAD = 512
-MAX_LINE = 1024  # longest reply line is +STATUS (at most about 450 characters)
+MAX_LINE = 1024  # longest reply line is +STATUS (at most 479 bytes with its CRLF: docs/firmware.md)
 
 FRAME_REPLY, FRAME_RANGE, FRAME_DROP, FRAME_BOOT, FRAME_ERROR, FRAME_RANGE_PB = 1, 2, 3, 4, 5, 6
 RANGE_FLAG_INITIATOR, RANGE_FLAG_DSTWR = 0x01, 0x02

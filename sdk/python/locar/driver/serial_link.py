@@ -62,8 +62,8 @@ class NeighbourInfo:
 _DECIMAL = re.compile(r"-?[0-9]{1,20}")  # as the firmware prints integers (int() would take " 7", "+7", "7_0")
 
 
-def parse_status(payload: str) -> dict[str, int | str]:
-    """The ``key=value,...`` payload of a ``+STATUS:`` line as a dict; pure, never raises.
+def parse_key_values(payload: str) -> dict[str, int | str]:
+    """The ``key=value,...`` payload of a ``+STATUS:`` or ``+COUNTERS:`` line as a dict; pure, never raises.
 
     Values written as the firmware writes integers (``-?[0-9]{1,20}``) become ints, anything else stays
     text (``state``, ``settings``). Items without ``=`` or with an empty key are skipped. Keys are
@@ -76,6 +76,9 @@ def parse_status(payload: str) -> dict[str, int | str]:
         if sep and key:
             fields[key] = int(value) if _DECIMAL.fullmatch(value) else value
     return fields
+
+
+parse_status = parse_key_values  # its name before AT+COUNTERS used it too; kept for existing callers
 
 
 def _reply_int(command: str, text: str, value: str, low: int, high: int) -> int:
@@ -515,8 +518,16 @@ class SerialLink(PortLink):
     # -- queries -----------------------------------------------------------------------------------
     def status(self) -> dict[str, int | str]:
         """``AT+STATUS`` as a dict (``state``, ``neighbors``, ``period_ms``, counters such as
-        ``uart_dropped``...; see :func:`parse_status`: a key an older board does not send is absent)."""
-        return parse_status(self._value("AT+STATUS", "STATUS"))
+        ``uart_dropped``...; see :func:`parse_key_values`: a key an older board does not send is absent)."""
+        return parse_key_values(self._value("AT+STATUS", "STATUS"))
+
+    def counters(self) -> dict[str, int | str]:
+        """``AT+COUNTERS`` as a dict: the board's error and diagnostic counters since boot, all ints
+        (``uart_dropped``, ``uart_rx_dropped``, ``bad_lines``, ``bad_frames``, ``tx_errors``,
+        ``foreign_frames``, ``adverts_heard``; docs/firmware.md says what each counts). Firmware sends
+        every key it knows, always; a later one may add keys at the end. Firmware from before the
+        command answers ``ERROR unknown command``: :class:`CommandError`."""
+        return parse_key_values(self._value("AT+COUNTERS", "COUNTERS"))
 
     def version(self) -> dict[str, str]:
         """``AT+VERSION``: ``firmware``, ``report``, ``settings``, ``platform``."""
