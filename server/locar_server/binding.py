@@ -66,10 +66,16 @@ def server_credentials(cert: str, key: str, client_ca: str | None = None, *,
                                        require_client_auth=ca_pem is not None)
 
 
+#: Server option of both servers: no SO_REUSEPORT. grpc sets it by default, and then a second server
+#: started on a port the first one holds binds too, and the kernel splits new connections between the
+#: two: a team's phones could land on different servers. Without it the second start fails (port in use).
+NO_PORT_SHARING = ("grpc.so_reuseport", 0)
+
+
 def _probe_bind(address: str, key: str) -> None:
-    """Bind a throw-away socket the way grpc will (SO_REUSEADDR/SO_REUSEPORT, every resolved address,
-    success if any binds), so that an unknown host or a port in use is reported with the system's
-    reason, and grpc's C-core does not log its own multi-line error first."""
+    """Bind a throw-away socket the way grpc will (SO_REUSEADDR, no SO_REUSEPORT: ``NO_PORT_SHARING``;
+    every resolved address, success if any binds), so that an unknown host or a port in use is reported
+    with the system's reason, and grpc's C-core does not log its own multi-line error first."""
     host, _, port = address.rpartition(":")
     host = host[1:-1] if host.startswith("[") and host.endswith("]") else host
     try:
@@ -81,8 +87,6 @@ def _probe_bind(address: str, key: str) -> None:
         try:
             with socket.socket(family, type_, proto) as sock:
                 sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
-                if hasattr(socket, "SO_REUSEPORT"):
-                    sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEPORT, 1)
                 sock.bind(sockaddr)
             return
         except OSError as err:

@@ -53,6 +53,7 @@ from locar.groundtruth.tagmap import TagMap, load_tag_map
 from locar.transport import validate
 from locar.v1 import envelope_pb2, groundtruth_service_pb2 as gt_pb2, groundtruth_service_pb2_grpc as gt_grpc, types_pb2
 from locar_server.auth import TokenTable, bearer_token
+from locar_server.binding import NO_PORT_SHARING
 from locar_server.groundtruth_rounds import STATE_CANCELLED, NodeRoundStatus, NodeTrack, Round, new_round_id
 from locar_server.gt_store import GroundTruthStore, StoreError, node_position_json
 
@@ -775,6 +776,7 @@ class GroundTruthServer:
             ("grpc.keepalive_time_ms", 20_000),
             ("grpc.keepalive_timeout_ms", 10_000),
             ("grpc.http2.min_ping_interval_without_data_ms", 5_000),
+            NO_PORT_SHARING,
         ]
         server = grpc.aio.server(options=options)
         gt_grpc.add_GroundTruthServiceServicer_to_server(GroundTruthServicer(self.core), server)

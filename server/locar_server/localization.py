@@ -55,6 +55,7 @@ from locar.v1 import envelope_pb2, localization_service_pb2 as svc_pb2, localiza
 from locar.v1 import types_pb2
 from locar_server import localization_convert as convert
 from locar_server.auth import TokenTable, bearer_token
+from locar_server.binding import NO_PORT_SHARING
 from locar_server.config import ServerConfig
 from locar_server.localization_procs import FilterWorkerLost
 from locar_server.localization_team import EstimatePacer, EstimatesEvent, RangeEvent, TeamState, TickOutput, VioEvent, phone_seed
@@ -941,6 +942,7 @@ class LocalizationServer:
             # faster than the server buffers many seconds of samples before it notices.
             ("grpc.http2.bdp_probe", 0),
             ("grpc.http2.lookahead_bytes", c.receive_window_bytes),
+            NO_PORT_SHARING,
         ]
 
     def bind(self, address: str) -> int:

@@ -510,3 +510,34 @@ def test_caps_on_phones_per_team_and_idle_teams_are_dropped():
             await c.close()
 
     run(main())
+
+
+def test_a_second_server_on_a_port_in_use_is_refused_not_sharing_it(tmp_path):
+    """grpc's default SO_REUSEPORT let a second server bind the first one's port, and the kernel then
+    split new connections between them (found by a new-user walkthrough: two `locar serve` on one
+    port, both 'listening'). Both servers, either first."""
+    from gt_helpers import write_tag_map
+
+    from locar.errors import ConfigError
+    from locar_server.groundtruth import GroundTruthConfig, create_server as create_gt_server
+
+    gt_config = GroundTruthConfig(tag_map=write_tag_map(tmp_path / "tags.json"), db=str(tmp_path / "gt.sqlite"), tokens=TOKENS)
+
+    async def main():
+        first, port = create_server("127.0.0.1:0", tokens=TOKENS)
+        await first.start()
+        try:
+            with pytest.raises(ConfigError, match="in use"):
+                create_server(f"127.0.0.1:{port}", tokens=TOKENS)
+            with pytest.raises(ConfigError, match="in use"):
+                await create_gt_server(f"127.0.0.1:{port}", gt_config)
+        finally:
+            await first.stop(0.1)
+        gt, gt_port = await create_gt_server("127.0.0.1:0", gt_config)
+        try:
+            with pytest.raises(ConfigError, match="in use"):
+                create_server(f"127.0.0.1:{gt_port}", tokens=TOKENS)
+        finally:
+            await gt.stop(0.1)
+
+    run(main())
