@@ -189,3 +189,22 @@ def test_every_counter_changes_under_the_lock_a_snapshot_takes(dropped):
         assert ingest.is_alive() and getattr(s, dropped) == 0
     ingest.join(timeout=5)
     assert not ingest.is_alive() and s.snapshot()["dropped"][dropped] == 1
+
+
+def test_a_nodes_full_vio_track_costs_tens_of_bytes_a_sample():
+    """Up to vio_history samples per node for up to max_nodes nodes: as lists of tuples of floats that
+    was about 200 bytes a sample (1 GB for 256 nodes at the default 20 000), as float arrays 40."""
+    s = DashboardState("t1", vio_history=20_000)
+    tracemalloc.start()
+    try:
+        before = tracemalloc.get_traced_memory()[0]
+        for k in range(20_000):
+            s.ingest(vio("alice", 1.0 + k / 60, (k * 1e-3, 1.3, -k * 1e-3)))
+        grown = tracemalloc.get_traced_memory()[0] - before
+    finally:
+        tracemalloc.stop()
+    # 20 000 samples x 5 floats x 8 bytes = 0.8 MB, the arrays' spare capacity and the 2000-entry rate
+    # window on top
+    assert grown < 1.6e6, f"{grown} bytes for 20 000 VIO samples"
+    pos = {p["id"]: p for p in s.snapshot("alice")["positions"]}
+    assert (pos["alice"]["x"], pos["alice"]["z"]) == pytest.approx((19.999, -19.999))

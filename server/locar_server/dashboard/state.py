@@ -23,6 +23,7 @@ one. Only the current check-in round is kept: the one of the round message recei
 from __future__ import annotations
 
 import bisect
+from array import array
 import math
 import threading
 import time
@@ -60,9 +61,12 @@ class _Node:
     kind: str = "mobile"
     online: bool | None = None
     vio_times: deque = field(default_factory=lambda: deque(maxlen=2000))
-    vio_t: list = field(default_factory=list)  # for looking up the VIO pose at a check-in time
-    vio_p: list = field(default_factory=list)
-    vio_yaw: list = field(default_factory=list)
+    # The VIO track, for looking up the pose at a check-in time: flat float arrays (x, y, z per sample
+    # in vio_p), 40 bytes a sample where lists of tuples took about 200 (up to vio_history samples for
+    # each of max_nodes nodes, which a broker's invented ids can fill).
+    vio_t: array = field(default_factory=lambda: array("d"))
+    vio_p: array = field(default_factory=lambda: array("d"))
+    vio_yaw: array = field(default_factory=lambda: array("d"))
     range_times: deque = field(default_factory=lambda: deque(maxlen=2000))
     heard_s: float = 0.0  # when a message last named it, on the dashboard host's clock
 
@@ -237,11 +241,11 @@ class DashboardState:
         if not node.vio_t or m.time_s > node.vio_t[-1]:
             o = m.orientation
             node.vio_t.append(m.time_s)
-            node.vio_p.append((m.position_m.x, m.position_m.y, m.position_m.z))
+            node.vio_p.extend((m.position_m.x, m.position_m.y, m.position_m.z))
             node.vio_yaw.append(_yaw_of((o.x, o.y, o.z, o.w)))
             if len(node.vio_t) > self._vio_history:
                 cut = len(node.vio_t) // 2
-                del node.vio_t[:cut], node.vio_p[:cut], node.vio_yaw[:cut]
+                del node.vio_t[:cut], node.vio_p[:3 * cut], node.vio_yaw[:cut]
 
     def _on_range(self, m) -> None:
         for n in (m.initiator_id, m.responder_id):
@@ -311,7 +315,7 @@ class DashboardState:
             i -= 1
         if abs(node.vio_t[i] - t) > 0.5:
             return None
-        return np.array(node.vio_p[i]), node.vio_yaw[i]
+        return np.array(node.vio_p[3 * i:3 * i + 3]), node.vio_yaw[i]
 
     def _building_to_display(self, display: str):
         """(yaw, translation) mapping building-frame points into the display's VIO frame, or None."""
@@ -353,7 +357,7 @@ class DashboardState:
             if display is not None:
                 own = self._nodes.get(display)  # a view: asking for an unknown display adds no node
                 if own is not None and own.vio_p:
-                    x, y, z = own.vio_p[-1]
+                    x, y, z = own.vio_p[-3:]
                     positions.append({"id": display, "x": x, "y": y, "z": z, "floor": self._floor(y), "sigma_m": 0.0, "converged": True, "is_display": True})
                 for target, e in sorted(self._estimates.get(display, {}).items()):
                     positions.append({"id": target, **{k: e[k] for k in ("x", "y", "z", "sigma_m", "converged")},
