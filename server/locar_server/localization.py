@@ -181,6 +181,7 @@ class TeamRuntime:
         # counted by the MqttBridge for this team (its paho thread hands them over with _count_remote)
         self.remote_invalid = 0  # decoded but invalid messages (validation, malformed estimate batches)
         self.remote_fused_ignored = 0  # already fused estimates in teammates' published batches
+        self.remote_undecodable = 0  # payloads on the team's topics its MQTT client could not decode
         # per remote source, with no phone to compare with: its newest accepted time, and a jump ahead of it
         # being confirmed (both bounded like the team's remote sources)
         self.remote_newest: dict[str, float] = {}
@@ -479,6 +480,7 @@ class TeamRuntime:
             source_limit_dropped=self.state.stats.remote_refused,
             ranges_shed=sum(s.shed for s in remote_sources),
             fused_estimates_ignored=self.remote_fused_ignored,
+            undecodable_dropped=self.remote_undecodable,
         )
         return svc_pb2.GetSessionStatsResponse(
             team_id=self.team,
@@ -802,6 +804,7 @@ class MqttBridge:
             password=config.broker_password,
             ca_file=config.broker_ca_file,
             on_message=self._on_message,
+            on_malformed=self._on_malformed,
         )
         self._teams: set[str] = set()
         self._sequence = itertools.count(1)
@@ -869,13 +872,20 @@ class MqttBridge:
             return
         self.loop.call_soon_threadsafe(self.server.remote_event, message.team, message.node, event)
 
-    def _count_remote(self, team: str, invalid: int, fused_ignored: int) -> None:
-        """Loop thread: add what ``_on_message`` dropped or skipped to the team's counters (GetSessionStats).
-        ``invalid`` and ``fused_ignored`` above stay this bridge's totals over all teams."""
+    def _on_malformed(self, message: Any) -> None:
+        """paho thread: a payload on one of a team's topics that did not decode (the transport counts it
+        in its own ``malformed`` too, with those on topics naming no team, and logs it); count it for that team."""
+        self.loop.call_soon_threadsafe(self._count_remote, message.team, 0, 0, 1)
+
+    def _count_remote(self, team: str, invalid: int, fused_ignored: int, undecodable: int = 0) -> None:
+        """Loop thread: add what ``_on_message`` dropped or skipped, and what ``_on_malformed`` was told of,
+        to the team's counters (GetSessionStats). ``invalid`` and ``fused_ignored`` above stay this bridge's
+        totals over all teams; the transport's ``malformed`` counts the undecodable ones of all teams."""
         runtime = self.server.teams.get(team)
         if runtime is not None:
             runtime.remote_invalid += invalid
             runtime.remote_fused_ignored += fused_ignored
+            runtime.remote_undecodable += undecodable
 
     def _estimates_event(self, envelope: envelope_pb2.Envelope, node: str) -> EstimatesEvent | None:
         """A teammate's published estimates as one event for its team's fusion, or None when it has none

@@ -1,7 +1,8 @@
 """``GetSessionStats.remote``: what a team's remote (MQTT) data became on this server, over a real
 mosquitto broker and a real gRPC server on port 0. One phone of team-a streams to ``locar serve``; a
 field device ("carol", a plain MQTT client) publishes on the team's topics. Each kind of drop moves its
-own counter of ``RemoteStats``, by exactly what was sent, and nothing else in the response."""
+own counter of ``RemoteStats``, by exactly what was sent, and nothing else in the response. Payloads that do
+not even decode are counted for the team their topic names (team-b, with its own phone, gets its own)."""
 
 from __future__ import annotations
 
@@ -23,6 +24,7 @@ from locar.v1 import types_pb2  # noqa: E402
 from locar_server.localization import MAX_REMOTE_ESTIMATES, REMOTE_OVERFLOW_FACTOR, create_server  # noqa: E402
 
 TEAM, TOKEN = "team-a", "token-a"
+TEAM_B, TOKEN_B = "team-b", "token-b"
 QUEUE = 2  # team_queue_items: a small queue makes the overflow bound small
 BURST = 100
 REMOTE_FIELDS = [f.name for f in svc_pb2.RemoteStats.DESCRIPTOR.fields]
@@ -68,7 +70,7 @@ class LoopCalls:
 def test_each_kind_of_dropped_remote_data_moves_its_own_counter_in_get_session_stats(mosquitto_broker):
     async def main():
         server, port = create_server(
-            "127.0.0.1:0", tokens={TEAM: (TOKEN,)}, broker_url=mosquitto_broker.url, instance_id="serve-a",
+            "127.0.0.1:0", tokens={TEAM: (TOKEN,), TEAM_B: (TOKEN_B,)}, broker_url=mosquitto_broker.url, instance_id="serve-a",
             team_queue_items=QUEUE, max_remote_sources=1, max_lag_s=0.2,
             stall_timeout_s=60.0,  # the phone holds the team clock through every step
         )
@@ -76,18 +78,19 @@ def test_each_kind_of_dropped_remote_data_moves_its_own_counter_in_get_session_s
         carol = MqttTransport(mosquitto_broker.url, client_id="field-carol").connect()
         # 1 Hz: a few batches per step, so the phone's own outbox never drops one (its `dropped` stays 0)
         phone = PhoneClient(f"127.0.0.1:{port}", TEAM, "alice", TOKEN, rate_hz=1.0)
+        phone_b = PhoneClient(f"127.0.0.1:{port}", TEAM_B, "bob", TOKEN_B, rate_hz=1.0)
         stub = svc_grpc.LocalizationServiceStub(phone.channel)
         loop = asyncio.get_running_loop()
         steps = {}
 
-        async def stats():
-            return await stub.GetSessionStats(svc_pb2.GetSessionStatsRequest(team_id=TEAM),
-                                              metadata=[("authorization", f"Bearer {TOKEN}")], timeout=5)
+        async def stats(team=TEAM, token=TOKEN):
+            return await stub.GetSessionStats(svc_pb2.GetSessionStatsRequest(team_id=team),
+                                              metadata=[("authorization", f"Bearer {token}")], timeout=5)
 
-        async def until(condition, what, timeout=20.0):
+        async def until(condition, what, timeout=20.0, team=TEAM, token=TOKEN):
             deadline = loop.time() + timeout
             while True:
-                current = await stats()
+                current = await stats(team, token)
                 if condition(current):
                     return current
                 if loop.time() > deadline:
@@ -113,12 +116,16 @@ def test_each_kind_of_dropped_remote_data_moves_its_own_counter_in_get_session_s
         try:
             await phone.join()
             await phone.send(svc_pb2.SessionRequest(vio=vio("alice", 100.0)))
-            # carol publishes until the server's subscription is in place and her VIO is taken in
+            await phone_b.join()
+            await phone_b.send(svc_pb2.SessionRequest(vio=vio("bob", 100.0)))
+            # carol publishes until the server's subscriptions are in place and her VIO is taken in (in
+            # team-b too, as "erin": the server subscribed to both teams' topics)
             k = 0
             deadline = loop.time() + 20
-            while (await stats()).remote.events_received == 0:
+            while (await stats()).remote.events_received == 0 or (await stats(TEAM_B, TOKEN_B)).remote.events_received == 0:
                 assert loop.time() < deadline, "the server never received carol's VIO"
                 publish("vio", envelope_pb2.Envelope(vio=vio("carol", 99.0 + 0.01 * k)))
+                carol.publish(TEAM_B, "erin", "vio", envelope_pb2.Envelope(vio=vio("erin", 99.0 + 0.01 * k)))
                 k += 1
                 await asyncio.sleep(0.1)
             steps["start"] = before = await settled()
@@ -134,11 +141,29 @@ def test_each_kind_of_dropped_remote_data_moves_its_own_counter_in_get_session_s
             publish("estimate", envelope_pb2.Envelope(estimate_batch=oversized))
             forged = types_pb2.EstimateBatch(display_id="carol", time_s=100.1, estimates=[estimate("dave", "alice", 100.1)])
             publish("estimate", envelope_pb2.Envelope(estimate_batch=forged))
-            # ...and what does not even decode is the MQTT client's (not counted for the team)
+            # ...and what does not even decode (bytes that are not an Envelope, a range on a vio topic) is
+            # dropped by the server's MQTT client, and counted for the team of its topic
             carol.publish_raw(topic(TEAM, "carol", "vio"), b"\xff\xfe not an envelope")
             carol.publish_raw(topic(TEAM, "carol", "vio"), envelope_pb2.Envelope(range=types_pb2.RangeSample()).SerializeToString())
-            await until(lambda s: s.remote.invalid_dropped >= before.remote.invalid_dropped + 4, "invalid_dropped")
+            await until(lambda s: s.remote.invalid_dropped >= before.remote.invalid_dropped + 4
+                        and s.remote.undecodable_dropped >= before.remote.undecodable_dropped + 2,
+                        "invalid_dropped and undecodable_dropped")
             steps["invalid"] = after = await settled()
+
+            # undecodable: a well-formed VIO Envelope over the 1 MiB cap (not parsed), an estimate topic
+            # carrying VIO, and one on team-b's topic (team-b's counter, not team-a's)
+            before = after
+            before_b = await stats(TEAM_B, TOKEN_B)
+            huge = vio("carol", 100.1)
+            huge.node_id = "c" * (1 << 20)
+            carol.publish_raw(topic(TEAM, "carol", "vio"), envelope_pb2.Envelope(vio=huge).SerializeToString())
+            carol.publish_raw(topic(TEAM, "carol", "estimate"), envelope_pb2.Envelope(vio=vio("carol", 100.1)).SerializeToString())
+            carol.publish_raw(topic(TEAM_B, "erin", "range"), b"\x0a\xff garbage")
+            await until(lambda s: s.remote.undecodable_dropped >= before.remote.undecodable_dropped + 2, "undecodable_dropped")
+            steps["undecodable"] = after = await settled()
+            after_b = await until(lambda s: s.remote.undecodable_dropped > before_b.remote.undecodable_dropped,
+                                  "team-b's undecodable_dropped", team=TEAM_B, token=TOKEN_B)
+            steps["undecodable_b"] = moved(before_b, after_b)
             malformed = server.mqtt.transport.stats()["malformed"] - malformed_before
 
             # off the team clock: far ahead of, and far behind, the phone's 100 s
@@ -186,6 +211,7 @@ def test_each_kind_of_dropped_remote_data_moves_its_own_counter_in_get_session_s
             steps["shed"] = await settled()
         finally:
             await phone.close()
+            await phone_b.close()
             carol.close()
             await server.stop(0.2)
         return steps, malformed, handed_over
@@ -198,10 +224,13 @@ def test_each_kind_of_dropped_remote_data_moves_its_own_counter_in_get_session_s
     assert [n.node_id for n in start.nodes] == ["alice"]
 
     # Only its own counter moves, by what was sent; the phone's counters stay as they were.
-    assert moved(start, steps["invalid"]) == {"invalid_dropped": 4}
-    assert malformed == 2  # the undecodable two did reach the server (its MQTT client counted them)
+    assert moved(start, steps["invalid"]) == {"invalid_dropped": 4, "undecodable_dropped": 2}
     assert nodes_of(steps["invalid"]) == nodes_of(start)
-    assert moved(steps["invalid"], steps["off_clock"]) == {"off_clock_dropped": 2}
+    assert moved(steps["invalid"], steps["undecodable"]) == {"undecodable_dropped": 2}
+    assert nodes_of(steps["undecodable"]) == nodes_of(start)
+    assert steps["undecodable_b"] == {"undecodable_dropped": 1}
+    assert malformed == 5  # the MQTT client's connection-wide count has every one of them, of both teams
+    assert moved(steps["undecodable"], steps["off_clock"]) == {"off_clock_dropped": 2}
     assert nodes_of(steps["off_clock"]) == nodes_of(start)
     # dave's sample was taken in, then refused by the team: it is among the events received
     assert moved(steps["off_clock"], steps["source_limit"]) == {"events_received": 1, "source_limit_dropped": 1}

@@ -8,11 +8,14 @@
 - publishes ``locar.v1.Envelope`` payloads on ``locar/v1/{team}/{node}/{kind}`` with the QoS of the kind
   (0 for vio/range/estimate, 1 for checkin/status); a retained ``status`` says ``online`` and the broker
   publishes the last will (retained ``offline``) when the connection dies without a clean goodbye;
-- decodes incoming payloads; malformed ones (bad topic, undecodable bytes, payload case not matching the
-  topic kind) are dropped and counted in ``stats()``, never raised into the network thread.
+- decodes incoming payloads; malformed ones (bad topic, undecodable bytes, over the size limit, payload
+  case not matching the topic kind) are dropped and counted in ``stats()`` (``malformed``, over the whole
+  connection), never raised into the network thread. When the topic itself parses, ``on_malformed`` is
+  told which team/node/kind it was and why (a ``MalformedMessage``), so a consumer can count per team.
 
-Callbacks (``on_message``) run in paho's network thread: keep them short and thread-safe (hand the
-message to a queue or an asyncio loop with ``call_soon_threadsafe``).
+Callbacks (``on_message``, ``on_malformed``, ``on_connect``) run in paho's network thread: keep them
+short and thread-safe (hand the message to a queue or an asyncio loop with ``call_soon_threadsafe``).
+One that raises is logged and counted (``callback_errors``); the transport goes on.
 """
 
 from __future__ import annotations
@@ -79,6 +82,20 @@ class MqttMessage:
     retained: bool = False
 
 
+@dataclass(frozen=True)
+class MalformedMessage:
+    """One dropped payload whose topic parsed: the topic's ``team``/``node``/``kind`` and the codec's
+    ``reason`` (human-readable: undecodable bytes, over the size limit, or the wrong payload case for the
+    kind). Messages on topics that do not parse name no team and are only counted (``malformed``)."""
+
+    team: str
+    node: str
+    kind: str
+    reason: str
+    payload_bytes: int
+    retained: bool = False
+
+
 class MqttTransport:
     """One MQTT connection with reconnect, resubscription, retained status and a last will.
 
@@ -102,6 +119,7 @@ class MqttTransport:
         max_queued_messages: int = 1000,
         on_message: Callable[[MqttMessage], None] | None = None,
         on_connect: Callable[[], None] | None = None,
+        on_malformed: Callable[[MalformedMessage], None] | None = None,
     ) -> None:
         self.address = parse_broker_url(url)
         self.url = url
@@ -109,6 +127,7 @@ class MqttTransport:
         self._password = password if password is not None else self.address.password
         self._on_message_cb = on_message
         self._on_connect_cb = on_connect
+        self._on_malformed_cb = on_malformed
         self._status_identity = status_identity
         self._subscriptions: dict[str, int] = {}
         self._lock = threading.Lock()
@@ -198,6 +217,10 @@ class MqttTransport:
     def set_message_handler(self, on_message: Callable[[MqttMessage], None] | None) -> None:
         """Replace the callback that receives decoded messages (runs on paho's network thread)."""
         self._on_message_cb = on_message
+
+    def set_malformed_handler(self, on_malformed: Callable[[MalformedMessage], None] | None) -> None:
+        """Replace the callback told of dropped payloads whose topic parsed (runs on paho's network thread)."""
+        self._on_malformed_cb = on_malformed
 
     # -- subscribe / publish -----------------------------------------------------------------------
 
@@ -290,10 +313,16 @@ class MqttTransport:
             self._stats["received_bytes"] += len(payload)
         try:
             parts = parse_topic(message.topic)
+        except LocarInputError as err:
+            log.debug("dropping MQTT message on %s, not a LocAR topic: %s", message.topic, err)
+            self._count("malformed")
+            return
+        try:
             envelope = codec.decode(parts.kind, payload)
         except LocarInputError as err:
             log.debug("dropping malformed MQTT message on %s: %s", message.topic, err)
             self._count("malformed")
+            self._report_malformed(MalformedMessage(parts.team, parts.node, parts.kind, err.reason, len(payload), bool(message.retain)))
             return
         if self._on_message_cb is None:
             return
@@ -301,4 +330,14 @@ class MqttTransport:
             self._on_message_cb(MqttMessage(parts.team, parts.node, parts.kind, envelope, len(payload), bool(message.retain)))
         except Exception:  # noqa: BLE001 - a consumer bug must not kill the network thread
             log.exception("MQTT message callback failed for %s", message.topic)
+            self._count("callback_errors")
+
+    def _report_malformed(self, malformed: MalformedMessage) -> None:
+        callback = self._on_malformed_cb
+        if callback is None:
+            return
+        try:
+            callback(malformed)
+        except Exception:  # noqa: BLE001 - a consumer bug must not kill the network thread
+            log.exception("MQTT malformed-message callback failed for %s/%s/%s", malformed.team, malformed.node, malformed.kind)
             self._count("callback_errors")

@@ -128,7 +128,7 @@ class NodeSessionStats(_message.Message):
     def __init__(self, node_id: _Optional[str] = ..., connected: _Optional[bool] = ..., vio_received: _Optional[int] = ..., ranges_received: _Optional[int] = ..., dropped: _Optional[int] = ..., estimates_sent: _Optional[int] = ..., last_time_s: _Optional[float] = ...) -> None: ...
 
 class RemoteStats(_message.Message):
-    __slots__ = ("events_received", "invalid_dropped", "off_clock_dropped", "overflow_dropped", "source_limit_dropped", "ranges_shed", "fused_estimates_ignored")
+    __slots__ = ("events_received", "invalid_dropped", "off_clock_dropped", "overflow_dropped", "source_limit_dropped", "ranges_shed", "fused_estimates_ignored", "undecodable_dropped")
     EVENTS_RECEIVED_FIELD_NUMBER: _ClassVar[int]
     INVALID_DROPPED_FIELD_NUMBER: _ClassVar[int]
     OFF_CLOCK_DROPPED_FIELD_NUMBER: _ClassVar[int]
@@ -136,6 +136,7 @@ class RemoteStats(_message.Message):
     SOURCE_LIMIT_DROPPED_FIELD_NUMBER: _ClassVar[int]
     RANGES_SHED_FIELD_NUMBER: _ClassVar[int]
     FUSED_ESTIMATES_IGNORED_FIELD_NUMBER: _ClassVar[int]
+    UNDECODABLE_DROPPED_FIELD_NUMBER: _ClassVar[int]
     events_received: int
     invalid_dropped: int
     off_clock_dropped: int
@@ -143,7 +144,8 @@ class RemoteStats(_message.Message):
     source_limit_dropped: int
     ranges_shed: int
     fused_estimates_ignored: int
-    def __init__(self, events_received: _Optional[int] = ..., invalid_dropped: _Optional[int] = ..., off_clock_dropped: _Optional[int] = ..., overflow_dropped: _Optional[int] = ..., source_limit_dropped: _Optional[int] = ..., ranges_shed: _Optional[int] = ..., fused_estimates_ignored: _Optional[int] = ...) -> None: ...
+    undecodable_dropped: int
+    def __init__(self, events_received: _Optional[int] = ..., invalid_dropped: _Optional[int] = ..., off_clock_dropped: _Optional[int] = ..., overflow_dropped: _Optional[int] = ..., source_limit_dropped: _Optional[int] = ..., ranges_shed: _Optional[int] = ..., fused_estimates_ignored: _Optional[int] = ..., undecodable_dropped: _Optional[int] = ...) -> None: ...
 
 class GetSessionStatsResponse(_message.Message):
     __slots__ = ("team_id", "nodes", "filter_cpu_s", "session_duration_s", "remote")
