@@ -33,6 +33,52 @@ def test_every_registered_command_has_add_arguments_and_run():
         assert callable(mod.run), name
 
 
+def _parsers():
+    """(prog, parser) of ``locar`` and of every subcommand and sub-subcommand, built as ``main`` builds them."""
+    import argparse
+    from importlib import import_module
+
+    from locar.cli.main import build_parser
+
+    todo = [("locar", build_parser(), False)]
+    for name, (module, help_text) in COMMANDS.items():
+        parser = argparse.ArgumentParser(prog=f"locar {name}", description=help_text)
+        import_module(module).add_arguments(parser)
+        todo.append((f"locar {name}", parser, True))
+    while todo:
+        prog, parser, walk = todo.pop(0)
+        yield prog, parser
+        for action in parser._actions:
+            if walk and isinstance(action, argparse._SubParsersAction):
+                helps = {a.dest: a.help for a in action._choices_actions}
+                for sub_name, sub in action.choices.items():
+                    assert helps.get(sub_name), f"{prog} {sub_name}: no help text"
+                    todo.append((f"{prog} {sub_name}", sub, True))
+
+
+def test_every_option_has_a_help_text_that_states_its_default():
+    """`locar CMD --help` explains every option; one with a default says which (found by a new-user
+    walkthrough: `--method {locar,independent}` alone told nothing)."""
+    import argparse
+
+    def has_default(value) -> bool:
+        return not (value is None or value is False or value is argparse.SUPPRESS or value == "" or value == [])
+
+    checked = 0
+    for prog, parser in _parsers():
+        for action in parser._actions:
+            if isinstance(action, (argparse._HelpAction, argparse._VersionAction, argparse._SubParsersAction)):
+                continue
+            name = "/".join(action.option_strings) or action.dest
+            assert action.help and action.help.strip(), f"{prog} {name}: no help text"
+            if has_default(action.default):
+                said = action.help.replace("%(default)s", "")
+                assert "default" in said.lower(), f"{prog} {name}: help does not state the default {action.default!r}"
+            checked += 1
+        parser.format_help()  # every %(...)s in the help texts expands
+    assert checked > 100
+
+
 # -- errors end in one line on stderr, exit 1 (usage errors: 2), never a traceback ---------------------
 
 import sqlite3

@@ -7,7 +7,7 @@ import pytest
 from eval_synthetic import make_recording
 from locar.errors import ConfigError
 from locar.eval.progress import ProgressBar
-from locar.eval.report import PLOTS, format_table, summary_markdown, write_report
+from locar.eval.report import CONVERGENCE_NOTE, PLOTS, format_table, summary_markdown, write_report
 from locar.eval.runner import evaluate, truncate
 
 STABLE_TOP = {"source", "duration_s", "nodes", "methods"}
@@ -73,6 +73,8 @@ def test_report_files_are_written(tmp_path):
     assert js["methods"]["vio-only"]["curves"]["error_3d_vs_time"]["count"][0] > 0
     md = (tmp_path / "rep" / "summary.md").read_text()
     assert "| vio-only |" in md and "paper median" not in md  # not the paper's building
+    # The convergence figure says what it measures (a time near the run's end is not a broken filter).
+    assert CONVERGENCE_NOTE in md and "stays under 1 m to the end of the run" in CONVERGENCE_NOTE
     table = format_table(result)
     assert table.splitlines()[0].startswith("method") and "paper" not in table.splitlines()[0]
     share = result.methods["vio-only"].metrics.floor_off_share
@@ -83,6 +85,7 @@ def test_report_files_are_written(tmp_path):
     assert "paper median m" in format_table(ref).splitlines()[0]
     md_ref = summary_markdown(ref)
     assert "| vio-only |" in md_ref and "2.50 |" in md_ref and "0.9 m" in md_ref
+    assert "Project targets (docs/design.md section 9): " in md_ref and "(design.md" not in md_ref
 
 
 def test_a_report_without_an_overlay_view_removes_an_older_one(tmp_path, monkeypatch):

@@ -107,6 +107,7 @@ def test_sigkill_loses_no_acknowledged_check_in(tmp_path):
         except subprocess.TimeoutExpired:
             os.killpg(proc.pid, signal.SIGKILL)
     assert proc.returncode == 0
+    assert (tmp_path / "second.log").read_text().splitlines()[-1] == "locar groundtruth: stopped"
 
 
 def _stored(db: Path) -> list[float]:

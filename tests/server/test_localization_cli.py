@@ -1,4 +1,4 @@
-"""``locar serve`` as a process: starts, answers health checks, stops gracefully on SIGTERM."""
+"""``locar serve`` as a process: starts, answers health checks, stops gracefully on SIGTERM and says so."""
 
 from __future__ import annotations
 
@@ -38,7 +38,8 @@ def test_locar_serve_process_health_and_sigterm(tmp_path):
         proc.send_signal(signal.SIGTERM)
         out, err = proc.communicate(timeout=20)
         assert proc.returncode == 0, err
-        assert f"listening on 127.0.0.1:{port}" in out
+        assert f"listening on 127.0.0.1:{port} (1 team, plaintext)" in out
+        assert out.splitlines()[-1] == "locar serve: stopped"  # said once the graceful shutdown is over
     finally:
         if proc.poll() is None:
             proc.kill()

@@ -13,13 +13,14 @@ from locar.cli._types import MAX_DURATION_S, seed
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--users", default="2,3,4,5,10,20,50", help="comma-separated user counts (default: %(default)s)")
     parser.add_argument("--duration", type=float, default=60.0, help="session seconds per row (default: %(default)s)")
-    parser.add_argument("--method", default="locar", choices=("locar", "independent"))
+    parser.add_argument("--method", default="locar", choices=("locar", "independent"),
+                        help="estimator whose filter is measured (default: %(default)s)")
     parser.add_argument("--seed", type=seed, default=0, help="filter seed, >= 0 (default: %(default)s)")
-    parser.add_argument("--config", type=Path, help="TOML/JSON file of FilterConfig overrides")
+    parser.add_argument("--config", type=Path, help="TOML/JSON file of FilterConfig overrides (default: none, the built-in defaults)")
     parser.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
                         help="one FilterConfig override on top of --config, TOML value syntax (repeatable), "
                              "as in locar eval, e.g. --set ensemble_members=3")
-    parser.add_argument("--no-heap", action="store_true", help="skip the tracemalloc pass")
+    parser.add_argument("--no-heap", action="store_true", help="skip the tracemalloc pass (default: run it, for the heap MB column)")
     parser.add_argument("--scenario", type=Path, metavar="TOML",
                         help="replay display u1 of this simulated scenario (its user count set per row) instead of "
                              "the synthetic worst-case stream (every node polling every 100 ms, all in range)")

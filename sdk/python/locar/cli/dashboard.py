@@ -10,7 +10,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--team", required=True, help="team id to show")
     parser.add_argument("--host", default="127.0.0.1", help="address to serve the page on (default 127.0.0.1)")
     parser.add_argument("--port", type=int, default=8080, help="HTTP port (default 8080)")
-    parser.add_argument("--floor-height", type=float, default=4.0, metavar="M", help="floor height for the per-floor views (m)")
+    parser.add_argument("--floor-height", type=float, default=4.0, metavar="M", help="floor height for the per-floor views, m (default %(default)s)")
 
 
 def run(args: argparse.Namespace) -> int:

@@ -14,7 +14,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--duration", type=float, default=None, metavar="S",
                         help="simulated seconds (default: 600; the full reference run is 900; at most 86400)")
     parser.add_argument("--seed", type=seed, default=None, help="simulation and filter seed, >= 0 (default: the scenario's)")
-    parser.add_argument("--methods", default="locar,independent,vio-only,oracle", help="comma-separated methods")
+    parser.add_argument("--methods", default="locar,independent,vio-only,oracle",
+                        help="comma-separated methods (default: %(default)s)")
     parser.add_argument("--workers", type=positive_int, default=2,
                         help="processes (>= 1) for per-display replays (default: 2)")
 

@@ -44,7 +44,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                    "(locar:PORT, pans:PORT, pans-lec:PORT, ble:NAME, replay:DIR#NODE; see docs/driver.md)")
     p.add_argument("--backend", choices=("locar", "pans", "ble"), default="locar",
                    help="locar: LocAR firmware over USB (default); pans: stock PANS over USB; ble: GATT location data")
-    p.add_argument("--pans-mode", choices=("tlv", "lec"), default="tlv", help="PANS interface: binary TLV API or shell lec stream")
+    p.add_argument("--pans-mode", choices=("tlv", "lec"), default="tlv", help="PANS interface: binary TLV API or shell lec stream (default %(default)s)")
     p.add_argument("--own-id", help="node id of this board (pans/ble backends; the LocAR firmware says it itself)")
     p.add_argument("--duration", type=float, metavar="S", help="stop after S seconds (default: until Ctrl-C)")
     p.add_argument("--interval", type=float, default=1.0, metavar="S", help="table refresh period (default 1 s)")

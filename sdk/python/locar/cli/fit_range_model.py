@@ -15,7 +15,9 @@ from pathlib import Path
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("sources", type=Path, nargs="+", help="CSV range tables, recordings or bags (pooled)")
-    parser.add_argument("--model", choices=("mixture", "gaussian", "paper"), default="mixture")
+    parser.add_argument("--model", choices=("mixture", "gaussian", "paper"), default="mixture",
+                        help="range likelihood to fit: the filter's mixture (LOS core + NLOS tail), a plain "
+                             "Gaussian, or the paper's model (by coverage, no density) (default: %(default)s)")
     parser.add_argument(
         "--calibrated", action="store_true",
         help="first remove per-node biases (least squares on the same data): the model a calibrated board sees",

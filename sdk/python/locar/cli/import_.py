@@ -21,7 +21,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     bag.add_argument("--out", type=Path, required=True, help="recording directory to write")
     bag.add_argument(
         "--synthesize-vio", metavar="PRESET", default=None,
-        help="derive VIO from mocap for nodes without odometry: arkit-typical, poor, none (perfect)",
+        help="derive VIO from mocap for nodes without odometry: arkit-typical, poor, none (perfect) "
+             "(default: none; a bag with such nodes is then refused)",
     )
     bag.add_argument("--replace-odometry", action="store_true", help="synthesize VIO even where odometry exists")
     bag.add_argument("--seed", type=seed, default=0, help="seed (>= 0) of the VIO synthesis (default 0)")
@@ -29,17 +30,17 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--node-map", default=None, metavar="BODY=NODE,...",
         help="explicit mocap body -> UWB node map (default: decided from the data)",
     )
-    bag.add_argument("--body-pattern", default=r"^turtlebot\d+", help="regex of mocap bodies carrying UWB nodes")
+    bag.add_argument("--body-pattern", default=r"^turtlebot\d+", help="regex of mocap bodies carrying UWB nodes (default %(default)s)")
     bag.add_argument("--name", default=None, help="recording name (default: the bag directory's name)")
     bag.add_argument("--static-nodes", choices=("auto", "none"), default="auto",
                      help="auto: robots that never move become static tags (default); none: all robots mobile")
     bag.add_argument("--nodes", default=None, metavar="ID,...", help="keep only these nodes (and their ranges)")
     bag.add_argument("--up-axis", choices=("z", "y"), default="z", help="frame of the written files (default z, as recorded)")
     table = sub.add_parser("range-table", help="CSV range tables with true distances -> generic pairs CSV")
-    table.add_argument("tables", type=Path, nargs="+")
-    table.add_argument("--out", type=Path, required=True)
+    table.add_argument("tables", type=Path, nargs="+", help="CSV range tables with true distances (pooled)")
+    table.add_argument("--out", type=Path, required=True, help="generic pairs CSV to write")
     inspect = sub.add_parser("inspect", help="list a bag's topics and how the importer would use them")
-    inspect.add_argument("bag", type=Path)
+    inspect.add_argument("bag", type=Path, help="bag directory (holding metadata.yaml) or its .db3 file")
 
 
 def _parse_map(text: str | None) -> dict[str, str] | None:

@@ -47,7 +47,7 @@ def build_parser() -> argparse.ArgumentParser:
         description="LocAR: infrastructure-free collaborative AR localization (VIO + peer-to-peer UWB).",
     )
     parser.add_argument("--version", action="version", version=f"locar {__version__}")
-    parser.add_argument("-v", "--verbose", action="count", default=0, help="more log output (repeatable)")
+    parser.add_argument("-v", "--verbose", action="count", default=0, help="more log output (repeatable; default: warnings and errors only)")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     for name, (_, help_text) in COMMANDS.items():
         # add_help=False: the real parser (with the command's own options) is built on dispatch.

@@ -29,7 +29,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--strict", action="store_true", default=None,
                         help="end a session with INVALID_ARGUMENT on an invalid sample (default: drop, count, notify)")
     parser.add_argument("--broker", dest="broker_url", help="MQTT broker URL (mqtt://host:1883 or mqtts://host:8883)")
-    parser.add_argument("--broker-username")
+    parser.add_argument("--broker-username", help="MQTT user name (default: none)")
     parser.add_argument("--broker-password", help="MQTT password (or set LOCAR_BROKER_PASSWORD)")
     parser.add_argument("--broker-ca", dest="broker_ca_file", help="CA bundle for mqtts://")
     parser.add_argument("--instance-id", help="this instance's id on MQTT (default: random)")
@@ -103,11 +103,13 @@ def run(args: argparse.Namespace) -> int:
 
     def ready(port: int) -> None:
         host = config.address.rsplit(":", 1)[0]
-        print(f"locar serve: listening on {host}:{port} ({len(config.tokens)} teams, "
+        teams = len(config.tokens)
+        print(f"locar serve: listening on {host}:{port} ({teams} team{'' if teams == 1 else 's'}, "
               f"{'TLS' if config.tls_cert else 'plaintext'}{', MQTT ' + config.broker_url if config.broker_url else ''})", flush=True)
         if args.port_file:
             with writing(args.port_file, "--port-file"):
                 Path(args.port_file).write_text(f"{port}\n")
 
-    asyncio.run(serve(config, ready=ready))
+    asyncio.run(serve(config, ready=ready))  # returns after SIGINT/SIGTERM and a graceful shutdown
+    print("locar serve: stopped", flush=True)
     return 0

@@ -26,11 +26,16 @@ PAPER = {
     "vio-only": {"error_median_m": 2.5},
     "oracle": {"error_median_m": 0.8},
 }
-# design.md 9, reference scenario.
+# docs/design.md section 9, reference scenario.
 TARGETS = {
     "locar": "median <= 0.6 m, p90 <= 1.5 m, DPE median <= 0.07, p99 <= 0.4",
     "vio-only": "median >= 2 m (the scenario is as hard as the paper's)",
 }
+
+# What the convergence figure means: a time near the end of a run is not a broken filter.
+CONVERGENCE_NOTE = ("A pair's convergence time is the first time from which its error stays under 1 m to the end of the "
+                    "run, so one late excursion above 1 m (or a missing estimate) moves it late; the error minute by "
+                    "minute is in [error_over_time.png](error_over_time.png).")
 
 COLORS = {"locar": "#1f77b4", "independent": "#ff7f0e", "vio-only": "#d62728", "oracle": "#2ca02c"}
 
@@ -288,7 +293,7 @@ def summary_markdown(result: EvalResult, command: str | None = None) -> str:
         lines += [
             "Paper (reference building, 5 users, 3 floors, 15 min): `locar` median 0.9 m, `vio-only` 2.5 m,"
             " `oracle` 0.8 m; `locar` DPE median 0.1, p99 0.5.",
-            "Project targets (design.md 9): "
+            "Project targets (docs/design.md section 9): "
             + "; ".join(f"`{k}` {v}" for k, v in TARGETS.items())
             + ". They are defined on the full 15-minute run; shorter runs are indicative only.",
         ]
@@ -297,12 +302,13 @@ def summary_markdown(result: EvalResult, command: str | None = None) -> str:
                      f"`{REFERENCE_SCENARIO}` scenario); see docs/evaluation.md for every scenario.")
     lines += [
         "",
-        "Convergence (first time the error stays under 1 m, median over pairs; fraction of pairs converged):",
+        "Convergence (first time the error stays under 1 m, median over the converged pairs; fraction of pairs converged):",
         "",
     ]
     for name, res in result.methods.items():
         m = res.metrics
         lines.append(f"- `{name}`: {_fmt(m.median_convergence_s, 1)} s, {_fmt(100 * m.converged_fraction, 0)} % of pairs")
+    lines += ["", CONVERGENCE_NOTE]
     notes = [(n, note) for n, res in result.methods.items() for note in res.run.notes]
     if notes:
         lines += ["", "Notes:", ""] + [f"- `{n}`: {note}" for n, note in notes]

@@ -118,7 +118,7 @@ class _CsvFile:
             with open(path, encoding="utf-8-sig") as stream:
                 self.text = stream.read()
         except FileNotFoundError:
-            raise RecordingError(path, "file not found; every recording needs it (see design.md 6.2)") from None
+            raise RecordingError(path, "file not found; every recording needs it (see docs/design.md section 6.2)") from None
         except UnicodeDecodeError as err:
             raise RecordingError(path, f"not a UTF-8 text file: {err}") from err
         except OSError as err:
