@@ -120,10 +120,12 @@ class PhoneClient:
         except Exception:  # noqa: BLE001 - the call may already be over
             pass
         if self._reader is not None:
-            try:
-                await self._reader
-            except (Exception, asyncio.CancelledError):  # noqa: BLE001 - cancelled or failed call
-                pass
+            # asyncio.wait: the reader's own end (EOF, a failed or cancelled call) is no error here, but a
+            # cancellation of close() itself (a test's timeout) must propagate, not be swallowed, or a
+            # stalled stream would pass unnoticed.
+            await asyncio.wait({self._reader})
+            if not self._reader.cancelled():
+                self._reader.exception()  # retrieved: a failed call is an outcome the test checks elsewhere
         await self.channel.close()
 
     async def status(self):

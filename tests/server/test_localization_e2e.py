@@ -7,6 +7,7 @@ from __future__ import annotations
 import asyncio
 import math
 import sys
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -93,6 +94,13 @@ async def stream_team(port: int, stream, *, until_tick: float, nodes=NODES, join
     deadline = loop.time() + 60
     while min(c.latest_time() for c in clients.values()) < until_tick and loop.time() < deadline:
         await asyncio.sleep(0.02)
+    behind = {n: c.latest_time() for n, c in clients.items() if c.latest_time() < until_tick}
+    if behind:
+        # The comparison below still runs on what arrives once the phones close their streams, but a
+        # server that kept the last ticks back for a minute must not pass unnoticed (seen twice on
+        # 2026-12-22 in whole runs of tests/server, in the filter-process ensemble case; cause not found,
+        # not reproduced in six runs since).
+        warnings.warn(f"the server sent no tick at {until_tick} s within 60 s; newest per phone: {behind}")
     for client in clients.values():
         await client.close()
     return {n: c.batches for n, c in clients.items()}
