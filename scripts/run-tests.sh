@@ -11,7 +11,7 @@ if [ -f firmware/CMakeLists.txt ]; then
     (cd build/firmware-host && ctest --output-on-failure) || status=1
 fi
 
-python3 -m pytest "$@"
+python3 -m pytest --durations=15 "$@"  # the slowest tests in the log: a stall shows up there
 rc=$?
 if [ $rc -eq 5 ]; then
   echo "pytest collected no tests: failing" >&2

@@ -250,7 +250,8 @@ class TeamRuntime:
         join, event or leave waits forever on a full queue nobody reads."""
         while self.sessions or not self.queue.empty():
             try:
-                await asyncio.wait_for(self.queue.get(), timeout=0.1)
+                async with asyncio.timeout(0.1):  # not wait_for: see _run
+                    await self.queue.get()
             except TimeoutError:
                 pass
         self.remote_overflow.clear()
@@ -261,7 +262,11 @@ class TeamRuntime:
         state = self.state
         while True:
             try:
-                item = await asyncio.wait_for(self.queue.get(), timeout=0.1)
+                # asyncio.timeout, not wait_for: Python 3.11's wait_for returns the item when a
+                # cancellation (server.stop) arrives as the get completes, and swallows the cancellation;
+                # this loop then ran on until the team idled out, and stop() waited team_idle_s (60 s).
+                async with asyncio.timeout(0.1):
+                    item = await self.queue.get()
             except TimeoutError:
                 item = None
                 if not self.sessions and self.queue.empty() and not self.remote_overflow and time.monotonic() - self.last_activity > self.server.config.team_idle_s:
@@ -551,7 +556,8 @@ class LocalizationServicer(svc_grpc.LocalizationServiceServicer):
     async def Session(self, request_iterator: AsyncIterator[svc_pb2.SessionRequest], context: grpc.aio.ServicerContext) -> None:
         token_team = await self._team_of(context)
         try:
-            first = await asyncio.wait_for(anext(request_iterator), timeout=JOIN_TIMEOUT_S)
+            async with asyncio.timeout(JOIN_TIMEOUT_S):  # not wait_for: see TeamRuntime._run
+                first = await anext(request_iterator)
         except StopAsyncIteration:
             return
         except TimeoutError:

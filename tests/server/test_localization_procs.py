@@ -23,6 +23,12 @@ pytestmark = pytest.mark.skipif(not hasattr(signal, "SIGSTOP"), reason="needs PO
 TOKENS = {"team-a": ("token-a",), "team-b": ("token-b",)}
 
 
+def _sample_time(request) -> float:
+    """A VIO sample's or a range's time (a resumed stream may start on either: the unset ``vio`` of a
+    range request reads 0.0, and the pump then slept for a quarter of the data's clock)."""
+    return request.vio.time_s if request.HasField("vio") else request.range.time_s
+
+
 class Team:
     """Two phones of one team streaming a synthetic walk at 4x real time, reading everything.
 
@@ -50,12 +56,11 @@ class Team:
 
     async def _pump(self) -> None:
         loop = asyncio.get_running_loop()
-        start, t0 = loop.time(), self.stream[self.position][1].vio.time_s
+        start, t0 = loop.time(), _sample_time(self.stream[self.position][1])
         by_node = {c.node: c for c in self.clients}
         while not self.hold and self.position < len(self.stream):
             node, request = self.stream[self.position]
-            sample = request.vio if request.HasField("vio") else request.range
-            wait = start + (sample.time_s - t0) / 4.0 - loop.time()
+            wait = start + (_sample_time(request) - t0) / 4.0 - loop.time()
             if wait > 0:
                 await asyncio.sleep(wait)
             await by_node[node].send(request)
@@ -103,6 +108,16 @@ def run(coro, timeout: float = 240.0):
     return asyncio.run(asyncio.wait_for(coro, timeout))
 
 
+async def stop_quickly(server) -> None:
+    """``server.stop`` within seconds. Python 3.11's asyncio.wait_for swallows a cancellation that
+    arrives as the awaited queue get completes; the team task polled its queue with it, so about one
+    stop in three after phones had left waited for the team to idle out (team_idle_s, 60 s)."""
+    loop = asyncio.get_running_loop()
+    start = loop.time()
+    await server.stop(0.5)
+    assert loop.time() - start < 15, f"stop took {loop.time() - start:.1f} s"
+
+
 def test_a_killed_worker_ends_only_its_teams_sessions_and_they_can_join_again():
     async def main():
         server, port = create_server("127.0.0.1:0", tokens=TOKENS, filter_processes=2)
@@ -134,7 +149,7 @@ def test_a_killed_worker_ends_only_its_teams_sessions_and_they_can_join_again():
         finally:
             await a.close()
             await b.close()
-            await server.stop(0.5)
+            await stop_quickly(server)
 
     run(main())
 
@@ -167,7 +182,7 @@ def test_a_hung_worker_is_killed_after_the_timeout_and_a_stop_never_waits_on_one
             assert server.filter_pool.lost_workers == 1
         finally:
             await a.close()
-            await server.stop(0.5)
+            await stop_quickly(server)
 
     run(main())
 
