@@ -97,9 +97,9 @@ async def stream_team(port: int, stream, *, until_tick: float, nodes=NODES, join
     behind = {n: c.latest_time() for n, c in clients.items() if c.latest_time() < until_tick}
     if behind:
         # The comparison below still runs on what arrives once the phones close their streams, but a
-        # server that kept the last ticks back for a minute must not pass unnoticed (seen twice on
-        # 2026-12-22 in whole runs of tests/server, in the filter-process ensemble case; cause not found,
-        # not reproduced in six runs since).
+        # server that kept the last ticks back for a minute must not pass unnoticed. (The minute-long
+        # stalls this test once showed were server.stop() waiting for the team to idle out, fixed in
+        # commit 7d9abe9; this wait had not been measured then.)
         warnings.warn(f"the server sent no tick at {until_tick} s within 60 s; newest per phone: {behind}")
     for client in clients.values():
         await client.close()
