@@ -34,13 +34,17 @@ def _service_file() -> tuple[descriptor_pool.DescriptorPool, descriptor_pb2.File
     return pool, service
 
 
+def _drop_named(items, name: str) -> None:
+    """Remove the descriptor entries called ``name`` from a repeated field of a descriptor proto."""
+    kept = [item for item in items if item.name != name]
+    del items[:]
+    items.extend(kept)
+
+
 def _response_class_before_undecodable():
     """GetSessionStatsResponse whose RemoteStats has only its first seven fields."""
     pool, service = _service_file()
-    remote = next(m for m in service.message_type if m.name == "RemoteStats")
-    fields = [f for f in remote.field if f.name != "undecodable_dropped"]
-    del remote.field[:]
-    remote.field.extend(fields)
+    _drop_named(next(m for m in service.message_type if m.name == "RemoteStats").field, "undecodable_dropped")
     pool.Add(service)
     return message_factory.GetMessageClass(pool.FindMessageTypeByName("locar.v1.GetSessionStatsResponse"))
 
@@ -48,13 +52,8 @@ def _response_class_before_undecodable():
 def _old_response_class():
     """GetSessionStatsResponse from the contract without RemoteStats and without field 5."""
     pool, service = _service_file()
-    kept = [m for m in service.message_type if m.name != "RemoteStats"]
-    del service.message_type[:]
-    service.message_type.extend(kept)
-    response = next(m for m in service.message_type if m.name == "GetSessionStatsResponse")
-    fields = [f for f in response.field if f.name != "remote"]
-    del response.field[:]
-    response.field.extend(fields)
+    _drop_named(service.message_type, "RemoteStats")
+    _drop_named(next(m for m in service.message_type if m.name == "GetSessionStatsResponse").field, "remote")
     pool.Add(service)
     return message_factory.GetMessageClass(pool.FindMessageTypeByName("locar.v1.GetSessionStatsResponse"))
 

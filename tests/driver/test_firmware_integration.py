@@ -11,6 +11,7 @@ restarts the radios and the ranges keep coming. Skipped only when cmake or a C c
 
 from __future__ import annotations
 
+import contextlib
 import fcntl
 import math
 import os
@@ -320,6 +321,19 @@ def _write_all(fd: int, data: bytes) -> None:
             time.sleep(0.001)
 
 
+@contextlib.contextmanager
+def lone_node(firmware_bin: Path, link_path: Path, node_id: int):
+    """A node without an air hub (its radios silent) on a pty at ``link_path``; SIGTERM at the end."""
+    proc = subprocess.Popen([str(firmware_bin / "locar_node"), "--id", str(node_id), "--link", str(link_path)],
+                            stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
+    try:
+        assert proc.stdout.readline().startswith("PTY ")
+        yield proc
+    finally:
+        proc.send_signal(signal.SIGTERM)
+        proc.wait(timeout=5)
+
+
 def _pending(fd: int) -> int:
     return struct.unpack("i", fcntl.ioctl(fd, termios.FIONREAD, b"\0\0\0\0"))[0]
 
@@ -327,10 +341,7 @@ def _pending(fd: int) -> int:
 def test_status_counts_the_bytes_a_node_dropped_while_nobody_read_its_pty(firmware_bin, tmp_path):
     # a lone node (no air hub): no ranges, so every byte it writes is a reply to what is sent here
     link_path = tmp_path / "node5"
-    proc = subprocess.Popen([str(firmware_bin / "locar_node"), "--id", "5", "--link", str(link_path)],
-                            stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
-    try:
-        assert proc.stdout.readline().startswith("PTY ")
+    with lone_node(firmware_bin, link_path, 5):
         fd = os.open(link_path, os.O_RDWR | os.O_NOCTTY | os.O_NONBLOCK)
         try:
             _write_all(fd, b"AT+HELP\r\n")  # after the boot banner: in step at a line end
@@ -368,18 +379,12 @@ def test_status_counts_the_bytes_a_node_dropped_while_nobody_read_its_pty(firmwa
             assert link.status()["uart_dropped"] == 0  # counted since boot, as every other counter
         finally:
             link.close()
-    finally:
-        proc.send_signal(signal.SIGTERM)
-        proc.wait(timeout=5)
 
 
 def test_counters_count_the_command_lines_a_node_discarded(firmware_bin, tmp_path):
     # a lone node (no air hub): its radios are silent, so only the UART counters can move
     link_path = tmp_path / "node6"
-    proc = subprocess.Popen([str(firmware_bin / "locar_node"), "--id", "6", "--link", str(link_path)],
-                            stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
-    try:
-        assert proc.stdout.readline().startswith("PTY ")
+    with lone_node(firmware_bin, link_path, 6):
         fd = os.open(link_path, os.O_RDWR | os.O_NOCTTY | os.O_NONBLOCK)
         try:
             # what SerialLink never sends (it refuses such lines): one too long, one with a control byte
@@ -400,6 +405,3 @@ def test_counters_count_the_command_lines_a_node_discarded(firmware_bin, tmp_pat
             assert link.counters()["bad_lines"] == 0  # counted since boot
         finally:
             link.close()
-    finally:
-        proc.send_signal(signal.SIGTERM)
-        proc.wait(timeout=5)

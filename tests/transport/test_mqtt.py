@@ -8,14 +8,18 @@ import subprocess
 import sys
 import textwrap
 import time
+from pathlib import Path
 
 import pytest
 
-from locar.errors import AuthError, LocarInputError
-from locar.transport import codec
-from locar.transport.mqtt import MqttTransport, parse_broker_url
-from locar.transport.topics import parse_topic, subscription, topic
-from locar.v1 import envelope_pb2, types_pb2
+sys.path.insert(0, str(Path(__file__).parent))
+from inbox import take  # noqa: E402
+
+from locar.errors import AuthError, LocarInputError  # noqa: E402
+from locar.transport import codec  # noqa: E402
+from locar.transport.mqtt import MqttTransport, parse_broker_url  # noqa: E402
+from locar.transport.topics import parse_topic, subscription, topic  # noqa: E402
+from locar.v1 import envelope_pb2, types_pb2  # noqa: E402
 
 
 def vio_envelope(node: str, t: float) -> envelope_pb2.Envelope:
@@ -34,14 +38,6 @@ def vio_envelope(node: str, t: float) -> envelope_pb2.Envelope:
 def collector():
     inbox: queue.Queue = queue.Queue()
     return inbox, inbox.put
-
-
-def take(inbox: queue.Queue, n: int = 1, timeout: float = 15.0) -> list:
-    got = []
-    deadline = time.monotonic() + timeout
-    while len(got) < n:
-        got.append(inbox.get(timeout=max(0.01, deadline - time.monotonic())))
-    return got
 
 
 def test_topics_round_trip_and_reject_bad_levels():

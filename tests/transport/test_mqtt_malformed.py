@@ -6,12 +6,17 @@ thread) is logged and counted without breaking the transport."""
 from __future__ import annotations
 
 import queue
+import sys
 import time
+from pathlib import Path
 
-from locar.transport import codec
-from locar.transport.mqtt import MalformedMessage, MqttTransport
-from locar.transport.topics import subscription, topic
-from locar.v1 import envelope_pb2, types_pb2
+sys.path.insert(0, str(Path(__file__).parent))
+from inbox import take  # noqa: E402
+
+from locar.transport import codec  # noqa: E402
+from locar.transport.mqtt import MalformedMessage, MqttTransport  # noqa: E402
+from locar.transport.topics import subscription, topic  # noqa: E402
+from locar.v1 import envelope_pb2, types_pb2  # noqa: E402
 
 
 def vio_envelope(node: str, t: float) -> envelope_pb2.Envelope:
@@ -20,14 +25,6 @@ def vio_envelope(node: str, t: float) -> envelope_pb2.Envelope:
         vio=types_pb2.VioSample(node_id=node, time_s=t, position_m=types_pb2.Vec3(x=t, y=1.3, z=-t),
                                 orientation=types_pb2.Quaternion(w=1.0), tracking_state=types_pb2.TRACKING_STATE_NORMAL),
     )
-
-
-def take(inbox: queue.Queue, n: int = 1, timeout: float = 15.0) -> list:
-    got = []
-    deadline = time.monotonic() + timeout
-    while len(got) < n:
-        got.append(inbox.get(timeout=max(0.01, deadline - time.monotonic())))
-    return got
 
 
 def wait_stat(transport: MqttTransport, key: str, value: int, timeout: float = 5.0) -> dict[str, int]:
