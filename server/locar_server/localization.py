@@ -46,6 +46,7 @@ from grpc_health.v1 import health_pb2, health_pb2_grpc
 from grpc_health.v1.health import aio as health_aio
 from grpc_reflection.v1alpha import reflection
 
+from locar.clock_jumps import CLOCK_JUMP_CONFIRMATIONS, held_jump
 from locar.convert import estimate_from_proto
 from locar.errors import LocarInputError
 from locar.transport.validate import (
@@ -69,9 +70,6 @@ REMOTE_OVERFLOW_FACTOR = 8  # remote (MQTT) events held beyond a full team queue
 MAX_REMOTE_ESTIMATES = 256
 #: At most one DROPPED notice per session per this many seconds (the count is cumulative).
 NOTICE_INTERVAL_S = 1.0
-#: Samples in a row, each no further than max_clock_skew_s past the one before, that a stream's jump of
-#: more than max_clock_skew_s ahead of its own newest sample needs before it is taken (see _check_clock).
-CLOCK_JUMP_CONFIRMATIONS = 3
 
 
 class SessionAbort(Exception):
@@ -450,10 +448,9 @@ class TeamRuntime:
             return abs(t - local) <= skew
         latest = self.remote_newest.get(source, -math.inf)
         if latest > -math.inf and t > latest + skew:
-            held = self.remote_clock_jumps.get(source)
-            count = held[1] + 1 if held is not None and held[0] <= t <= held[0] + skew else 1
-            if count < CLOCK_JUMP_CONFIRMATIONS:
-                self.remote_clock_jumps[source] = (t, count)
+            held = held_jump(self.remote_clock_jumps.get(source), t, skew)
+            if held[1] < CLOCK_JUMP_CONFIRMATIONS:
+                self.remote_clock_jumps[source] = held
                 return False
         self.remote_clock_jumps.pop(source, None)
         if t > latest and (source in self.remote_newest or len(self.remote_newest) < self.state.max_remote_sources):
@@ -720,10 +717,9 @@ class LocalizationServicer(svc_grpc.LocalizationServiceServicer):
         # (A phone alone in its team has no team clock to catch it.) A real pause of the app is confirmed
         # by the samples that follow it.
         if latest > -math.inf and t > latest + skew:  # (a stream's first sample has nothing to jump from)
-            held = session.clock_jumps.get(field)
-            count = held[1] + 1 if held is not None and held[0] <= t <= held[0] + skew else 1
-            if count < CLOCK_JUMP_CONFIRMATIONS:
-                session.clock_jumps[field] = (t, count)
+            held = held_jump(session.clock_jumps.get(field), t, skew)
+            if held[1] < CLOCK_JUMP_CONFIRMATIONS:
+                session.clock_jumps[field] = held
                 self._drop(session, LocarInputError(field, f"{t:.6f} s is {t - latest:.1f} s ahead of this stream's newest sample ({latest:.3f} s; max_clock_skew_s {skew:g}): dropped until {CLOCK_JUMP_CONFIRMATIONS} samples in a row confirm the jump"))
                 return False
         session.clock_jumps.pop(field, None)

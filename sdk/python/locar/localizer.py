@@ -29,6 +29,7 @@ from typing import Any
 
 import numpy as np
 
+from locar.clock_jumps import CLOCK_JUMP_CONFIRMATIONS, MAX_CLOCK_JUMP_S, held_jump
 from locar.core.config import FilterConfig
 from locar.core.estimate import PeerEstimate, display_frame_kernel
 from locar.core.frames import wrap_angle
@@ -58,10 +59,8 @@ _RECENT_DIRECT = 8  # direct ranges remembered per peer for the duplicate check
 MAX_TEAMMATES = 256
 MAX_TEAMMATE_TARGETS = 256
 # An event (or a teammate's estimate) more than MAX_CLOCK_JUMP_S ahead of the newest event time is taken
-# only when CLOCK_JUMP_CONFIRMATIONS events in a row, each within MAX_CLOCK_JUMP_S of the one before,
-# confirm the jump; until then it is dropped and counted (stats()["clock_jumps_dropped"]).
-MAX_CLOCK_JUMP_S = 30.0
-CLOCK_JUMP_CONFIRMATIONS = 3
+# only when CLOCK_JUMP_CONFIRMATIONS events in a row confirm the jump (locar.clock_jumps); until then it
+# is dropped and counted (stats()["clock_jumps_dropped"]).
 
 _VIO, _RANGE, _PEER_RANGE = 0, 1, 2  # processing order for equal timestamps: VIO first, then ranges
 
@@ -405,10 +404,9 @@ class RelativeLocalizer:
             # One glitched stamp far ahead would become the newest time: the reorder window would close
             # behind it and the glitch, processed last, would read as hours of motion. A real jump (the
             # app paused) is confirmed by the events that follow it.
-            held = self._clock_jump
-            count = held[1] + 1 if held is not None and held[0] <= t <= held[0] + MAX_CLOCK_JUMP_S else 1
-            if count < CLOCK_JUMP_CONFIRMATIONS:
-                self._clock_jump = (t, count)
+            held = held_jump(self._clock_jump, t, MAX_CLOCK_JUMP_S)
+            if held[1] < CLOCK_JUMP_CONFIRMATIONS:
+                self._clock_jump = held
                 self._counts["clock_jumps_dropped"] += 1
                 return
         self._clock_jump = None

@@ -17,12 +17,9 @@ from __future__ import annotations
 
 import math
 
-#: A sample more than this ahead of the dashboard's "now" is a clock jump, s (the server's default
-#: ``max_clock_skew_s``; the estimator's ``MAX_CLOCK_JUMP_S``).
-MAX_CLOCK_JUMP_S = 30.0
-#: Samples in a row of one source that a clock jump needs before it is taken (the server's and the
-#: estimator's ``CLOCK_JUMP_CONFIRMATIONS``).
-CLOCK_JUMP_CONFIRMATIONS = 3
+# The window and the confirmations are the server's and the estimator's: one rule (locar.clock_jumps).
+from locar.clock_jumps import CLOCK_JUMP_CONFIRMATIONS, MAX_CLOCK_JUMP_S, held_jump
+
 #: Sources with a jump being confirmed that are remembered (node ids on a broker are cheap to invent);
 #: beyond it the longest-held is forgotten.
 MAX_HELD_SOURCES = 256
@@ -52,12 +49,11 @@ class TeamClock:
         """A sample (or one message's newest sample) of ``source`` stamped ``t`` (finite): True if it is
         taken ("now" moves to ``t`` when it is newer), False if it is an unconfirmed jump ahead."""
         if self.is_jump(t):
-            held = self._held.pop(source, None)
-            count = held[1] + 1 if held is not None and held[0] <= t <= held[0] + self.max_jump_s else 1
-            if count < self.confirmations:
+            held = held_jump(self._held.pop(source, None), t, self.max_jump_s)
+            if held[1] < self.confirmations:
                 if len(self._held) >= self.max_held_sources:
                     del self._held[next(iter(self._held))]
-                self._held[source] = (t, count)
+                self._held[source] = held
                 return False
         self._held.pop(source, None)
         if self.now is None or t > self.now:
